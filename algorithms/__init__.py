@@ -1,0 +1,37 @@
+"""What runs on the controller: the Stage protocol, the aligners, config loading.
+
+This package imports numpy, scipy, torch, botorch and pydantic only, so a
+production controller can run an exported config without the tuning stack.
+"""
+
+from __future__ import annotations
+
+from algorithms.base import REGISTRY, Aligner, AlignerParams, make_aligner, register
+from algorithms.errors import (
+    AlignmentError,
+    AligntuneError,
+    ConfigError,
+    StageFaultError,
+    StageLimitError,
+)
+from algorithms.stage import Observation, Stage, Trace, TracingStage
+
+__all__ = [
+    "REGISTRY",
+    "Aligner",
+    "AlignerParams",
+    "AlignmentError",
+    "AligntuneError",
+    "ConfigError",
+    "Observation",
+    "Stage",
+    "StageFaultError",
+    "StageLimitError",
+    "Trace",
+    "TracingStage",
+    "make_aligner",
+    "register",
+]
+
+# Importing the aligner modules registers them, in the paper's order.
+from algorithms import bayesian, cross, gradient, raster  # noqa: E402,F401

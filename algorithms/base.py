@@ -1,0 +1,140 @@
+"""Aligner base class, parameter models and the registry of aligners by name.
+
+An aligner is a small class with a frozen pydantic model of its
+hyperparameters. Defaults are the paper's section 3.4 values and live only in
+the model, so nothing else can drift from them. :meth:`Aligner.run` drives any
+:class:`~algorithms.stage.Stage` and returns the :class:`~algorithms.stage.Trace`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Iterator, Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from algorithms.errors import ConfigError
+from algorithms.stage import Stage, Trace, TracingStage
+
+
+class AlignerParams(BaseModel):
+    """Base of every aligner's hyperparameter model: frozen, no unknown keys."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+def validation_message(error: ValidationError) -> str:
+    """Condense a pydantic error into one line naming each field and value."""
+    parts = []
+    for item in error.errors():
+        field = ".".join(str(p) for p in item["loc"]) or "<root>"
+        value = item.get("input")
+        parts.append(f"{field}={value!r}: {item['msg']}")
+    return "; ".join(parts)
+
+
+class Aligner(ABC):
+    """One alignment routine.
+
+    Subclasses set :attr:`name`, :attr:`Params` and implement :meth:`_search`,
+    which reads like the paper's pseudo-code: plain calls to ``stage.move_to``
+    and ``stage.measure``, ending with a move to the chosen position.
+
+    Attributes:
+        name: registry name (a stable contract, e.g. ``"fix_grad"``).
+        Params: the frozen pydantic model of the hyperparameters.
+        stochastic: whether the result depends on the seed.
+    """
+
+    name: ClassVar[str]
+    Params: ClassVar[type[AlignerParams]]
+    stochastic: ClassVar[bool] = False
+
+    def __init__(self, params: AlignerParams | Mapping[str, Any] | None = None) -> None:
+        if params is None:
+            params = {}
+        if isinstance(params, Mapping):
+            try:
+                params = self.Params(**params)
+            except ValidationError as error:
+                raise ConfigError(
+                    f"invalid parameters for {self.name}: {validation_message(error)}"
+                ) from None
+        if not isinstance(params, self.Params):
+            raise ConfigError(
+                f"{self.name} expects {self.Params.__name__}, got {type(params).__name__}"
+            )
+        self.params = params
+
+    def run(self, stage: Stage, seed: int | None = 0) -> Trace:
+        """Align on ``stage`` and return what was done.
+
+        Args:
+            stage: the probe card (simulated or real).
+            seed: seed of the aligner's random generator (stochastic aligners).
+
+        Returns:
+            The trace: every move (the final one included), every measurement
+            and the CPU time spent deciding.
+        """
+        tracing = TracingStage(stage)
+        try:
+            self._search(tracing, np.random.default_rng(seed))
+        except Exception as exc:
+            # Keep what was done so far: the harness reports partial steps.
+            exc.partial_trace = tracing.finish()  # type: ignore[attr-defined]
+            raise
+        return tracing.finish()
+
+    @abstractmethod
+    def _search(self, stage: Stage, rng: np.random.Generator) -> None:
+        """The routine itself; must end with a move to the chosen position."""
+
+    @abstractmethod
+    def max_steps(self) -> int:
+        """Upper bound on the measurements one run can take with these params."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.params!r})"
+
+
+class Registry(Mapping[str, type[Aligner]]):
+    """Aligner classes by name; refuses a second class under the same name."""
+
+    def __init__(self) -> None:
+        self._classes: dict[str, type[Aligner]] = {}
+
+    def register(self, cls: type[Aligner]) -> type[Aligner]:
+        """Class decorator adding ``cls`` under ``cls.name``."""
+        if cls.name in self._classes:
+            raise ValueError(
+                f"aligner name {cls.name!r} is already registered to "
+                f"{self._classes[cls.name].__qualname__}"
+            )
+        self._classes[cls.name] = cls
+        return cls
+
+    def __getitem__(self, name: str) -> type[Aligner]:
+        try:
+            return self._classes[name]
+        except KeyError:
+            raise ConfigError(
+                f"unknown aligner {name!r}; expected one of {', '.join(self._classes)}"
+            ) from None
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._classes)
+
+    def __len__(self) -> int:
+        return len(self._classes)
+
+
+REGISTRY = Registry()
+register = REGISTRY.register
+
+
+def make_aligner(name: str, params: Mapping[str, Any] | None = None) -> Aligner:
+    """Build the registered aligner ``name`` with ``params`` over its defaults."""
+    return REGISTRY[name](params)

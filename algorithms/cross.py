@@ -1,0 +1,121 @@
+"""Cross scan (paper Algorithm 3) and the 7-point cross-scan seed of Algorithms 4, 6, 7.
+
+The :class:`Cross` aligner sweeps coarse X then Y lines and refines them with
+fine sweeps around the coarse maximum.
+
+The seed sweeps X along a line at ``y = line_v`` over a coarse grid, then Y at
+the best X over the same grid less the point already measured, and returns the
+best of the 13 observations (paper Algorithm 4 lines 1-9).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from algorithms.base import Aligner, AlignerParams, register
+from algorithms.raster import ScanRangeParams, axis_grid_v, in_bounds, symmetric_offsets_v
+from algorithms.stage import Observation, Stage, best_of, sample
+
+PAPER_SEED_GRID_V = (0.0, 20.0, 40.0, 60.0, 80.0, 100.0, 120.0)
+
+
+class CrossSeedParams(AlignerParams):
+    """The 7-point cross-scan that seeds Local BO and both gradient methods."""
+
+    seed_grid_v: tuple[float, ...] = Field(
+        PAPER_SEED_GRID_V,
+        min_length=2,
+        description="Drive voltages (V) sampled along each axis by the seed cross-scan.",
+    )
+    seed_line_y_v: float = Field(
+        60.0, ge=0.0, le=120.0, description="Y (V) of the first, X-axis sweep."
+    )
+
+    @field_validator("seed_grid_v")
+    @classmethod
+    def _grid_in_range(cls, grid: tuple[float, ...]) -> tuple[float, ...]:
+        bad = [v for v in grid if not 0.0 <= v <= 120.0]
+        if bad:
+            raise ValueError(f"seed grid values {bad} V lie outside 0-120 V")
+        if len(set(grid)) != len(grid):
+            raise ValueError(f"seed grid {grid} has duplicate values")
+        return grid
+
+    def seed_steps(self) -> int:
+        """Measurements taken by the seed (13 with the paper's grid)."""
+        n = len(self.seed_grid_v)
+        return n + n - (1 if self.seed_line_y_v in self.seed_grid_v else 0)
+
+
+def seed_cross_scan(stage: Stage, params: CrossSeedParams) -> list[Observation]:
+    """Run the seed cross-scan; return its observations in measurement order."""
+    line_y = params.seed_line_y_v
+    observations = [sample(stage, x, line_y) for x in params.seed_grid_v]
+    x_best = best_of(observations).x_v
+    observations += [
+        sample(stage, x_best, y) for y in params.seed_grid_v if y != line_y
+    ]
+    return observations
+
+
+@register
+class Cross(Aligner):
+    """Cross scan (Algorithm 3): coarse X and Y sweeps, then fine X and Y sweeps.
+
+    Coarse: X over the coarse grid at ``y = line_y_v``, then Y over the same
+    grid at the best X (the crossing point is measured again, as the paper's
+    31 + 31 coarse steps). Fine: X around ``x_max`` at ``y_max`` (line 11 centres
+    the fine X sweep on the coarse ``x_max``), then Y around ``y_max`` at the
+    best fine X. Fine points outside the stage's bounds are skipped (cost no
+    step), by analogy with Algorithm 2, which gives the paper's 75.6 average
+    steps (Table 2). The answer is the best of all measurements (line 18).
+    """
+
+    name = "cross"
+
+    class Params(ScanRangeParams):
+        """Cross hyperparameters (paper section 3.4 defaults)."""
+
+        coarse_step_v: float = Field(
+            4.0, gt=0.0, le=120.0, description="Spacing (V) of the coarse X and Y sweeps."
+        )
+        line_y_v: float = Field(
+            60.0, ge=0.0, le=120.0, description="Y (V) of the coarse X sweep."
+        )
+        fine_step_v: float = Field(
+            1.0, gt=0.0, le=120.0, description="Spacing (V) of the fine X and Y sweeps."
+        )
+        fine_half_range_v: float = Field(
+            4.0,
+            ge=0.0,
+            le=120.0,
+            description="Half-width (V) of the fine sweeps around the coarse maximum.",
+        )
+
+    def _search(self, stage: Stage, rng: np.random.Generator) -> None:
+        p = self.params
+        bounds = stage.bounds_v
+        grid = axis_grid_v(p.scan_min_v, p.scan_max_v, p.coarse_step_v)
+        offsets = symmetric_offsets_v(p.fine_half_range_v, p.fine_step_v)
+        # Coarse stage.
+        sweep_x = [sample(stage, v_x, p.line_y_v) for v_x in grid]
+        x_max = best_of(sweep_x).x_v
+        sweep_y = [sample(stage, x_max, v_y) for v_y in grid]
+        y_max = best_of(sweep_y).y_v
+        # Fine refinement stage.
+        fine_x = [
+            sample(stage, x_max + dv, y_max) for dv in offsets if in_bounds(x_max + dv, bounds)
+        ]
+        x_fine = best_of(fine_x).x_v if fine_x else x_max
+        fine_y = [
+            sample(stage, x_fine, y_max + dv) for dv in offsets if in_bounds(y_max + dv, bounds)
+        ]
+        x_best, y_best, _ = best_of(sweep_x + sweep_y + fine_x + fine_y)
+        stage.move_to(x_best, y_best)
+
+    def max_steps(self) -> int:
+        p = self.params
+        coarse = len(axis_grid_v(p.scan_min_v, p.scan_max_v, p.coarse_step_v))
+        fine = len(symmetric_offsets_v(p.fine_half_range_v, p.fine_step_v))
+        return 2 * coarse + 2 * fine

@@ -1,0 +1,123 @@
+"""The paper benchmark: aligners x scenarios x seeds, timed under every regime.
+
+Writes, into one output folder:
+
+* ``results.csv``: one row per aligner x regime x scenario x seed (the DESIGN contract);
+* ``paths.jsonl`` (optional): one object per aligner x scenario x seed with every move;
+* ``summary.csv`` and ``summary.md``: the paper's Tables 2-5 (steps, time, accuracy,
+  success with a bootstrap 95 % interval), beside the paper's own numbers;
+* ``data_profiles_steps.png``, ``data_profiles_time.png``: data profiles per regime (Figure 10);
+* ``search_paths.png``: every aligner's path on one scenario (Figure 8).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from tuner.evaluate import Evaluation, EvaluationSettings, evaluate
+from tuner.io import atomic_write_text
+from tuner.surfaces import Scenario
+
+#: Scenario whose search paths are drawn (paper Figure 8 uses a window centred
+#: on the peak); the first dataset's centre window.
+PATHS_OFFSET = (60, 60)
+
+
+def paper_tables() -> dict[str, Any]:
+    """The paper's Tables 1-5 (``tuner/data/paper_tables.json``)."""
+    text = resources.files("tuner").joinpath("data/paper_tables.json").read_text()
+    return json.loads(text)
+
+
+@dataclass
+class BenchmarkOutput:
+    """What a benchmark produced and where."""
+
+    out_dir: Path
+    evaluation: Evaluation
+    summary: pd.DataFrame
+    wall_s: float
+    files: list[Path]
+
+
+def run_benchmark(
+    configs: Mapping[str, Mapping[str, Any]],
+    scenarios: Sequence[Scenario],
+    out_dir: Path,
+    settings: EvaluationSettings,
+    seeds: Sequence[int] = (0,),
+    jobs: int = 1,
+    save_paths: bool = False,
+    progress: bool = True,
+) -> BenchmarkOutput:
+    """Run the benchmark and write every output file into ``out_dir``."""
+    from tqdm import tqdm
+
+    from tuner.evaluate import make_tasks
+
+    n_runs = len(make_tasks(configs, len(scenarios), seeds))
+    started = time.perf_counter()
+    with tqdm(total=n_runs, desc="benchmark", unit="run", disable=not progress) as bar:
+        evaluation = evaluate(
+            configs, scenarios, settings, seeds=seeds, jobs=jobs, progress=bar.update
+        )
+    wall_s = time.perf_counter() - started
+    files = write_outputs(evaluation, scenarios, out_dir, save_paths)
+    summary = pd.read_csv(out_dir / "summary.csv")
+    return BenchmarkOutput(out_dir, evaluation, summary, wall_s, files)
+
+
+def write_outputs(
+    evaluation: Evaluation,
+    scenarios: Sequence[Scenario],
+    out_dir: Path,
+    save_paths: bool,
+) -> list[Path]:
+    """Write results, summary tables and figures; return the files written."""
+    from tuner.plots import plot_data_profiles, plot_search_paths
+    from tuner.profiles import paper_tables_markdown, summary_table
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = evaluation.results
+    files = [atomic_write_text(out_dir / "results.csv", results.to_csv(index=False))]
+    if save_paths:
+        lines = "".join(json.dumps(p) + "\n" for p in evaluation.paths)
+        files.append(atomic_write_text(out_dir / "paths.jsonl", lines))
+    summary = summary_table(results)
+    files.append(atomic_write_text(out_dir / "summary.csv", summary.to_csv(index=False)))
+    markdown = paper_tables_markdown(summary, paper=paper_tables())
+    files.append(atomic_write_text(out_dir / "summary.md", markdown))
+    files.append(plot_data_profiles(results, out_dir / "data_profiles_steps.png", by="steps"))
+    files.append(plot_data_profiles(results, out_dir / "data_profiles_time.png", by="time_au"))
+    scenario = _paths_scenario(scenarios)
+    paths = {
+        p["algorithm"]: [tuple(m) for m in p["moves"]]
+        for p in evaluation.paths
+        if p["scenario_id"] == scenario.scenario_id and p["seed"] == min(
+            q["seed"] for q in evaluation.paths if q["algorithm"] == p["algorithm"]
+        )
+    }
+    files.append(
+        plot_search_paths(
+            scenario.grid_w,
+            paths,
+            out_dir / "search_paths.png",
+            title=f"Search paths on {scenario.scenario_id}",
+        )
+    )
+    return [Path(f) for f in files]
+
+
+def _paths_scenario(scenarios: Sequence[Scenario]) -> Scenario:
+    for scenario in scenarios:
+        if (scenario.offset_x, scenario.offset_y) == PATHS_OFFSET:
+            return scenario
+    return scenarios[0]

@@ -1,0 +1,230 @@
+"""The ``aligntune`` command line.
+
+Every error the user can cause prints one line on stderr naming the bad value
+and what was expected, and exits with status 2 (no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import Any, NoReturn
+
+from algorithms.errors import AligntuneError
+
+EXIT_USAGE = 2
+
+
+class CliError(AligntuneError):
+    """A bad command-line value."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports errors on one line."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"aligntune: error: {message} (see '{self.prog} --help')\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"got {value}; expected an integer >= 1")
+    return value
+
+
+def _comma_list(text: str) -> list[str]:
+    return [item.strip() for item in text.split(",") if item.strip()]
+
+
+# --- scenarios ----------------------------------------------------------------
+
+
+def _load_suite(scans: Path | None) -> list[Any]:
+    from tuner.surfaces import build_suite
+
+    return build_suite(scans)
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    scenarios = _load_suite(args.scans)
+    table = pd.DataFrame(
+        [
+            {
+                "scenario_id": s.scenario_id,
+                "dataset": s.dataset,
+                "offset_x": s.offset_x,
+                "offset_y": s.offset_y,
+                "max_power_w": s.max_power_w,
+                "peak_x": s.peak_x,
+                "peak_y": s.peak_y,
+            }
+            for s in scenarios
+        ]
+    )
+    if args.format == "csv":
+        sys.stdout.write(table.to_csv(index=False))
+    else:
+        sys.stdout.write(table.to_string(index=False, float_format=lambda v: f"{v:.4g}") + "\n")
+    return 0
+
+
+# --- regimes ------------------------------------------------------------------
+
+
+def cmd_regimes(args: argparse.Namespace) -> int:
+    from tuner.regimes import REGIMES, SECONDS_PER_AU, regimes_json
+
+    if args.format == "json":
+        print(regimes_json())
+        return 0
+    print(f"{'regime':8} {'slew_v_per_s':>13} {'settle_s':>10} {'hysteresis':>10}")
+    for regime in REGIMES.values():
+        print(
+            f"{regime.name:8} {regime.slew_v_per_s:13.6g} {regime.settle_s:10.6g} "
+            f"{str(regime.hysteresis):>10}"
+        )
+    print(f"1 a.u. = {SECONDS_PER_AU:g} s")
+    return 0
+
+
+# --- benchmark ----------------------------------------------------------------
+
+
+def _resolve_algorithms(names: list[str] | None) -> list[str]:
+    from algorithms import REGISTRY
+
+    names = names or list(REGISTRY)
+    for name in names:
+        REGISTRY[name]  # raises ConfigError naming the value and the choices
+    return names
+
+
+def _resolve_regimes(names: list[str] | None) -> list[str]:
+    from tuner.regimes import REGIMES, get_regime
+
+    names = names or list(REGIMES)
+    for name in names:
+        get_regime(name)
+    return names
+
+
+def _read_config_file(path: Path | None, algorithms: list[str]) -> dict[str, dict[str, Any]]:
+    """Parameter overrides from a YAML file: ``{aligner: {param: value}}``.
+
+    An exported config (``algorithm`` + ``params``) is accepted too.
+    """
+    configs: dict[str, dict[str, Any]] = {name: {} for name in algorithms}
+    if path is None:
+        return configs
+    import yaml
+
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise CliError(f"cannot read --config {str(path)!r}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise CliError(f"--config {str(path)!r} is not valid YAML: {exc}") from None
+    if isinstance(data, dict) and "algorithm" in data and "params" in data:
+        data = {data["algorithm"]: data["params"]}
+    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+        raise CliError(
+            f"--config {str(path)!r} must map aligner names to parameter mappings, "
+            f"got {type(data).__name__}"
+        )
+    from algorithms import make_aligner
+
+    for name, params in data.items():
+        make_aligner(name, params)  # validates: ConfigError names field and value
+        if name in configs:
+            configs[name] = dict(params)
+    return configs
+
+
+def cmd_benchmark(args: argparse.Namespace) -> int:
+    from tuner.benchmark import run_benchmark
+    from tuner.evaluate import EvaluationSettings, default_jobs
+
+    algorithms = _resolve_algorithms(args.algorithms)
+    regimes = _resolve_regimes(args.regimes)
+    configs = _read_config_file(args.config, algorithms)
+    out_dir = args.out or Path("runs/benchmarks") / datetime.now().strftime("%Y%m%d-%H%M%S")
+    scenarios = _load_suite(args.scans)
+    settings = EvaluationSettings(regimes=tuple(regimes), compute=args.compute)
+    output = run_benchmark(
+        configs,
+        scenarios,
+        out_dir,
+        settings,
+        seeds=list(range(args.seeds)),
+        jobs=args.jobs or default_jobs(),
+        save_paths=args.save_paths,
+        progress=not args.quiet,
+    )
+    print((out_dir / "summary.md").read_text())
+    n_runs = len(output.evaluation.paths)
+    print(f"{n_runs} runs, {len(output.evaluation.results)} rows in {output.wall_s:.1f} s wall")
+    print(f"wrote {out_dir}/: " + ", ".join(f.name for f in output.files))
+    return 0
+
+
+# --- parser -------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="aligntune", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("scenarios", help="list the scenario suite built from scans")
+    p.add_argument("--scans", type=Path, help="folder of scan CSVs (default: bundled)")
+    p.add_argument("--format", choices=["table", "csv"], default="table")
+    p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser("regimes", help="print the hardware timing constants")
+    p.add_argument("--format", choices=["table", "json"], default="table")
+    p.set_defaults(func=cmd_regimes)
+
+    p = sub.add_parser("benchmark", help="run aligners x scenarios x seeds, write tables")
+    p.add_argument("--scans", type=Path, help="folder of scan CSVs (default: bundled)")
+    p.add_argument("--algorithms", type=_comma_list, help="comma-separated (default: all)")
+    p.add_argument("--regimes", type=_comma_list, help="comma-separated (default: all)")
+    p.add_argument("--seeds", type=_positive_int, default=1, help="seeds per scenario")
+    p.add_argument("--config", type=Path, help="YAML parameter overrides per aligner")
+    p.add_argument("--jobs", type=_positive_int, help="worker processes (default: all cores)")
+    p.add_argument("--out", type=Path, help="output folder (default runs/benchmarks/<time>)")
+    p.add_argument("--save-paths", action="store_true", help="also write paths.jsonl")
+    p.add_argument(
+        "--compute",
+        choices=["measured", "excluded", "fixed"],
+        default="measured",
+        help="how aligner compute time enters the alignment time",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_benchmark)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``aligntune`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except AligntuneError as exc:
+        print(f"aligntune: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("aligntune: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,270 @@
+"""Run aligners on scenarios and score them against the ground truth.
+
+One run is one aligner x scenario x seed; its trace is timed under every
+requested regime (Eq. 2-3 is a pure function of the trace), so a run yields
+one results row per regime. Runs go through a process pool with one torch
+thread per worker; ``jobs=1`` runs in-process (tests, the tuner's inner loop).
+"""
+
+from __future__ import annotations
+
+import os
+import traceback
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from typing import Any
+
+import pandas as pd
+
+from algorithms.base import Aligner, make_aligner
+from algorithms.errors import AligntuneError, StageFaultError
+from algorithms.stage import Trace
+from tuner.probe_card import MeterNoise, SimulatedStage
+from tuner.regimes import ComputeMode, Regime, get_regime, time_trace
+from tuner.surfaces import Scenario
+
+#: Success threshold: final true power >= 95 % of the window's maximum (paper 3.5).
+SUCCESS_RATIO = 0.95
+
+RESULT_COLUMNS = [
+    "algorithm", "regime", "scenario_id", "dataset", "offset_x", "offset_y", "seed",
+    "steps", "motion_s", "compute_s", "time_s", "time_au", "final_x", "final_y",
+    "final_power_w", "measured_power_w", "max_power_w", "accuracy", "success", "error",
+]
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """One aligner x scenario x seed to run."""
+
+    algorithm: str
+    params: Mapping[str, Any]
+    scenario_index: int
+    seed: int
+
+
+@dataclass
+class RunOutcome:
+    """What one run produced: its rows (one per regime) and its path."""
+
+    rows: list[dict[str, Any]]
+    path: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class EvaluationSettings:
+    """How runs are timed and what the stage adds.
+
+    Attributes:
+        regimes: regime names to time each trace under.
+        compute: compute-time mode of :func:`tuner.regimes.time_trace`.
+        compute_s_per_move: seconds per decision in the ``"fixed"`` mode.
+        noise: meter noise of the simulated stage (None: noiseless).
+    """
+
+    regimes: Sequence[str] = ("HS-H", "HS-NH", "LS-H", "LS-NH")
+    compute: ComputeMode = "measured"
+    compute_s_per_move: float = 0.0
+    noise: MeterNoise | None = None
+
+
+@dataclass
+class Evaluation:
+    """The results of :func:`evaluate`."""
+
+    results: pd.DataFrame
+    paths: list[dict[str, Any]] = field(default_factory=list)
+
+
+def run_one(
+    aligner: Aligner,
+    scenario: Scenario,
+    seed: int,
+    settings: EvaluationSettings,
+    regimes: Sequence[Regime] | None = None,
+) -> RunOutcome:
+    """Run ``aligner`` once on ``scenario`` and score it under every regime.
+
+    An exception inside the aligner is caught: the rows carry its text in
+    ``error`` and count as failures, so one bad scenario never stops a study.
+    """
+    regimes = regimes or [get_regime(name) for name in settings.regimes]
+    stage = SimulatedStage(scenario, noise=settings.noise, seed=seed)
+    error = ""
+    try:
+        trace = aligner.run(stage, seed=seed)
+    except Exception as exc:  # noqa: BLE001 - one bad scenario must not kill a study
+        trace = getattr(exc, "partial_trace", None) or Trace()
+        error = describe_error(exc)
+    final_x, final_y = trace.final_v if not error else stage.position_v
+    final_power_w = stage.true_power_w(final_x, final_y)
+    accuracy = final_power_w / scenario.max_power_w if scenario.max_power_w > 0 else 0.0
+    base = {
+        "algorithm": aligner.name,
+        "scenario_id": scenario.scenario_id,
+        "dataset": scenario.dataset,
+        "offset_x": scenario.offset_x,
+        "offset_y": scenario.offset_y,
+        "seed": seed,
+        "steps": trace.steps,
+        "final_x": final_x,
+        "final_y": final_y,
+        "final_power_w": final_power_w,
+        "measured_power_w": max(trace.powers_w, default=float("nan")),
+        "max_power_w": scenario.max_power_w,
+        "accuracy": accuracy,
+        "success": (not error) and accuracy >= SUCCESS_RATIO,
+        "error": error,
+    }
+    rows = []
+    for regime in regimes:
+        timing = time_trace(trace, regime, settings.compute, settings.compute_s_per_move)
+        rows.append(
+            {
+                **base,
+                "regime": regime.name,
+                "motion_s": timing.motion_s,
+                "compute_s": timing.compute_s,
+                "time_s": timing.time_s,
+                "time_au": timing.time_au,
+            }
+        )
+    path = {
+        "algorithm": aligner.name,
+        "scenario_id": scenario.scenario_id,
+        "seed": seed,
+        "moves": [[x, y] for x, y in trace.moves_v],
+    }
+    return RunOutcome(rows=rows, path=path)
+
+
+def describe_error(exc: BaseException) -> str:
+    """One line for the ``error`` column: stage faults are labelled as such."""
+    if isinstance(exc, StageFaultError):
+        return f"stage fault: {exc}"
+    if isinstance(exc, AligntuneError):
+        return f"{type(exc).__name__}: {exc}"
+    last = traceback.extract_tb(exc.__traceback__)[-1]
+    return f"{type(exc).__name__}: {exc} ({os.path.basename(last.filename)}:{last.lineno})"
+
+
+# --- process pool -------------------------------------------------------------
+
+_WORKER_STATE: dict[str, Any] = {}
+
+
+def _init_worker(scenarios: Sequence[Scenario], settings: EvaluationSettings) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    _WORKER_STATE["scenarios"] = scenarios
+    _WORKER_STATE["settings"] = settings
+    _WORKER_STATE["regimes"] = [get_regime(name) for name in settings.regimes]
+    _WORKER_STATE["aligners"] = {}
+
+
+def _run_task(task: RunTask) -> RunOutcome:
+    key = (task.algorithm, tuple(sorted(task.params.items())))
+    aligners = _WORKER_STATE["aligners"]
+    if key not in aligners:
+        aligners[key] = make_aligner(task.algorithm, task.params)
+    return run_one(
+        aligners[key],
+        _WORKER_STATE["scenarios"][task.scenario_index],
+        task.seed,
+        _WORKER_STATE["settings"],
+        _WORKER_STATE["regimes"],
+    )
+
+
+def make_tasks(
+    configs: Mapping[str, Mapping[str, Any]],
+    n_scenarios: int,
+    seeds: Iterable[int],
+) -> list[RunTask]:
+    """All aligner x scenario x seed tasks; deterministic aligners run seed 0 only."""
+    seeds = list(seeds)
+    tasks = []
+    for name, params in configs.items():
+        aligner_seeds = seeds if make_aligner(name, params).stochastic else seeds[:1]
+        for index in range(n_scenarios):
+            tasks += [RunTask(name, dict(params), index, seed) for seed in aligner_seeds]
+    return tasks
+
+
+def iter_outcomes(
+    tasks: Sequence[RunTask],
+    scenarios: Sequence[Scenario],
+    settings: EvaluationSettings,
+    jobs: int = 1,
+) -> Iterator[RunOutcome]:
+    """Yield each task's outcome as it completes (in-process when ``jobs == 1``)."""
+    if jobs <= 1:
+        _init_worker(scenarios, settings)
+        for task in tasks:
+            yield _run_task(task)
+        return
+    # Heavy tasks (BO) first keeps both cores busy to the end.
+    order = sorted(range(len(tasks)), key=lambda i: tasks[i].algorithm not in _HEAVY)
+    with ProcessPoolExecutor(
+        max_workers=jobs,
+        mp_context=get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(scenarios, settings),
+    ) as pool:
+        futures = [pool.submit(_run_task, tasks[i]) for i in order]
+        for future in as_completed(futures):
+            yield future.result()
+
+
+_HEAVY = frozenset({"local_bo", "global_bo"})
+
+
+def evaluate(
+    configs: Mapping[str, Mapping[str, Any]],
+    scenarios: Sequence[Scenario],
+    settings: EvaluationSettings | None = None,
+    seeds: Iterable[int] = (0,),
+    jobs: int = 1,
+    progress: Callable[[int], None] | None = None,
+) -> Evaluation:
+    """Run every aligner of ``configs`` on every scenario and seed.
+
+    Args:
+        configs: aligner name -> parameter overrides (empty: paper defaults).
+        scenarios: the problems.
+        settings: regimes, compute mode, noise.
+        seeds: seeds for stochastic aligners (deterministic ones run once).
+        jobs: worker processes (1: in-process).
+        progress: called with the number of runs just completed.
+
+    Returns:
+        One results row per aligner x regime x scenario x seed, and the paths.
+    """
+    settings = settings or EvaluationSettings()
+    tasks = make_tasks(configs, len(scenarios), seeds)
+    rows: list[dict[str, Any]] = []
+    paths: list[dict[str, Any]] = []
+    for outcome in iter_outcomes(tasks, scenarios, settings, jobs):
+        rows += outcome.rows
+        paths.append(outcome.path)
+        if progress is not None:
+            progress(1)
+    results = pd.DataFrame(rows, columns=RESULT_COLUMNS)
+    sort_keys = ["algorithm", "regime", "scenario_id", "seed"]
+    order = {name: i for i, name in enumerate(configs)}
+    results = results.sort_values(
+        sort_keys, key=lambda col: col.map(order) if col.name == "algorithm" else col
+    ).reset_index(drop=True)
+    paths.sort(key=lambda p: (order[p["algorithm"]], p["scenario_id"], p["seed"]))
+    return Evaluation(results=results, paths=paths)
+
+
+def default_jobs() -> int:
+    """All cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1

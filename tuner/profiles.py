@@ -1,0 +1,572 @@
+"""Data profiles (paper Eq. 6), the tuner's score, bootstrap intervals and the paper's tables.
+
+The input everywhere is the benchmark's results frame: one row per aligner x regime
+x scenario x seed with the columns of the design contract (``algorithm, regime,
+scenario_id, seed, steps, time_s, time_au, accuracy, success, error, ...``).
+
+A *problem* is one ``(scenario_id, seed)`` pair of a regime; ``|P|`` is the number of
+distinct problems that regime holds over all algorithms, so an algorithm with a
+missing row for a problem counts it as unsolved. A run *solves* its problem when
+``success`` is true and ``error`` is empty (an empty string or NaN); a run with an
+error is unsolved, is left out of the mean steps, time and accuracy, and counts as
+a failure in the success rate.
+
+Data profile (Eq. 6), for each regime and algorithm ``s``::
+
+    rho_s(k) = |{p in P : n_{s,p} <= k}| / |P|
+
+where ``n_{s,p}`` is the run's steps (or time) when it solved ``p`` and ``+inf`` otherwise.
+
+Score (the tuner's objective): the normalised area under the *time* data profile on
+a logarithmic time axis between a lower bound ``low`` and an upper bound ``high``
+(both in a.u., per regime)::
+
+    score = 1 / ln(high / low) * integral_{low}^{high} rho(t) d ln t
+          = mean over p of  solved_p * clip(ln(high / max(t_p, low)) / ln(high / low), 0, 1)
+
+An unsolved problem scores 0, a problem solved at or below ``low`` scores 1 and one
+solved at or above ``high`` scores 0; 1.0 means every problem solved instantly. The
+log axis makes halving a time worth the same anywhere in ``[low, high]``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from tuner.regimes import REGIMES
+
+ProfileBy = Literal["steps", "time_s", "time_au"]
+
+#: The paper's algorithm order (Tables 2-5) and display names.
+PAPER_ORDER: tuple[str, ...] = (
+    "ref_coarse",
+    "ref_coarse_fine",
+    "cross",
+    "local_bo",
+    "global_bo",
+    "var_grad",
+    "fix_grad",
+)
+DISPLAY_NAMES: dict[str, str] = {
+    "ref_coarse": "Ref-Coarse",
+    "ref_coarse_fine": "Ref-Coarse+Fine",
+    "cross": "Cross Scan",
+    "local_bo": "Local BO",
+    "global_bo": "Global BO",
+    "var_grad": "Var-Grad",
+    "fix_grad": "Fix-Grad",
+}
+#: Regime column order of the paper's tables.
+REGIME_ORDER: tuple[str, ...] = tuple(REGIMES)
+
+#: Per-regime ``(low, high)`` time bounds of the score, in a.u. The paper's Table 3
+#: mean times lie inside them, Ref-Coarse near the top.
+DEFAULT_SCORE_BOUNDS_AU: dict[str, tuple[float, float]] = {
+    "HS-H": (0.5, 50.0),
+    "HS-NH": (0.25, 25.0),
+    "LS-H": (5.0, 500.0),
+    "LS-NH": (2.5, 250.0),
+}
+
+#: Which summary column each table of ``paper_tables.json`` reports.
+PAPER_TABLE_METRICS: dict[str, str] = {
+    "table2_steps": "mean_steps",
+    "table3_time_au": "mean_time_au",
+    "table4_accuracy_pct": "mean_accuracy_pct",
+    "table5_success_pct": "success_pct",
+}
+#: Markdown sections: title, summary column, number format, paper table (or None).
+_SECTIONS: tuple[tuple[str, str, str, str | None], ...] = (
+    ("Table 2. Average number of measurement steps", "mean_steps", "{:.1f}", "table2_steps"),
+    ("Table 3. Average total alignment time (a.u.)", "mean_time_au", "{:.2f}", "table3_time_au"),
+    ("Table 3s. Average total alignment time (s)", "mean_time_s", "{:.3g}", None),
+    ("Table 4. Average final power coupling (% of maximum)", "mean_accuracy_pct", "{:.1f}",
+     "table4_accuracy_pct"),
+    ("Table 5. Success rate (%) [95 % bootstrap interval]", "success_pct", "{:.1f}",
+     "table5_success_pct"),
+    ("Score (log-time area under the data profile, 0-1)", "score", "{:.3f}", None),
+)
+_PROBLEM = ["scenario_id", "seed"]
+_REQUIRED = ("algorithm", "regime", "scenario_id", "seed", "success")
+
+
+def display_name(algorithm: str) -> str:
+    """The paper's name of an aligner (the registry name for any other)."""
+    return DISPLAY_NAMES.get(algorithm, algorithm)
+
+
+def order_algorithms(names: Iterable[str]) -> list[str]:
+    """Distinct names in the paper's order, any others after it alphabetically."""
+    unique = set(names)
+    known = [n for n in PAPER_ORDER if n in unique]
+    return known + sorted(unique - set(PAPER_ORDER))
+
+
+def order_regimes(names: Iterable[str]) -> list[str]:
+    """Distinct regime names in the order of :data:`REGIME_ORDER`, others after."""
+    unique = set(names)
+    known = [n for n in REGIME_ORDER if n in unique]
+    return known + sorted(unique - set(REGIME_ORDER))
+
+
+# ----------------------------------------------------------------------------- run status
+
+
+def _check_columns(results: pd.DataFrame, extra: Sequence[str] = ()) -> None:
+    missing = [c for c in (*_REQUIRED, *extra) if c not in results.columns]
+    if missing:
+        raise ValueError(
+            f"results frame lacks columns {missing}; got {list(results.columns)}"
+        )
+
+
+def _as_bool(values: pd.Series) -> np.ndarray:
+    """Booleans from a bool column or one read back from CSV as text."""
+    if values.dtype == bool:
+        return values.to_numpy()
+    text = values.astype(str).str.strip().str.lower()
+    return text.isin(("true", "1", "1.0", "yes")).to_numpy()
+
+
+def errored(results: pd.DataFrame) -> np.ndarray:
+    """True for rows whose ``error`` holds text (absent column: no errors)."""
+    if "error" not in results.columns:
+        return np.zeros(len(results), dtype=bool)
+    error = results["error"]
+    return (error.notna() & (error.astype(str).str.strip() != "")).to_numpy()
+
+
+def solved(results: pd.DataFrame) -> np.ndarray:
+    """True for rows that succeeded without an error."""
+    return _as_bool(results["success"]) & ~errored(results)
+
+
+def problem_counts(results: pd.DataFrame) -> pd.Series:
+    """``|P|`` per regime: distinct ``(scenario_id, seed)`` pairs over all algorithms."""
+    return results.drop_duplicates(["regime", *_PROBLEM]).groupby("regime").size()
+
+
+def solved_budgets(
+    results: pd.DataFrame, by: str
+) -> dict[tuple[str, str], np.ndarray]:
+    """Sorted budgets of the solved runs per ``(regime, algorithm)``.
+
+    A problem with several rows keeps its best run; unsolved problems are left
+    out, so ``len`` of each array is that algorithm's number of solved problems.
+    """
+    budget = results[by].to_numpy(dtype=float)
+    frame = results.assign(_budget=np.where(solved(results), budget, np.inf))
+    frame = frame.sort_values("_budget").drop_duplicates(["regime", "algorithm", *_PROBLEM])
+    out: dict[tuple[str, str], np.ndarray] = {}
+    for (regime, algorithm), group in frame.groupby(["regime", "algorithm"]):
+        values = group["_budget"].to_numpy()
+        out[(regime, algorithm)] = np.sort(values[np.isfinite(values)])
+    return out
+
+
+# ----------------------------------------------------------------------------- data profile
+
+
+def _default_grid(
+    budgets: Mapping[tuple[str, str], np.ndarray], regime: str, grid: Any
+) -> np.ndarray:
+    values = np.concatenate(
+        [v for (r, _), v in budgets.items() if r == regime] + [np.zeros(0)]
+    )
+    if grid is None:
+        return np.unique(values)
+    positive = values[values > 0]
+    if len(positive) == 0:
+        return np.unique(values)
+    return np.geomspace(positive.min(), positive.max(), int(grid))
+
+
+def data_profile(
+    results: pd.DataFrame,
+    by: ProfileBy = "steps",
+    grid: Sequence[float] | np.ndarray | int | None = None,
+) -> pd.DataFrame:
+    """The data profile rho_s(k) of Eq. 6 for every regime and algorithm.
+
+    Args:
+        results: the benchmark's results frame.
+        by: the budget: ``"steps"`` (measurements), ``"time_s"`` (seconds) or
+            ``"time_au"`` (a.u.).
+        grid: budgets at which to evaluate the profile. ``None``: every distinct
+            budget at which some algorithm of the regime solved a problem (the
+            exact step function); an ``int`` n: n log-spaced budgets between the
+            smallest and largest of those; a sequence: those budgets.
+
+    Returns:
+        Tidy frame with columns ``regime, algorithm, budget, fraction``
+        (fraction of the regime's problems solved within ``budget``, 0-1).
+    """
+    if by not in ("steps", "time_s", "time_au"):
+        raise ValueError(f"by={by!r}; expected 'steps', 'time_s' or 'time_au'")
+    _check_columns(results, (by,))
+    n_problems = problem_counts(results)
+    budgets = solved_budgets(results, by)
+    explicit = grid is not None and not isinstance(grid, (int, np.integer))
+    rows: list[pd.DataFrame] = []
+    for regime in order_regimes(results["regime"]):
+        points = (
+            np.sort(np.asarray(grid, dtype=float))
+            if explicit
+            else _default_grid(budgets, regime, grid)
+        )
+        algorithms = results.loc[results["regime"] == regime, "algorithm"]
+        for algorithm in order_algorithms(algorithms):
+            values = budgets.get((regime, algorithm), np.zeros(0))
+            count = np.searchsorted(values, points, side="right")
+            rows.append(
+                pd.DataFrame(
+                    {
+                        "regime": regime,
+                        "algorithm": algorithm,
+                        "budget": points,
+                        "fraction": count / n_problems[regime],
+                    }
+                )
+            )
+    columns = ["regime", "algorithm", "budget", "fraction"]
+    return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame(columns=columns)
+
+
+# ----------------------------------------------------------------------------- score
+
+
+def check_bounds(low_au: float, high_au: float) -> None:
+    """Raise ValueError unless ``0 < low_au < high_au`` (finite)."""
+    if not (math.isfinite(low_au) and math.isfinite(high_au)):
+        raise ValueError(
+            f"score bounds must be finite, got ({low_au=}, {high_au=})"
+        )
+    if low_au <= 0 or high_au <= low_au:
+        raise ValueError(
+            f"score bounds must satisfy 0 < low < high, got ({low_au=}, {high_au=})"
+        )
+
+
+def score_runs(
+    time_au: np.ndarray, solved_mask: np.ndarray, low_au: float, high_au: float
+) -> float:
+    """Normalised log-time area under the time data profile of one set of problems.
+
+    Args:
+        time_au: ``(n,)`` alignment time of each problem's run in a.u. (ignored,
+            may be NaN, where the problem is unsolved).
+        solved_mask: ``(n,)`` True where the run solved its problem.
+        low_au: time in a.u. at or below which a solved problem scores 1.
+        high_au: time in a.u. at or above which a solved problem scores 0.
+
+    Returns:
+        The score in ``[0, 1]``: mean of the per-problem scores (see module docs).
+
+    Raises:
+        ValueError: bad bounds, mismatched shapes, or no problems.
+    """
+    check_bounds(low_au, high_au)
+    times = np.asarray(time_au, dtype=float).ravel()
+    mask = np.asarray(solved_mask, dtype=bool).ravel()
+    if times.shape != mask.shape or times.size == 0:
+        raise ValueError(
+            f"time_au and solved need the same non-zero length, got {times.size} and {mask.size}"
+        )
+    with np.errstate(invalid="ignore"):
+        safe = np.where(mask & np.isfinite(times), np.maximum(times, low_au), high_au)
+    per_problem = np.clip(np.log(high_au / safe) / math.log(high_au / low_au), 0.0, 1.0)
+    return float(np.mean(np.where(mask, per_problem, 0.0)))
+
+
+def _resolve_bounds(
+    bounds_au: Mapping[str, tuple[float, float]] | None,
+) -> Mapping[str, tuple[float, float]]:
+    bounds = DEFAULT_SCORE_BOUNDS_AU if bounds_au is None else bounds_au
+    for low, high in bounds.values():
+        check_bounds(float(low), float(high))
+    return bounds
+
+
+def _score_frame(
+    results: pd.DataFrame, bounds: Mapping[str, tuple[float, float]], strict: bool
+) -> pd.DataFrame:
+    n_problems = problem_counts(results)
+    frame = results.assign(_solved=solved(results))
+    rows = []
+    for (regime, algorithm), group in frame.groupby(["regime", "algorithm"]):
+        if regime not in bounds:
+            if strict:
+                raise ValueError(
+                    f"no score bounds for regime {regime!r}; expected one of {sorted(bounds)}"
+                )
+            continue
+        low, high = bounds[regime]
+        group = group.sort_values("_solved", ascending=False).drop_duplicates(_PROBLEM)
+        missing = int(n_problems[regime]) - len(group)
+        times = np.concatenate([group["time_au"].to_numpy(float), np.full(missing, np.nan)])
+        mask = np.concatenate([group["_solved"].to_numpy(bool), np.zeros(missing, bool)])
+        rows.append(
+            {
+                "regime": regime,
+                "algorithm": algorithm,
+                "n_problems": int(n_problems[regime]),
+                "low_au": float(low),
+                "high_au": float(high),
+                "score": score_runs(times, mask, float(low), float(high)),
+            }
+        )
+    columns = ["regime", "algorithm", "n_problems", "low_au", "high_au", "score"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def profile_score(
+    results: pd.DataFrame,
+    bounds_au: Mapping[str, tuple[float, float]] | None = None,
+) -> pd.DataFrame:
+    """The score of every ``(regime, algorithm)``.
+
+    Args:
+        results: the benchmark's results frame (needs ``time_au``).
+        bounds_au: ``{regime: (low_au, high_au)}``; default
+            :data:`DEFAULT_SCORE_BOUNDS_AU`.
+
+    Returns:
+        Frame with columns ``regime, algorithm, n_problems, low_au, high_au, score``.
+
+    Raises:
+        ValueError: a bound with ``low <= 0`` or ``high <= low``, or a regime of
+            ``results`` without bounds.
+    """
+    _check_columns(results, ("time_au",))
+    return _score_frame(results, _resolve_bounds(bounds_au), strict=True)
+
+
+# ----------------------------------------------------------------------------- intervals
+
+
+def success_interval(
+    success: np.ndarray, confidence: float = 0.95, seed: int = 0
+) -> tuple[float, float]:
+    """Bootstrap percentile interval of a success rate (fraction 0-1).
+
+    Args:
+        success: ``(n,)`` booleans, one per run.
+        confidence: confidence level in ``(0, 1)``.
+        seed: seed of the resampling.
+
+    Returns:
+        ``(low, high)``; ``(p, p)`` when every run succeeded or every run failed.
+    """
+    values = np.asarray(success, dtype=float).ravel()
+    if values.size == 0:
+        raise ValueError("success_interval needs at least one run, got an empty array")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence={confidence!r}; expected a value in (0, 1)")
+    rate = float(values.mean())
+    if np.all(values == values[0]):
+        return rate, rate
+    result = stats.bootstrap(
+        (values,),
+        np.mean,
+        confidence_level=confidence,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    low, high = float(result.confidence_interval.low), float(result.confidence_interval.high)
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return rate, rate
+    return low, high
+
+
+# ----------------------------------------------------------------------------- summary
+
+
+def _summarise_group(group: pd.DataFrame, seed: int) -> dict[str, float]:
+    bad = errored(group)
+    ok = group[~bad]
+    success = solved(group)
+    time_au = ok["time_au"].astype(float)
+    time_s = ok["time_s"].astype(float)
+    low, high = success_interval(success, seed=seed)
+    return {
+        "n_runs": len(group),
+        "n_errors": int(bad.sum()),
+        "mean_steps": float(ok["steps"].astype(float).mean()),
+        "mean_time_au": float(time_au.mean()),
+        "mean_time_s": float(time_s.mean()),
+        "median_time_au": float(time_au.median()),
+        "median_time_s": float(time_s.median()),
+        "mean_accuracy_pct": 100.0 * float(ok["accuracy"].astype(float).mean()),
+        "success_pct": 100.0 * float(success.mean()),
+        "success_low_pct": 100.0 * low,
+        "success_high_pct": 100.0 * high,
+    }
+
+
+def summary_table(
+    results: pd.DataFrame,
+    bounds_au: Mapping[str, tuple[float, float]] | None = None,
+    seed: int = 0,
+) -> pd.DataFrame:
+    """One row per ``(algorithm, regime)``: the paper's Tables 2-5 figures and the score.
+
+    Means and medians are over the runs without an error; the success rate counts
+    every run (an errored run is a failure). ``score`` is NaN for a regime without
+    bounds.
+
+    Args:
+        results: the benchmark's results frame.
+        bounds_au: score bounds per regime in a.u.; default
+            :data:`DEFAULT_SCORE_BOUNDS_AU`.
+        seed: seed of the bootstrap intervals.
+
+    Returns:
+        Frame with columns ``algorithm, regime, n_runs, n_errors, mean_steps,
+        mean_time_au, mean_time_s, median_time_au, median_time_s,
+        mean_accuracy_pct, success_pct, success_low_pct, success_high_pct, score``,
+        algorithms in the paper's order, then regimes in table order.
+    """
+    _check_columns(results, ("steps", "time_s", "time_au", "accuracy"))
+    rows = [
+        {"algorithm": algorithm, "regime": regime, **_summarise_group(group, seed)}
+        for (algorithm, regime), group in results.groupby(["algorithm", "regime"])
+    ]
+    summary = pd.DataFrame(rows)
+    scores = _score_frame(results, _resolve_bounds(bounds_au), strict=False)
+    summary = summary.merge(
+        scores[["algorithm", "regime", "score"]], on=["algorithm", "regime"], how="left"
+    )
+    rank_a = {n: i for i, n in enumerate(order_algorithms(summary["algorithm"]))}
+    rank_r = {n: i for i, n in enumerate(order_regimes(summary["regime"]))}
+    summary = summary.sort_values(
+        ["algorithm", "regime"],
+        key=lambda col: col.map(rank_a if col.name == "algorithm" else rank_r),
+    )
+    return summary.reset_index(drop=True)
+
+
+# ----------------------------------------------------------------------------- paper tables
+
+
+def paper_comparison(summary: pd.DataFrame, paper: Mapping[str, Any]) -> pd.DataFrame:
+    """Our figures next to the paper's Tables 2-5, cell by cell.
+
+    Args:
+        summary: output of :func:`summary_table`.
+        paper: the dict of ``paper_tables.json`` (keys ``regimes``,
+            ``table2_steps`` ... ``table5_success_pct``).
+
+    Returns:
+        Frame ``algorithm, regime, metric, ours, paper, diff, rel_diff`` over every
+        cell of the paper's tables; ``ours`` is NaN where our summary lacks it.
+        ``diff = ours - paper``, ``rel_diff = diff / paper``.
+    """
+    regimes = list(paper.get("regimes", REGIME_ORDER))
+    cells = [
+        {"algorithm": algorithm, "regime": regime, "metric": metric, "paper": float(value)}
+        for table, metric in PAPER_TABLE_METRICS.items()
+        for algorithm, values in paper.get(table, {}).items()
+        for regime, value in zip(regimes, values)
+    ]
+    ours = summary.melt(
+        id_vars=["algorithm", "regime"],
+        value_vars=list(PAPER_TABLE_METRICS.values()),
+        var_name="metric",
+        value_name="ours",
+    )
+    frame = pd.DataFrame(cells, columns=["algorithm", "regime", "metric", "paper"])
+    frame = frame.merge(ours, on=["algorithm", "regime", "metric"], how="left")
+    frame["ours"] = frame["ours"].astype(float)
+    frame["diff"] = frame["ours"] - frame["paper"]
+    frame["rel_diff"] = frame["diff"] / frame["paper"].where(frame["paper"] != 0)
+    return frame[["algorithm", "regime", "metric", "ours", "paper", "diff", "rel_diff"]]
+
+
+def _markdown_grid(header: list[str], body: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in body]
+    return "\n".join(lines)
+
+
+def _fmt(value: float, fmt: str) -> str:
+    return "-" if value is None or not math.isfinite(value) else fmt.format(value)
+
+
+def _paper_value(
+    paper: Mapping[str, Any] | None, table: str, algorithm: str, regime: str
+) -> float | None:
+    if paper is None or table not in paper or algorithm not in paper[table]:
+        return None
+    regimes = list(paper.get("regimes", REGIME_ORDER))
+    if regime not in regimes:
+        return None
+    return float(paper[table][algorithm][regimes.index(regime)])
+
+
+def _cell(
+    row: pd.Series | None, column: str, fmt: str, paper_value: float | None,
+    interval: bool = False,
+) -> str:
+    text = "-" if row is None else _fmt(float(row[column]), fmt)
+    if row is not None and interval:
+        low = _fmt(float(row["success_low_pct"]), fmt)
+        high = _fmt(float(row["success_high_pct"]), fmt)
+        text += f" [{low}, {high}]"
+    if paper_value is not None:
+        text += f" ({_fmt(paper_value, fmt)})"
+    return text
+
+
+def _table(
+    summary: pd.DataFrame, column: str, fmt: str, table: str | None,
+    paper: Mapping[str, Any] | None, interval: bool = False,
+) -> str:
+    regimes = order_regimes([*REGIME_ORDER, *summary["regime"]])
+    index = summary.set_index(["algorithm", "regime"])
+    names = list(summary["algorithm"])
+    if paper is not None and table in paper:
+        names += list(paper[table])
+    algorithms = order_algorithms(names)
+    body = []
+    for algorithm in algorithms:
+        cells = [display_name(algorithm)]
+        for regime in regimes:
+            row = index.loc[(algorithm, regime)] if (algorithm, regime) in index.index else None
+            ref = _paper_value(paper, table, algorithm, regime) if table else None
+            cells.append(_cell(row, column, fmt, ref, interval))
+        body.append(cells)
+    return _markdown_grid(["Algorithm", *regimes], body)
+
+
+def paper_tables_markdown(
+    summary: pd.DataFrame, paper: Mapping[str, Any] | None = None
+) -> str:
+    """Markdown tables in the layout of the paper's Tables 2-5.
+
+    Rows are the algorithms under the paper's display names, columns the regimes
+    HS-H, HS-NH, LS-H, LS-NH. With ``paper`` (the dict of ``paper_tables.json``)
+    each cell reads ``ours (paper)`` and the paper's algorithms appear even when
+    our summary lacks them; a missing figure is ``-``.
+
+    Args:
+        summary: output of :func:`summary_table`.
+        paper: the paper's tables, or None for our figures alone.
+
+    Returns:
+        The markdown text: Table 2 (mean steps), Table 3 (mean time, a.u.),
+        Table 3s (mean time, seconds), Table 4 (accuracy, %), Table 5 (success, %,
+        with the 95 % bootstrap interval) and the score.
+    """
+    suffix = " — ours (paper)" if paper is not None else ""
+    parts = []
+    for title, column, fmt, table in _SECTIONS:
+        heading = f"### {title}{suffix if table else ''}"
+        interval = column == "success_pct"
+        parts.append(f"{heading}\n\n" + _table(summary, column, fmt, table, paper, interval))
+    return "\n\n".join(parts) + "\n"

@@ -1,0 +1,528 @@
+"""Scan CSV reading and validation, and the seeded synthetic scan generator.
+
+A scan file is a CSV with the columns ``x``, ``y`` (drive voltages in V) and
+``power`` (optical power in W, linear); the header is case-insensitive and
+whitespace-tolerant, extra columns are ignored, and the scan's name is the
+file stem. :func:`read_scan` refuses anything it cannot use with a
+:class:`ScanFormatError` naming the file, the 1-based CSV line and the value;
+it never drops a row silently (blank lines hold no data and are skipped).
+
+The synthetic generator models a loopback measurement through two grating
+couplers on a 4 V raster (paper section 3.2, the Ref-Coarse scan). Its knobs
+are physical (:class:`ScanSpec`), and the eight bundled scans in
+``tuner/data`` are :data:`BUNDLED_SPECS` drawn with fixed seeds;
+``python -m tuner.scans`` regenerates them byte for byte.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from algorithms.errors import AligntuneError
+from algorithms.stage import STAGE_MAX_V, STAGE_MIN_V, VOLTS_PER_UM
+
+
+class ScanFormatError(AligntuneError, ValueError):
+    """A scan file that cannot be used; the message names file, line and value."""
+
+
+@dataclass(frozen=True, eq=False)
+class Scan:
+    """One measured (or synthetic) raster of optical power.
+
+    Attributes:
+        name: dataset name (the CSV's stem).
+        x_v: X drive voltages in volts, shape ``(n,)``.
+        y_v: Y drive voltages in volts, shape ``(n,)``.
+        power_w: measured optical power in watts (linear), shape ``(n,)``.
+    """
+
+    name: str
+    x_v: np.ndarray
+    y_v: np.ndarray
+    power_w: np.ndarray
+
+
+# ---- Synthetic scan knobs (plain data: tune these against the paper's tables).
+
+
+#: One component of the input/output coupler offset, in volts.
+OffsetV = Annotated[float, Field(ge=-30.0, le=30.0)]
+
+
+class SecondaryLobe(BaseModel):
+    """A second, weaker coupling maximum added to the main loopback peak.
+
+    Attributes:
+        amplitude_rel: lobe peak power relative to ``peak_power_w``.
+        dx_v, dy_v: lobe centre relative to the main peak, in volts.
+        radius_v: 1/e^2 intensity radius of the lobe, in volts.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    amplitude_rel: float = Field(0.3, gt=0.0, le=2.0)
+    dx_v: float = Field(-40.0, ge=-240.0, le=240.0)
+    dy_v: float = Field(30.0, ge=-240.0, le=240.0)
+    radius_v: float = Field(15.0, gt=0.0, le=240.0)
+
+
+class ScanSpec(BaseModel):
+    """Physical knobs of one synthetic loopback scan (scan coordinates, V).
+
+    Power is ``P_peak * eta(r - d/2) * eta(r + d/2) * ripple + lobe`` plus
+    meter noise and a dark floor, where ``eta`` is one grating coupler's
+    Gaussian overlap ``exp(-2 |r|^2 / w^2)`` (elliptic, rotated, skewed along
+    the grating) and ``d`` is ``io_offset_v``. The two couplers sit ``d/2``
+    either side of the peak, so the loopback maximum stays at the peak
+    (exactly so when ``asymmetry`` is 0).
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    name: str = Field(min_length=1, description="Dataset name (CSV stem).")
+    mfd_um: float = Field(
+        12.0, ge=5.0, le=20.0, description="Mode-field diameter in um (GCs: 10-15)."
+    )
+    ellipticity: float = Field(
+        1.0, ge=1.0, le=4.0, description="Ratio of the along- to across-grating radius."
+    )
+    rotation_deg: float = Field(
+        0.0, ge=-180.0, le=180.0, description="Grating axis angle from +x, degrees."
+    )
+    peak_x_v: float = Field(60.0, ge=-60.0, le=180.0, description="Peak X in V.")
+    peak_y_v: float = Field(60.0, ge=-60.0, le=180.0, description="Peak Y in V.")
+    io_offset_v: tuple[OffsetV, OffsetV] = Field(
+        (0.0, 0.0), description="Output minus input coupler position (dx, dy), V."
+    )
+    peak_power_w: float = Field(
+        4e-5, gt=0.0, le=1e-3, description="Loopback peak power in W (1e-5 - 1e-4)."
+    )
+    asymmetry: float = Field(
+        0.0, ge=0.0, lt=0.9,
+        description="Skew along the grating: radius x(1+a) ahead, x(1-a) behind.",
+    )
+    ripple_depth: float = Field(
+        0.0, ge=0.0, lt=1.0, description="Fabry-Perot peak-to-trough depth (fraction)."
+    )
+    ripple_period_v: float = Field(20.0, gt=0.0, description="Ripple period in V.")
+    ripple_angle_deg: float = Field(
+        0.0, ge=-180.0, le=180.0, description="Ripple wave-vector angle from +x."
+    )
+    ripple_phase_deg: float = Field(
+        0.0, ge=-360.0, le=360.0, description="Ripple phase at the peak, degrees."
+    )
+    secondary_lobe: SecondaryLobe | None = None
+    noise_floor_w: float = Field(1e-9, ge=0.0, description="Mean dark floor in W.")
+    floor_noise_rel: float = Field(
+        0.5, ge=0.0, le=1.0, description="Log-normal sigma of the dark floor."
+    )
+    meter_noise_rel: float = Field(
+        0.005, ge=0.0, le=0.5, description="Relative Gaussian noise of the meter."
+    )
+
+    @property
+    def field_radius_v(self) -> float:
+        """Geometric-mean 1/e^2 field radius ``w = MFD / 2`` in volts."""
+        return 0.5 * self.mfd_um * VOLTS_PER_UM
+
+
+def _spec(name: str, **knobs: object) -> ScanSpec:
+    return ScanSpec(name=name, **knobs)
+
+
+#: The eight bundled scans: five realistic, three hard (06-08).
+BUNDLED_SPECS: tuple[ScanSpec, ...] = (
+    # Near-round peak close to the centre, faint ripple: the easy baseline.
+    _spec("scan_01", mfd_um=11.0, ellipticity=1.1, rotation_deg=10.0,
+          peak_x_v=62.0, peak_y_v=57.0, io_offset_v=(2.0, -1.0),
+          peak_power_w=4.2e-5, asymmetry=0.10, ripple_depth=0.03,
+          ripple_period_v=18.0, ripple_angle_deg=20.0),
+    # Mildly elliptic, peak up-left, weak far lobe.
+    _spec("scan_02", mfd_um=12.5, ellipticity=1.12, rotation_deg=-25.0,
+          peak_x_v=48.0, peak_y_v=70.0, io_offset_v=(-3.0, 2.0),
+          peak_power_w=3.1e-5, asymmetry=0.15, ripple_depth=0.05,
+          ripple_period_v=22.0, ripple_angle_deg=-30.0, ripple_phase_deg=40.0,
+          secondary_lobe=SecondaryLobe(amplitude_rel=0.08, dx_v=-45.0, dy_v=10.0,
+                                       radius_v=15.0)),
+    # Wide mode (MFD 14 um), peak right of centre, skewed.
+    _spec("scan_03", mfd_um=14.0, ellipticity=1.05, rotation_deg=35.0,
+          peak_x_v=75.0, peak_y_v=52.0, io_offset_v=(1.5, 3.0),
+          peak_power_w=6.5e-5, asymmetry=0.20, ripple_depth=0.04,
+          ripple_period_v=25.0, ripple_angle_deg=80.0),
+    # Weak, noisy loopback: 12 uW peak, 2 % meter noise, 3 nW floor.
+    _spec("scan_04", mfd_um=10.5, ellipticity=1.05, rotation_deg=0.0,
+          peak_x_v=56.0, peak_y_v=64.0, io_offset_v=(0.0, 2.0),
+          peak_power_w=1.2e-5, asymmetry=0.05, ripple_depth=0.02,
+          ripple_period_v=15.0, noise_floor_w=5e-10, meter_noise_rel=0.015),
+    # Peak low-left, elliptic at 60 degrees, noticeable ripple.
+    _spec("scan_05", mfd_um=13.0, ellipticity=1.08, rotation_deg=60.0,
+          peak_x_v=40.0, peak_y_v=44.0, io_offset_v=(-2.0, -2.0),
+          peak_power_w=2.4e-5, asymmetry=0.25, ripple_depth=0.06,
+          ripple_period_v=20.0, ripple_angle_deg=45.0, ripple_phase_deg=-60.0),
+    # HARD: narrow, strongly elongated ridge at 45 degrees, far off-centre:
+    # a cross scan along y = const finds the ridge, not its top.
+    _spec("scan_06", mfd_um=11.0, ellipticity=1.45, rotation_deg=45.0,
+          peak_x_v=80.0, peak_y_v=40.0, io_offset_v=(4.0, -3.0),
+          peak_power_w=5.0e-5, asymmetry=0.20, ripple_depth=0.05,
+          ripple_period_v=18.0, ripple_angle_deg=-45.0),
+    # HARD: a strong secondary lobe (55 %) and deep short-period ripple:
+    # local maxima that trap hill climbing.
+    _spec("scan_07", mfd_um=11.5, ellipticity=1.2, rotation_deg=-15.0,
+          peak_x_v=70.0, peak_y_v=76.0, io_offset_v=(3.0, 1.0),
+          peak_power_w=3.6e-5, asymmetry=0.15, ripple_depth=0.12,
+          ripple_period_v=16.0, ripple_angle_deg=0.0, ripple_phase_deg=90.0,
+          secondary_lobe=SecondaryLobe(amplitude_rel=0.55, dx_v=-42.0, dy_v=-34.0,
+                                       radius_v=17.0)),
+    # HARD: wide rotated ellipse near the top-left corner, deep oblique ripple
+    # and a large input/output offset that flattens and splits the top.
+    _spec("scan_08", mfd_um=15.0, ellipticity=1.25, rotation_deg=-50.0,
+          peak_x_v=34.0, peak_y_v=88.0, io_offset_v=(7.0, 5.0),
+          peak_power_w=2.0e-5, asymmetry=0.30, ripple_depth=0.16,
+          ripple_period_v=14.0, ripple_angle_deg=30.0,
+          secondary_lobe=SecondaryLobe(amplitude_rel=0.30, dx_v=48.0, dy_v=-40.0,
+                                       radius_v=20.0),
+          noise_floor_w=2e-9, meter_noise_rel=0.01),
+)
+
+#: Seed of ``BUNDLED_SPECS[i]`` is ``BUNDLED_SEED + i``.
+BUNDLED_SEED = 20250
+#: Raster pitch of the bundled scans in volts (31 x 31 points over 0-120 V).
+BUNDLED_STEP_V = 4.0
+#: Significant digits kept of each generated power value (meter resolution);
+#: makes the bundled bytes independent of last-ulp differences in ``exp``.
+POWER_DIGITS = 10
+
+# ---- Generator
+
+
+def _raster_v(step_v: float) -> tuple[np.ndarray, np.ndarray]:
+    """Row-major raster (y outer, x inner) over the stage range at ``step_v``."""
+    span_v = STAGE_MAX_V - STAGE_MIN_V
+    count = round(span_v / step_v)
+    if step_v <= 0 or not math.isclose(count * step_v, span_v):
+        raise ValueError(
+            f"step_v={step_v!r} V does not divide the {span_v:g} V stage range"
+        )
+    axis_v = STAGE_MIN_V + step_v * np.arange(count + 1)
+    y_v, x_v = np.meshgrid(axis_v, axis_v, indexing="ij")
+    return x_v.ravel(), y_v.ravel()
+
+
+def _coupler_overlap(spec: ScanSpec, du_v: np.ndarray, dv_v: np.ndarray) -> np.ndarray:
+    """One grating coupler's overlap ``exp(-2 (u^2/wu^2 + v^2/wv^2))``.
+
+    ``u`` runs along the grating: its radius is ``wu (1 + a)`` ahead of the
+    centre and ``wu (1 - a)`` behind it (a skewed profile, ``a`` = asymmetry).
+    """
+    w_v = spec.field_radius_v
+    wu_v = w_v * math.sqrt(spec.ellipticity)
+    wv_v = w_v / math.sqrt(spec.ellipticity)
+    side = np.where(du_v >= 0.0, 1.0 + spec.asymmetry, 1.0 - spec.asymmetry)
+    return np.exp(-2.0 * ((du_v / (wu_v * side)) ** 2 + (dv_v / wv_v) ** 2))
+
+
+def _rotate(spec: ScanSpec, dx_v: np.ndarray, dy_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    theta = math.radians(spec.rotation_deg)
+    c, s = math.cos(theta), math.sin(theta)
+    return c * dx_v + s * dy_v, -s * dx_v + c * dy_v
+
+
+def _loopback(spec: ScanSpec, dx_v: np.ndarray, dy_v: np.ndarray) -> np.ndarray:
+    """``eta_in * eta_out`` at ``(dx_v, dy_v)`` from the peak, couplers ``d/2`` apart."""
+    half_x_v, half_y_v = 0.5 * spec.io_offset_v[0], 0.5 * spec.io_offset_v[1]
+    eta_in = _coupler_overlap(spec, *_rotate(spec, dx_v + half_x_v, dy_v + half_y_v))
+    eta_out = _coupler_overlap(spec, *_rotate(spec, dx_v - half_x_v, dy_v - half_y_v))
+    return eta_in * eta_out
+
+
+def _ripple(spec: ScanSpec, dx_v: np.ndarray, dy_v: np.ndarray) -> np.ndarray:
+    """Fabry-Perot factor between ``1 - depth`` and 1 (1 at the peak for phase 0)."""
+    alpha = math.radians(spec.ripple_angle_deg)
+    distance_v = math.cos(alpha) * dx_v + math.sin(alpha) * dy_v
+    phase = 2.0 * math.pi * distance_v / spec.ripple_period_v
+    phase = phase + math.radians(spec.ripple_phase_deg)
+    return 1.0 - 0.5 * spec.ripple_depth * (1.0 - np.cos(phase))
+
+
+def clean_power_w(spec: ScanSpec, x_v: np.ndarray, y_v: np.ndarray) -> np.ndarray:
+    """Noise-free loopback power of ``spec`` at ``(x_v, y_v)`` volts, in watts.
+
+    The main term is normalised to ``peak_power_w`` at the peak position.
+    """
+    dx_v = np.asarray(x_v, dtype=float) - spec.peak_x_v
+    dy_v = np.asarray(y_v, dtype=float) - spec.peak_y_v
+    norm = float(_loopback(spec, np.zeros(1), np.zeros(1))[0])
+    relative = _loopback(spec, dx_v, dy_v) / norm * _ripple(spec, dx_v, dy_v)
+    lobe = spec.secondary_lobe
+    if lobe is not None:
+        r2_v2 = (dx_v - lobe.dx_v) ** 2 + (dy_v - lobe.dy_v) ** 2
+        relative = relative + lobe.amplitude_rel * np.exp(-2.0 * r2_v2 / lobe.radius_v**2)
+    return spec.peak_power_w * relative
+
+
+def _round_sig(values: np.ndarray, digits: int) -> np.ndarray:
+    return np.array([float(f"{v:.{digits}g}") for v in values.tolist()])
+
+
+def generate_scan(
+    spec: ScanSpec, seed: int, name: str | None = None, step_v: float = 4.0
+) -> Scan:
+    """Draw one synthetic raster scan.
+
+    Args:
+        spec: the physical knobs.
+        seed: seed of the meter and dark-floor noise.
+        name: dataset name; ``spec.name`` when ``None``.
+        step_v: raster pitch in volts (4 V gives 31 x 31 = 961 points).
+
+    Returns:
+        A row-major raster over 0-120 V with non-negative power in watts,
+        rounded to :data:`POWER_DIGITS` significant digits.
+    """
+    x_v, y_v = _raster_v(step_v)
+    rng = np.random.default_rng(seed)
+    meter = 1.0 + spec.meter_noise_rel * rng.standard_normal(x_v.size)
+    sigma = spec.floor_noise_rel
+    dark = spec.noise_floor_w * np.exp(sigma * rng.standard_normal(x_v.size) - 0.5 * sigma**2)
+    power_w = np.maximum(clean_power_w(spec, x_v, y_v) * meter + dark, 0.0)
+    return Scan(
+        name=spec.name if name is None else name,
+        x_v=x_v,
+        y_v=y_v,
+        power_w=_round_sig(power_w, POWER_DIGITS),
+    )
+
+
+def bundled_scans_dir() -> Path:
+    """The folder of the bundled scan CSVs (``tuner/data``)."""
+    return Path(__file__).resolve().parent / "data"
+
+
+def bundled_scans() -> list[Scan]:
+    """Generate the eight bundled scans in memory (what the CSVs hold)."""
+    return [
+        generate_scan(spec, seed=BUNDLED_SEED + i, step_v=BUNDLED_STEP_V)
+        for i, spec in enumerate(BUNDLED_SPECS)
+    ]
+
+
+def write_bundled_scans(directory: str | Path | None = None) -> list[Path]:
+    """Regenerate the bundled scan CSVs deterministically.
+
+    Args:
+        directory: target folder; :func:`bundled_scans_dir` when ``None``.
+
+    Returns:
+        The written paths, in :data:`BUNDLED_SPECS` order.
+    """
+    folder = bundled_scans_dir() if directory is None else Path(directory)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for scan in bundled_scans():
+        path = folder / f"{scan.name}.csv"
+        write_scan(scan, path)
+        paths.append(path)
+    return paths
+
+
+# ---- Writing
+
+
+def write_scan(scan: Scan, path: str | Path) -> None:
+    """Write ``scan`` as ``x,y,power`` CSV, atomically (temp file + rename).
+
+    Floats are written with ``repr`` (shortest exact round trip).
+
+    Raises:
+        ValueError: the scan's arrays differ in length.
+    """
+    x_v, y_v, power_w = (np.asarray(a, dtype=float).ravel() for a in
+                         (scan.x_v, scan.y_v, scan.power_w))
+    if not x_v.size == y_v.size == power_w.size:
+        raise ValueError(
+            f"scan {scan.name!r} has {x_v.size} x, {y_v.size} y and "
+            f"{power_w.size} power values; expected equal lengths"
+        )
+    path = Path(path)
+    mode = path.stat().st_mode & 0o777 if path.exists() else 0o644
+    handle = tempfile.NamedTemporaryFile(
+        "w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
+        delete=False, newline="", encoding="utf-8",
+    )
+    try:
+        with handle:
+            writer = csv.writer(handle, lineterminator="\n")
+            writer.writerow(("x", "y", "power"))
+            writer.writerows(zip(map(repr, x_v.tolist()), map(repr, y_v.tolist()),
+                                 map(repr, power_w.tolist())))
+        os.chmod(handle.name, mode)
+        os.replace(handle.name, path)
+    except BaseException:
+        Path(handle.name).unlink(missing_ok=True)
+        raise
+
+
+# ---- Reading and validation
+
+REQUIRED_COLUMNS = ("x", "y", "power")
+#: Fewest distinct points from which a surface is reconstructed.
+MIN_SCAN_POINTS = 16
+_UNITS = {"x": "V", "y": "V", "power": "W"}
+
+
+def _header_columns(path: Path, line: int, header: list[str]) -> dict[str, int]:
+    """Map each required column to its index in the header (at ``line``)."""
+    names = [cell.strip().lower() for cell in header]
+    for name in REQUIRED_COLUMNS:
+        if names.count(name) > 1:
+            raise ScanFormatError(
+                f"{path}: line {line}: column {name!r} appears {names.count(name)} times; "
+                "expected it once"
+            )
+    missing = [name for name in REQUIRED_COLUMNS if name not in names]
+    if missing:
+        raise ScanFormatError(
+            f"{path}: line {line}: missing column {missing[0]!r}; found columns {header!r}, "
+            f"expected {', '.join(REQUIRED_COLUMNS)} (case-insensitive)"
+        )
+    return {name: names.index(name) for name in REQUIRED_COLUMNS}
+
+
+def _parse_cell(path: Path, line: int, column: str, row: list[str], index: int) -> float:
+    """Parse one numeric cell and check it against the column's range."""
+    where = f"{path}: line {line}: {column}"
+    if index >= len(row) or not row[index].strip():
+        raise ScanFormatError(f"{where} cell is empty; expected a number in {_UNITS[column]}")
+    text = row[index].strip()
+    try:
+        value = float(text)
+    except ValueError:
+        raise ScanFormatError(
+            f"{where} value {text!r} is not a number; expected a number in {_UNITS[column]}"
+        ) from None
+    if not math.isfinite(value):
+        raise ScanFormatError(f"{where} value {text!r} is not finite; expected a finite number")
+    if column == "power" and value < 0.0:
+        raise ScanFormatError(f"{where} {text!r} W is negative; expected power >= 0 W")
+    if column != "power" and not STAGE_MIN_V <= value <= STAGE_MAX_V:
+        raise ScanFormatError(
+            f"{where} {text!r} V lies outside {STAGE_MIN_V:g}-{STAGE_MAX_V:g} V"
+        )
+    return value
+
+
+def _check_surface(path: Path, x_v: np.ndarray, y_v: np.ndarray) -> None:
+    """Refuse too few points, or points all on one line."""
+    count = x_v.size
+    if count < MIN_SCAN_POINTS:
+        raise ScanFormatError(
+            f"{path}: {count} distinct points; at least {MIN_SCAN_POINTS} are needed "
+            "to reconstruct a surface"
+        )
+    centred = np.column_stack([x_v - x_v.mean(), y_v - y_v.mean()])
+    if np.linalg.matrix_rank(centred) < 2:
+        raise ScanFormatError(
+            f"{path}: all {count} points lie on one line; a surface needs points "
+            "spread over both x and y (not collinear)"
+        )
+
+
+def _read_rows(path: Path) -> tuple[list[float], list[float], list[float]]:
+    columns = {name: [] for name in REQUIRED_COLUMNS}
+    seen: dict[tuple[float, float], int] = {}
+    with path.open(newline="", encoding="utf-8-sig") as handle:
+        reader = csv.reader(handle)
+        header = next((row for row in reader if any(c.strip() for c in row)), None)
+        if header is None:
+            raise ScanFormatError(
+                f"{path}: the file is empty; expected a header 'x,y,power' and data rows"
+            )
+        index = _header_columns(path, reader.line_num, header)
+        for row in reader:
+            if not any(cell.strip() for cell in row):
+                continue
+            line = reader.line_num
+            values = {c: _parse_cell(path, line, c, row, index[c]) for c in REQUIRED_COLUMNS}
+            point = (values["x"], values["y"])
+            if point in seen:
+                raise ScanFormatError(
+                    f"{path}: line {line}: point (x={point[0]!r} V, y={point[1]!r} V) "
+                    f"duplicates line {seen[point]}; expected each point once"
+                )
+            seen[point] = line
+            for name, value in values.items():
+                columns[name].append(value)
+    return columns["x"], columns["y"], columns["power"]
+
+
+def read_scan(path: str | Path) -> Scan:
+    """Read and validate one scan CSV.
+
+    Args:
+        path: CSV with columns ``x`` (V), ``y`` (V), ``power`` (W).
+
+    Returns:
+        The scan, named after the file stem, rows in file order.
+
+    Raises:
+        ScanFormatError: the file is missing, unreadable, empty, lacks a
+            column, has a bad cell (empty, non-numeric, NaN, inf, negative
+            power, voltage outside 0-120 V), a duplicate point, or too few
+            points to reconstruct a surface.
+    """
+    path = Path(path)
+    try:
+        x_v, y_v, power_w = _read_rows(path)
+    except OSError as error:
+        raise ScanFormatError(f"{path}: cannot read the scan file: {error.strerror}") from None
+    except UnicodeDecodeError as error:
+        raise ScanFormatError(
+            f"{path}: not UTF-8 text (byte {error.start}); expected a CSV file"
+        ) from None
+    except csv.Error as error:
+        raise ScanFormatError(f"{path}: malformed CSV: {error}") from None
+    x_arr, y_arr = np.array(x_v, dtype=float), np.array(y_v, dtype=float)
+    _check_surface(path, x_arr, y_arr)
+    return Scan(name=path.stem, x_v=x_arr, y_v=y_arr, power_w=np.array(power_w, dtype=float))
+
+
+def list_scan_files(directory: str | Path) -> list[Path]:
+    """The ``*.csv`` files of ``directory``, sorted by name.
+
+    Raises:
+        ScanFormatError: the folder does not exist, is not a folder, or holds no CSV.
+    """
+    folder = Path(directory)
+    if not folder.exists():
+        raise ScanFormatError(f"scan folder {folder} does not exist")
+    if not folder.is_dir():
+        raise ScanFormatError(f"scan folder {folder} is not a folder")
+    files = sorted(p for p in folder.glob("*.csv") if p.is_file())
+    if not files:
+        raise ScanFormatError(f"scan folder {folder} holds no *.csv file; expected scan CSVs")
+    return files
+
+
+def read_scans(directory: str | Path) -> list[Scan]:
+    """Read every scan CSV of ``directory`` (sorted by file name)."""
+    return [read_scan(path) for path in list_scan_files(directory)]
+
+
+def main() -> None:
+    """Regenerate the bundled scans (``python -m tuner.scans``)."""
+    for path in write_bundled_scans():
+        print(path)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,437 @@
+"""Ground-truth surfaces and the 72-scenario suite (paper sections 3.3.1-3.3.2).
+
+A measured scan is centred on the 240 x 240 V global domain, fitted with a
+multiquadric RBF and evaluated on a 1 V grid (:func:`reconstruct`). Nine
+120 x 120 V windows at offsets {0, 60, 120} V per axis turn each surface into
+nine scenarios (:func:`windows`); the bundled eight scans give the paper's 72
+(:func:`build_suite`).
+
+Kernel parametrisation. The paper's basis is ``phi(r) = sqrt(r**2 + eps**2)``
+with ``eps = 0.01`` in normalised units (coordinates divided by 240 V). SciPy's
+:class:`~scipy.interpolate.RBFInterpolator` ``'multiquadric'`` kernel is
+``-sqrt(1 + (e * r)**2)`` with shape parameter ``e``. With ``e = 1 / eps``,
+``-sqrt(1 + (r / eps)**2) = -phi(r) / eps``: the same basis up to the constant
+factor ``-1 / eps``, which the fitted weights absorb, so the interpolants are
+identical (``tests/tuner/test_surfaces.py`` checks both facts numerically).
+SciPy adds a constant term (polynomial degree 0, its minimum for this kernel,
+which makes the system well-posed); the paper's Eq. 1 shows none.
+
+Arrays are indexed x first: ``grid_w[ix, iy]`` is the power at
+``(x, y) = (ix, iy)`` volts (global for a :class:`Surface`, local to the window
+for a :class:`Scenario`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from scipy.interpolate import RBFInterpolator
+
+from algorithms.errors import AligntuneError
+from tuner.scans import Scan, ScanFormatError
+
+#: Size of the global simulation domain per axis, in volts (paper 3.3.1).
+DOMAIN_V = 240
+#: Centre of the global domain, where the scan's bounding-box centre is put.
+CENTRE_V = DOMAIN_V / 2
+#: Window size and sliding step, in volts (paper 3.3.2).
+WINDOW_V = 120
+WINDOW_STEP_V = 60
+#: Bump when the reconstruction changes, so stale cache files are never read.
+CACHE_VERSION = "surfaces-v1"
+CACHE_ENV_VAR = "ALIGNTUNE_CACHE_DIR"
+
+Extrapolation = Literal["taper", "rbf"]
+
+
+class UnknownScenarioError(AligntuneError, LookupError):
+    """A scenario id that is not in the suite."""
+
+
+@dataclass(frozen=True)
+class ReconstructionParams:
+    """Everything that shapes a reconstructed surface (and its cache key).
+
+    Attributes:
+        epsilon: the paper's multiquadric ``eps`` in normalised units (0-1 = 0-240 V).
+        smoothing: RBF smoothing (0: exact interpolation of the measured points).
+        taper_v: standard deviation in volts of the Gaussian taper towards the
+            floor outside the measured box (``extrapolation="taper"``).
+        extrapolation: ``"taper"`` or ``"rbf"``; see :func:`reconstruct`.
+        floor_percentile: percentile of the measured power used as the floor.
+    """
+
+    epsilon: float = 0.01
+    smoothing: float = 0.0
+    taper_v: float = 20.0
+    extrapolation: Extrapolation = "taper"
+    floor_percentile: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not self.epsilon > 0:
+            raise ValueError(f"epsilon must be > 0, got {self.epsilon!r}")
+        if not self.smoothing >= 0:
+            raise ValueError(f"smoothing must be >= 0, got {self.smoothing!r}")
+        if not self.taper_v > 0:
+            raise ValueError(f"taper_v must be > 0 V, got {self.taper_v!r}")
+        if self.extrapolation not in ("taper", "rbf"):
+            raise ValueError(
+                f"extrapolation {self.extrapolation!r} is not one of 'taper', 'rbf'"
+            )
+        if not 0.0 <= self.floor_percentile <= 100.0:
+            raise ValueError(
+                f"floor_percentile must lie in 0-100, got {self.floor_percentile!r}"
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class Surface:
+    """A ground-truth power surface on the global domain.
+
+    Attributes:
+        dataset: the scan's name.
+        grid_w: power in watts, shape ``(241, 241)``, ``grid_w[ix, iy]`` at
+            ``(ix, iy)`` V, points 0..240 V inclusive at 1 V.
+        measured_box_v: ``(x_low, x_high, y_low, y_high)`` in global volts, the
+            scan's bounding box after centring.
+        measured_peak_w: the highest measured power in watts.
+    """
+
+    dataset: str
+    grid_w: np.ndarray
+    measured_box_v: tuple[float, float, float, float]
+    measured_peak_w: float
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """One 120 x 120 V window of a surface: what one simulated run sees.
+
+    Attributes:
+        scenario_id: ``f"{dataset}_x{offset_x:03d}_y{offset_y:03d}"``.
+        dataset: the scan's name.
+        offset_x: global X in volts of the window's local origin.
+        offset_y: global Y in volts of the window's local origin.
+        grid_w: power in watts, shape ``(121, 121)``, ``grid_w[ix, iy]`` at
+            local ``(ix, iy)`` V, 0..120 V at 1 V (read-only).
+        max_power_w: the maximum of ``grid_w`` (the success reference).
+        peak_x: local X in volts of that maximum.
+        peak_y: local Y in volts of that maximum.
+    """
+
+    scenario_id: str
+    dataset: str
+    offset_x: int
+    offset_y: int
+    grid_w: np.ndarray
+    max_power_w: float
+    peak_x: float
+    peak_y: float
+
+
+def centre_shift_v(scan: Scan) -> tuple[float, float]:
+    """Shift in volts that puts the scan's bounding-box centre at (120, 120)."""
+    x_v = np.asarray(scan.x_v, dtype=float)
+    y_v = np.asarray(scan.y_v, dtype=float)
+    return (
+        CENTRE_V - 0.5 * (x_v.min() + x_v.max()),
+        CENTRE_V - 0.5 * (y_v.min() + y_v.max()),
+    )
+
+
+def fit_rbf(
+    points_v: np.ndarray, power_w: np.ndarray, epsilon: float, smoothing: float
+) -> RBFInterpolator:
+    """Fit the paper's multiquadric RBF to points given in global volts.
+
+    Coordinates are normalised by 240 V; the SciPy shape parameter is ``1 / epsilon``
+    (see the module docstring). The returned interpolator takes normalised points.
+    """
+    return RBFInterpolator(
+        np.asarray(points_v, dtype=float) / DOMAIN_V,
+        np.asarray(power_w, dtype=float),
+        kernel="multiquadric",
+        epsilon=1.0 / epsilon,
+        smoothing=smoothing,
+    )
+
+
+def _global_axis_v() -> np.ndarray:
+    return np.arange(DOMAIN_V + 1, dtype=float)
+
+
+def reconstruct(
+    scan: Scan,
+    epsilon: float = 0.01,
+    smoothing: float = 0.0,
+    taper_v: float = 20.0,
+    extrapolation: Extrapolation = "taper",
+    floor_percentile: float = 5.0,
+) -> Surface:
+    """Reconstruct the ground-truth surface of one scan (paper 3.3.1).
+
+    The scan is shifted so its bounding-box centre sits at (120, 120) V, fitted
+    with the multiquadric RBF and evaluated on the 241 x 241 grid (0..240 V).
+    Power is physical, so the surface is clipped to ``[0, measured peak]``: an
+    interpolant may overshoot between samples, and the true maximum is only
+    known as well as it was measured.
+
+    Beyond the measured box the data say nothing. The paper evaluates the raw
+    RBF there (``extrapolation="rbf"``, clipped as above), which continues the
+    edge slopes and can put plateaus or ridges where no light was measured.
+    ``"taper"`` (the default) instead takes the surface value at the nearest
+    point of the box and blends it towards the scan's floor (its
+    ``floor_percentile`` power) with the Gaussian weight
+    ``exp(-d**2 / (2 taper_v**2))`` of the distance ``d`` to the box. The
+    surface is then continuous at the box edge, never rises outwards, and has
+    no maximum outside the box. The default ``taper_v = 20 V`` (2.5 um) decays
+    on the scale of a fibre mode-field radius (about 5 um = 40 V for standard
+    single-mode fibre: coupled power falls to 1/e at 28 V), and reaches the
+    floor within 1 % (3 sigma = 60 V) across the 60 V margin that surrounds a
+    centred 120 V scan.
+
+    Args:
+        scan: the measured raster (volts, watts).
+        epsilon: the paper's multiquadric ``eps`` in normalised units.
+        smoothing: RBF smoothing; 0 interpolates the measured points exactly.
+        taper_v: Gaussian taper standard deviation in volts.
+        extrapolation: ``"taper"`` or ``"rbf"``.
+        floor_percentile: percentile (0-100) of the measured power used as the floor.
+
+    Returns:
+        The surface, indexed ``grid_w[ix, iy]``.
+    """
+    params = ReconstructionParams(epsilon, smoothing, taper_v, extrapolation, floor_percentile)
+    power_w = np.asarray(scan.power_w, dtype=float)
+    shift_x_v, shift_y_v = centre_shift_v(scan)
+    x_v = np.asarray(scan.x_v, dtype=float) + shift_x_v
+    y_v = np.asarray(scan.y_v, dtype=float) + shift_y_v
+    box_v = (float(x_v.min()), float(x_v.max()), float(y_v.min()), float(y_v.max()))
+    peak_w = float(power_w.max())
+    rbf = fit_rbf(np.column_stack([x_v, y_v]), power_w, params.epsilon, params.smoothing)
+
+    gx_v, gy_v = np.meshgrid(_global_axis_v(), _global_axis_v(), indexing="ij")
+    if params.extrapolation == "rbf":
+        grid_w = _evaluate(rbf, gx_v, gy_v)
+    else:
+        near_x_v = np.clip(gx_v, box_v[0], box_v[1])
+        near_y_v = np.clip(gy_v, box_v[2], box_v[3])
+        edge_w = np.clip(_evaluate_unique(rbf, near_x_v, near_y_v), 0.0, peak_w)
+        floor_w = float(np.percentile(power_w, params.floor_percentile))
+        floor_w = min(max(floor_w, 0.0), peak_w)
+        distance_v = np.hypot(gx_v - near_x_v, gy_v - near_y_v)
+        weight = np.exp(-0.5 * (distance_v / params.taper_v) ** 2)
+        grid_w = floor_w + (edge_w - floor_w) * weight
+    grid_w = np.clip(grid_w, 0.0, peak_w)
+    grid_w.flags.writeable = False
+    return Surface(scan.name, grid_w, box_v, peak_w)
+
+
+def _evaluate(rbf: RBFInterpolator, x_v: np.ndarray, y_v: np.ndarray) -> np.ndarray:
+    """Evaluate a normalised-coordinate RBF on volt arrays of any matching shape."""
+    points = np.column_stack([x_v.ravel(), y_v.ravel()]) / DOMAIN_V
+    return rbf(points).reshape(x_v.shape)
+
+
+def _evaluate_unique(rbf: RBFInterpolator, x_v: np.ndarray, y_v: np.ndarray) -> np.ndarray:
+    """:func:`_evaluate` at each distinct point once (clamped grids repeat the box edge)."""
+    points_v = np.column_stack([x_v.ravel(), y_v.ravel()])
+    unique_v, inverse = np.unique(points_v, axis=0, return_inverse=True)
+    return rbf(unique_v / DOMAIN_V)[inverse.ravel()].reshape(x_v.shape)
+
+
+def window_offsets_v(size_v: int = WINDOW_V, step_v: int = WINDOW_STEP_V) -> list[int]:
+    """Window origins along one axis: 0, step, ... up to ``240 - size`` V."""
+    if not (isinstance(size_v, int) and 0 < size_v <= DOMAIN_V):
+        raise ValueError(f"window size must be an int in 1-{DOMAIN_V} V, got {size_v!r}")
+    if not (isinstance(step_v, int) and step_v > 0):
+        raise ValueError(f"window step must be a positive int (V), got {step_v!r}")
+    return list(range(0, DOMAIN_V - size_v + 1, step_v))
+
+
+def make_scenario(
+    surface: Surface, offset_x: int, offset_y: int, size_v: int = WINDOW_V
+) -> Scenario:
+    """Cut the ``size_v`` window with local origin at global ``(offset_x, offset_y)`` V."""
+    grid_w = np.array(
+        surface.grid_w[offset_x : offset_x + size_v + 1, offset_y : offset_y + size_v + 1]
+    )
+    if grid_w.shape != (size_v + 1, size_v + 1):
+        raise ValueError(
+            f"window at offset ({offset_x}, {offset_y}) V of size {size_v} V leaves "
+            f"the {DOMAIN_V} V domain"
+        )
+    grid_w.flags.writeable = False
+    ix, iy = np.unravel_index(int(np.argmax(grid_w)), grid_w.shape)
+    return Scenario(
+        scenario_id=f"{surface.dataset}_x{offset_x:03d}_y{offset_y:03d}",
+        dataset=surface.dataset,
+        offset_x=offset_x,
+        offset_y=offset_y,
+        grid_w=grid_w,
+        max_power_w=float(grid_w[ix, iy]),
+        peak_x=float(ix),
+        peak_y=float(iy),
+    )
+
+
+def windows(
+    surface: Surface, size_v: int = WINDOW_V, step_v: int = WINDOW_STEP_V
+) -> list[Scenario]:
+    """The sliding windows of a surface (paper 3.3.2), x offset outer, y inner.
+
+    With the defaults: 9 windows at offsets {0, 60, 120}^2 V.
+    """
+    offsets = window_offsets_v(size_v, step_v)
+    return [make_scenario(surface, ox, oy, size_v) for ox in offsets for oy in offsets]
+
+
+# --- cache -----------------------------------------------------------------
+
+
+def default_cache_dir() -> Path:
+    """``$ALIGNTUNE_CACHE_DIR`` if set, else ``runs/cache`` under the current directory."""
+    return Path(os.environ.get(CACHE_ENV_VAR) or Path("runs") / "cache")
+
+
+def cache_key(scan: Scan, params: ReconstructionParams) -> str:
+    """sha256 over the scan's arrays, the reconstruction parameters and the version."""
+    digest = hashlib.sha256(CACHE_VERSION.encode())
+    digest.update(json.dumps(asdict(params), sort_keys=True).encode())
+    digest.update(scan.name.encode())
+    for array in (scan.x_v, scan.y_v, scan.power_w):
+        digest.update(np.ascontiguousarray(array, dtype="<f8").tobytes())
+    return digest.hexdigest()
+
+
+def _load_cached(path: Path, dataset: str) -> Surface | None:
+    """Read a cached surface; ``None`` when missing, corrupt or the wrong shape."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            grid_w = np.array(data["grid_w"], dtype=float)
+            box_v = tuple(float(v) for v in data["measured_box_v"])
+            peak_w = float(data["measured_peak_w"])
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+    if grid_w.shape != (DOMAIN_V + 1, DOMAIN_V + 1) or len(box_v) != 4:
+        return None
+    grid_w.flags.writeable = False
+    return Surface(dataset, grid_w, box_v, peak_w)  # type: ignore[arg-type]
+
+
+def _store(path: Path, surface: Surface) -> None:
+    """Write a surface to ``path`` atomically (temp file in the same folder + ``os.replace``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temp_name = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            np.savez(
+                stream,
+                grid_w=surface.grid_w,
+                measured_box_v=np.asarray(surface.measured_box_v),
+                measured_peak_w=np.asarray(surface.measured_peak_w),
+            )
+        os.replace(temp_name, path)
+    except BaseException:
+        Path(temp_name).unlink(missing_ok=True)
+        raise
+
+
+def cached_surface(
+    scan: Scan, params: ReconstructionParams | None = None, cache_dir: Path | str | None = None
+) -> Surface:
+    """:func:`reconstruct` through the on-disk cache (a corrupt file is rebuilt)."""
+    params = params or ReconstructionParams()
+    directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    path = directory / f"surface_{cache_key(scan, params)}.npz"
+    surface = _load_cached(path, scan.name)
+    if surface is None:
+        surface = reconstruct(scan, **asdict(params))
+        _store(path, surface)
+    return surface
+
+
+# --- the suite ---------------------------------------------------------------
+
+_SUITE_MEMO: dict[tuple, tuple[Scenario, ...]] = {}
+
+
+def _suite_memo_key(files: list[Path], params: ReconstructionParams, cache_dir: Path) -> tuple:
+    stats = tuple((str(f.resolve()), f.stat().st_mtime_ns, f.stat().st_size) for f in files)
+    return (stats, params, str(cache_dir.resolve()))
+
+
+def build_suite(
+    scans_dir: Path | str | None = None,
+    cache_dir: Path | str | None = None,
+    params: ReconstructionParams | None = None,
+) -> list[Scenario]:
+    """Read every scan CSV, reconstruct it and cut its 9 windows.
+
+    Surfaces are cached on disk (see :func:`cached_surface`) and the suite is
+    memoised in-process, keyed by the files' paths, sizes and mtimes, the
+    parameters and the cache folder.
+
+    Args:
+        scans_dir: folder of scan CSVs; ``None`` for the bundled scans (72 scenarios).
+        cache_dir: cache folder; ``None`` for :func:`default_cache_dir`.
+        params: reconstruction parameters; ``None`` for the defaults.
+
+    Returns:
+        9 scenarios per scan, scans in file order, windows as :func:`windows`.
+
+    Raises:
+        ScanFormatError: the folder holds no scan, or two scans share a name.
+    """
+    from tuner.scans import bundled_scans_dir, list_scan_files, read_scan
+
+    directory = Path(scans_dir) if scans_dir is not None else bundled_scans_dir()
+    params = params or ReconstructionParams()
+    cache_path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    files = list_scan_files(directory)
+    if not files:
+        raise ScanFormatError(f"no scan CSV files in {str(directory)!r}; expected at least one")
+    key = _suite_memo_key(files, params, cache_path)
+    if key not in _SUITE_MEMO:
+        scans = [read_scan(f) for f in files]
+        names = [s.name for s in scans]
+        duplicates = sorted({n for n in names if names.count(n) > 1})
+        if duplicates:
+            raise ScanFormatError(f"scan names {duplicates} repeat in {str(directory)!r}")
+        suite: list[Scenario] = []
+        for scan in scans:
+            suite.extend(windows(cached_surface(scan, params, cache_path)))
+        _SUITE_MEMO[key] = tuple(suite)
+    return list(_SUITE_MEMO[key])
+
+
+def clear_suite_memo() -> None:
+    """Forget the in-process suites (tests, or after editing scans in place)."""
+    _SUITE_MEMO.clear()
+
+
+def get_scenario(
+    scenario_id: str, scans_dir: Path | str | None = None, cache_dir: Path | str | None = None
+) -> Scenario:
+    """The scenario called ``scenario_id`` in the suite of ``scans_dir``.
+
+    Raises:
+        UnknownScenarioError: no such id; the message lists a few valid ones.
+    """
+    suite = build_suite(scans_dir, cache_dir)
+    for scenario in suite:
+        if scenario.scenario_id == scenario_id:
+            return scenario
+    examples = ", ".join(s.scenario_id for s in suite[:3])
+    raise UnknownScenarioError(
+        f"unknown scenario {scenario_id!r}; expected one of the {len(suite)} ids "
+        f"of the suite, e.g. {examples}"
+    )
