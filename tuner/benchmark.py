@@ -83,7 +83,8 @@ def write_outputs(
 ) -> list[Path]:
     """Write results, summary tables and figures; return the files written."""
     from tuner.plots import plot_data_profiles, plot_search_paths
-    from tuner.profiles import paper_tables_markdown, summary_table
+    from tuner.profiles import summary_table
+    from tuner.tables import paper_tables_markdown
 
     out_dir.mkdir(parents=True, exist_ok=True)
     results = evaluation.results

@@ -157,34 +157,34 @@ BUNDLED_SPECS: tuple[ScanSpec, ...] = (
     # Wide mode (MFD 14 um), peak right of centre, skewed.
     _spec("scan_03", mfd_um=14.0, ellipticity=1.05, rotation_deg=35.0,
           peak_x_v=75.0, peak_y_v=52.0, io_offset_v=(1.5, 3.0),
-          peak_power_w=6.5e-5, asymmetry=0.20, ripple_depth=0.04,
+          peak_power_w=6.5e-5, asymmetry=0.10, ripple_depth=0.04,
           ripple_period_v=25.0, ripple_angle_deg=80.0),
-    # Weak, noisy loopback: 12 uW peak, 2 % meter noise, 3 nW floor.
-    _spec("scan_04", mfd_um=10.5, ellipticity=1.05, rotation_deg=0.0,
+    # Weak, noisy loopback: 15 uW peak, 1.5 % meter noise.
+    _spec("scan_04", mfd_um=12.0, ellipticity=1.05, rotation_deg=0.0,
           peak_x_v=56.0, peak_y_v=64.0, io_offset_v=(0.0, 2.0),
-          peak_power_w=1.2e-5, asymmetry=0.05, ripple_depth=0.02,
+          peak_power_w=1.5e-5, asymmetry=0.05, ripple_depth=0.02,
           ripple_period_v=15.0, noise_floor_w=5e-10, meter_noise_rel=0.015),
     # Peak low-left, elliptic at 60 degrees, noticeable ripple.
     _spec("scan_05", mfd_um=13.0, ellipticity=1.08, rotation_deg=60.0,
           peak_x_v=40.0, peak_y_v=44.0, io_offset_v=(-2.0, -2.0),
-          peak_power_w=2.4e-5, asymmetry=0.25, ripple_depth=0.06,
+          peak_power_w=2.4e-5, asymmetry=0.10, ripple_depth=0.06,
           ripple_period_v=20.0, ripple_angle_deg=45.0, ripple_phase_deg=-60.0),
-    # HARD: narrow, strongly elongated ridge at 45 degrees, far off-centre:
-    # a cross scan along y = const finds the ridge, not its top.
-    _spec("scan_06", mfd_um=11.0, ellipticity=1.45, rotation_deg=45.0,
+    # HARD for the cross scan: elongated, skewed ridge at 45 degrees, off-centre:
+    # a sweep along y = const finds the ridge, not its top.
+    _spec("scan_06", mfd_um=11.0, ellipticity=1.3, rotation_deg=45.0,
           peak_x_v=80.0, peak_y_v=40.0, io_offset_v=(4.0, -3.0),
           peak_power_w=5.0e-5, asymmetry=0.20, ripple_depth=0.05,
           ripple_period_v=18.0, ripple_angle_deg=-45.0),
-    # HARD: a strong secondary lobe (55 %) and deep short-period ripple:
-    # local maxima that trap hill climbing.
+    # HARD for hill climbing: a strong secondary lobe (55 %) and 12 % short-period
+    # ripple: local maxima that trap gradient ascent.
     _spec("scan_07", mfd_um=11.5, ellipticity=1.2, rotation_deg=-15.0,
           peak_x_v=70.0, peak_y_v=76.0, io_offset_v=(3.0, 1.0),
           peak_power_w=3.6e-5, asymmetry=0.15, ripple_depth=0.12,
           ripple_period_v=16.0, ripple_angle_deg=0.0, ripple_phase_deg=90.0,
           secondary_lobe=SecondaryLobe(amplitude_rel=0.55, dx_v=-42.0, dy_v=-34.0,
                                        radius_v=17.0)),
-    # HARD: wide rotated ellipse near the top-left corner, deep oblique ripple
-    # and a large input/output offset that flattens and splits the top.
+    # HARD for both: wide rotated ellipse near the top-left corner, deep oblique
+    # ripple, a lobe and a large input/output offset that flattens the top.
     _spec("scan_08", mfd_um=15.0, ellipticity=1.25, rotation_deg=-50.0,
           peak_x_v=34.0, peak_y_v=88.0, io_offset_v=(7.0, 5.0),
           peak_power_w=2.0e-5, asymmetry=0.30, ripple_depth=0.16,

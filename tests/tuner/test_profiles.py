@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -14,15 +12,12 @@ from tuner.profiles import (
     DEFAULT_SCORE_BOUNDS_AU,
     data_profile,
     order_algorithms,
-    paper_comparison,
-    paper_tables_markdown,
     profile_score,
     score_runs,
     success_interval,
     summary_table,
 )
 
-PAPER_JSON = Path("/work/shared/reference/paper_tables.json")
 
 
 def _tiny() -> pd.DataFrame:
@@ -198,32 +193,3 @@ def test_summary_orders_algorithms_like_the_paper() -> None:
         "ref_coarse", "local_bo", "fix_grad", "alpha", "zeta"]
     results = pd.concat([_tiny().assign(algorithm="zzz"), _tiny()], ignore_index=True)
     assert list(summary_table(results)["algorithm"]) == ["cross", "fix_grad", "zzz"]
-
-
-def test_paper_tables_markdown_layout() -> None:
-    text = paper_tables_markdown(summary_table(_tiny()))
-    assert "| Algorithm | HS-H | HS-NH | LS-H | LS-NH |" in text
-    assert "| Cross Scan | 20.0 | - | - | - |" in text
-    assert "Fix-Grad" in text
-    for table in ("Table 2", "Table 3", "Table 3s", "Table 4", "Table 5"):
-        assert f"### {table}." in text
-    assert "50.0 [" in text  # success with its interval
-
-
-@pytest.mark.skipif(not PAPER_JSON.exists(), reason="paper tables not on disk")
-def test_paper_cells_and_comparison() -> None:
-    paper = json.loads(PAPER_JSON.read_text())
-    summary = summary_table(_tiny())
-    text = paper_tables_markdown(summary, paper)
-    assert "| Cross Scan | 20.0 (75.6) | - (75.6) |" in text
-    assert "Ref-Coarse+Fine" in text
-    comparison = paper_comparison(summary, paper)
-    assert list(comparison.columns) == [
-        "algorithm", "regime", "metric", "ours", "paper", "diff", "rel_diff"]
-    assert len(comparison) == 4 * 7 * 4
-    row = comparison[(comparison["algorithm"] == "cross") & (comparison["regime"] == "HS-H")
-                     & (comparison["metric"] == "mean_steps")].iloc[0]
-    assert row["ours"] == 20.0 and row["paper"] == 75.6
-    assert row["diff"] == pytest.approx(-55.6)
-    assert row["rel_diff"] == pytest.approx(-55.6 / 75.6)
-    assert comparison.loc[comparison["algorithm"] == "local_bo", "ours"].isna().all()

@@ -1,0 +1,38 @@
+"""Tests of tuner.tables: the paper-layout markdown and the cell-by-cell comparison."""
+
+from __future__ import annotations
+
+import pytest
+from test_profiles import _tiny
+
+from tuner.benchmark import paper_tables
+from tuner.profiles import summary_table
+from tuner.tables import paper_comparison, paper_tables_markdown
+
+
+def test_paper_tables_markdown_layout() -> None:
+    text = paper_tables_markdown(summary_table(_tiny()))
+    assert "| Algorithm | HS-H | HS-NH | LS-H | LS-NH |" in text
+    assert "| Cross Scan | 20.0 | - | - | - |" in text
+    assert "Fix-Grad" in text
+    for table in ("Table 2", "Table 3", "Table 3s", "Table 4", "Table 5"):
+        assert f"### {table}." in text
+    assert "50.0 [" in text  # success with its interval
+
+
+def test_paper_cells_and_comparison() -> None:
+    paper = paper_tables()
+    summary = summary_table(_tiny())
+    text = paper_tables_markdown(summary, paper)
+    assert "| Cross Scan | 20.0 (75.6) | - (75.6) |" in text
+    assert "Ref-Coarse+Fine" in text
+    comparison = paper_comparison(summary, paper)
+    assert list(comparison.columns) == [
+        "algorithm", "regime", "metric", "ours", "paper", "diff", "rel_diff"]
+    assert len(comparison) == 4 * 7 * 4
+    row = comparison[(comparison["algorithm"] == "cross") & (comparison["regime"] == "HS-H")
+                     & (comparison["metric"] == "mean_steps")].iloc[0]
+    assert row["ours"] == 20.0 and row["paper"] == 75.6
+    assert row["diff"] == pytest.approx(-55.6)
+    assert row["rel_diff"] == pytest.approx(-55.6 / 75.6)
+    assert comparison.loc[comparison["algorithm"] == "local_bo", "ours"].isna().all()

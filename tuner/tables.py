@@ -1,0 +1,148 @@
+"""The paper's Tables 2-5 in markdown, and our figures beside the paper's, cell by cell."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import pandas as pd
+
+from tuner.profiles import REGIME_ORDER, display_name, order_algorithms, order_regimes
+
+#: Which summary column each table of ``paper_tables.json`` reports.
+PAPER_TABLE_METRICS: dict[str, str] = {
+    "table2_steps": "mean_steps",
+    "table3_time_au": "mean_time_au",
+    "table4_accuracy_pct": "mean_accuracy_pct",
+    "table5_success_pct": "success_pct",
+}
+#: Markdown sections: title, summary column, number format, paper table (or None).
+_SECTIONS: tuple[tuple[str, str, str, str | None], ...] = (
+    ("Table 2. Average number of measurement steps", "mean_steps", "{:.1f}", "table2_steps"),
+    ("Table 3. Average total alignment time (a.u.)", "mean_time_au", "{:.2f}", "table3_time_au"),
+    ("Table 3s. Average total alignment time (s)", "mean_time_s", "{:.3g}", None),
+    ("Table 4. Average final power coupling (% of maximum)", "mean_accuracy_pct", "{:.1f}",
+     "table4_accuracy_pct"),
+    ("Table 5. Success rate (%) [95 % bootstrap interval]", "success_pct", "{:.1f}",
+     "table5_success_pct"),
+    ("Score (log-time area under the data profile, 0-1)", "score", "{:.3f}", None),
+)
+
+
+def paper_comparison(summary: pd.DataFrame, paper: Mapping[str, Any]) -> pd.DataFrame:
+    """Our figures next to the paper's Tables 2-5, cell by cell.
+
+    Args:
+        summary: output of :func:`summary_table`.
+        paper: the dict of ``paper_tables.json`` (keys ``regimes``,
+            ``table2_steps`` ... ``table5_success_pct``).
+
+    Returns:
+        Frame ``algorithm, regime, metric, ours, paper, diff, rel_diff`` over every
+        cell of the paper's tables; ``ours`` is NaN where our summary lacks it.
+        ``diff = ours - paper``, ``rel_diff = diff / paper``.
+    """
+    regimes = list(paper.get("regimes", REGIME_ORDER))
+    cells = [
+        {"algorithm": algorithm, "regime": regime, "metric": metric, "paper": float(value)}
+        for table, metric in PAPER_TABLE_METRICS.items()
+        for algorithm, values in paper.get(table, {}).items()
+        for regime, value in zip(regimes, values)
+    ]
+    ours = summary.melt(
+        id_vars=["algorithm", "regime"],
+        value_vars=list(PAPER_TABLE_METRICS.values()),
+        var_name="metric",
+        value_name="ours",
+    )
+    frame = pd.DataFrame(cells, columns=["algorithm", "regime", "metric", "paper"])
+    frame = frame.merge(ours, on=["algorithm", "regime", "metric"], how="left")
+    frame["ours"] = frame["ours"].astype(float)
+    frame["diff"] = frame["ours"] - frame["paper"]
+    frame["rel_diff"] = frame["diff"] / frame["paper"].where(frame["paper"] != 0)
+    return frame[["algorithm", "regime", "metric", "ours", "paper", "diff", "rel_diff"]]
+
+
+def _markdown_grid(header: list[str], body: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in body]
+    return "\n".join(lines)
+
+
+def _fmt(value: float, fmt: str) -> str:
+    return "-" if value is None or not math.isfinite(value) else fmt.format(value)
+
+
+def _paper_value(
+    paper: Mapping[str, Any] | None, table: str, algorithm: str, regime: str
+) -> float | None:
+    if paper is None or table not in paper or algorithm not in paper[table]:
+        return None
+    regimes = list(paper.get("regimes", REGIME_ORDER))
+    if regime not in regimes:
+        return None
+    return float(paper[table][algorithm][regimes.index(regime)])
+
+
+def _cell(
+    row: pd.Series | None, column: str, fmt: str, paper_value: float | None,
+    interval: bool = False,
+) -> str:
+    text = "-" if row is None else _fmt(float(row[column]), fmt)
+    if row is not None and interval:
+        low = _fmt(float(row["success_low_pct"]), fmt)
+        high = _fmt(float(row["success_high_pct"]), fmt)
+        text += f" [{low}, {high}]"
+    if paper_value is not None:
+        text += f" ({_fmt(paper_value, fmt)})"
+    return text
+
+
+def _table(
+    summary: pd.DataFrame, column: str, fmt: str, table: str | None,
+    paper: Mapping[str, Any] | None, interval: bool = False,
+) -> str:
+    regimes = order_regimes([*REGIME_ORDER, *summary["regime"]])
+    index = summary.set_index(["algorithm", "regime"])
+    names = list(summary["algorithm"])
+    if paper is not None and table in paper:
+        names += list(paper[table])
+    algorithms = order_algorithms(names)
+    body = []
+    for algorithm in algorithms:
+        cells = [display_name(algorithm)]
+        for regime in regimes:
+            row = index.loc[(algorithm, regime)] if (algorithm, regime) in index.index else None
+            ref = _paper_value(paper, table, algorithm, regime) if table else None
+            cells.append(_cell(row, column, fmt, ref, interval))
+        body.append(cells)
+    return _markdown_grid(["Algorithm", *regimes], body)
+
+
+def paper_tables_markdown(
+    summary: pd.DataFrame, paper: Mapping[str, Any] | None = None
+) -> str:
+    """Markdown tables in the layout of the paper's Tables 2-5.
+
+    Rows are the algorithms under the paper's display names, columns the regimes
+    HS-H, HS-NH, LS-H, LS-NH. With ``paper`` (the dict of ``paper_tables.json``)
+    each cell reads ``ours (paper)`` and the paper's algorithms appear even when
+    our summary lacks them; a missing figure is ``-``.
+
+    Args:
+        summary: output of :func:`summary_table`.
+        paper: the paper's tables, or None for our figures alone.
+
+    Returns:
+        The markdown text: Table 2 (mean steps), Table 3 (mean time, a.u.),
+        Table 3s (mean time, seconds), Table 4 (accuracy, %), Table 5 (success, %,
+        with the 95 % bootstrap interval) and the score.
+    """
+    suffix = " — ours (paper)" if paper is not None else ""
+    parts = []
+    for title, column, fmt, table in _SECTIONS:
+        heading = f"### {title}{suffix if table else ''}"
+        interval = column == "success_pct"
+        parts.append(f"{heading}\n\n" + _table(summary, column, fmt, table, paper, interval))
+    return "\n\n".join(parts) + "\n"
