@@ -113,7 +113,7 @@ class BayesianLoopParams(AlignerParams):
         128, ge=1, description="optimize_acqf: raw samples for the initial conditions."
     )
     fit_maxiter: int = Field(
-        8, ge=1, description="L-BFGS-B iteration cap of each warm-started GP fit."
+        4, ge=1, description="L-BFGS-B iteration cap of each warm-started GP fit."
     )
 
 
