@@ -30,9 +30,14 @@ exact model:
   of the cost of the batched ``posterior`` call. ``"optimize_acqf"`` uses
   ``ExpectedImprovement`` / ``LogExpectedImprovement`` with ``optimize_acqf``.
 
-Already-measured points are not excluded: if EI is largest at a point already
-measured, that point is measured again (the GP has a noise term, so a repeat
-is a legitimate, if rarely chosen, EI decision); a repeat that brings no
+Already-measured points: with the grid strategy and ``skip_measured=True``
+(default) the grid point nearest each observation is masked out, so EI picks
+the best point not yet measured. Without the mask EI on a noisy GP often keeps
+choosing the best observed point (its posterior mean sits above ``best_f``),
+each repeat brings no improvement and ``patience`` ends the run early: on the
+bench's real scenarios Global BO succeeded in 79 % of runs unmasked against
+100 % with ``optimize_acqf``. ``optimize_acqf`` (and ``skip_measured=False``)
+take EI's choice as it is, repeats included; a repeat that brings no
 improvement counts toward ``patience`` like any other.
 
 Randomness (random box points, Latin hypercube, BoTorch's fit retries and
@@ -56,7 +61,7 @@ from botorch.acquisition.analytic import (
     _log_ei_helper,
 )
 from botorch.exceptions.errors import ModelFittingError
-from botorch.exceptions.warnings import NumericsWarning
+from botorch.exceptions.warnings import InputDataWarning, NumericsWarning
 from botorch.fit import fit_gpytorch_mll
 from botorch.models import SingleTaskGP
 from botorch.models.transforms.outcome import Standardize
@@ -112,6 +117,11 @@ class BayesianLoopParams(AlignerParams):
     acqf_raw_samples: int = Field(
         128, ge=1, description="optimize_acqf: raw samples for the initial conditions."
     )
+    skip_measured: bool = Field(
+        True,
+        description="Grid strategy: never propose the grid point nearest an existing "
+        "observation (re-measuring it rarely informs and exhausts patience).",
+    )
     fit_maxiter: int = Field(
         4, ge=1, description="L-BFGS-B iteration cap of each warm-started GP fit."
     )
@@ -148,7 +158,9 @@ class Surrogate:
         self.params = params
         self._low_v = torch.tensor([box[0][0], box[1][0]], dtype=DTYPE)
         self._span_v = torch.tensor([box[0][1] - box[0][0], box[1][1] - box[1][0]], dtype=DTYPE)
-        self._grid = _candidate_grid(box, params.candidate_step_v, self._low_v, self._span_v)
+        self._axes_v = _candidate_axes_v(box, params.candidate_step_v)
+        grid_v = torch.cartesian_prod(*(torch.as_tensor(a, dtype=DTYPE) for a in self._axes_v))
+        self._grid = (grid_v - self._low_v) / self._span_v
         self._hyperparameters: dict[str, torch.Tensor] | None = None
         self.model: SingleTaskGP | None = None
 
@@ -158,11 +170,25 @@ class Surrogate:
         self.model = self._fit(train_x, train_y)
         best_f = train_y.max()
         if self.params.candidate_strategy == "grid":
-            unit = self._grid[int(torch.argmax(self.grid_acquisition(best_f)))]
+            values = self.grid_acquisition(best_f)
+            if self.params.skip_measured:
+                measured = self._nearest_grid_index(observations)
+                if len(measured) < len(values):
+                    values[measured] = -math.inf
+            unit = self._grid[int(torch.argmax(values))]
         else:
             unit = self._optimize_acqf(best_f)
         x_v, y_v = (self._low_v + unit * self._span_v).tolist()
         return x_v, y_v
+
+    def _nearest_grid_index(self, observations: list[Observation]) -> torch.Tensor:
+        """Flat grid index of the candidate nearest each observation."""
+        x_axis, y_axis = self._axes_v
+        xs = np.array([o.x_v for o in observations])
+        ys = np.array([o.y_v for o in observations])
+        ix = np.abs(xs[:, None] - x_axis[None, :]).argmin(axis=1)
+        iy = np.abs(ys[:, None] - y_axis[None, :]).argmin(axis=1)
+        return torch.as_tensor(np.unique(ix * len(y_axis) + iy))
 
     def _training_data(
         self, observations: list[Observation]
@@ -176,7 +202,10 @@ class Surrogate:
         return train_x, power_w
 
     def _fit(self, train_x: torch.Tensor, train_y: torch.Tensor) -> SingleTaskGP:
-        model = SingleTaskGP(train_x, train_y, outcome_transform=Standardize(m=1))
+        with warnings.catch_warnings():
+            # constant power (no light anywhere yet) is legitimate; Standardize copes
+            warnings.simplefilter("ignore", InputDataWarning)
+            model = SingleTaskGP(train_x, train_y, outcome_transform=Standardize(m=1))
         optimizer_kwargs = {}
         if self._hyperparameters is not None:
             model.load_state_dict(self._hyperparameters, strict=False)
@@ -247,18 +276,15 @@ class Surrogate:
         return candidate.detach().squeeze(0)
 
 
-def _candidate_grid(
-    box: Box, step_v: float, low_v: torch.Tensor, span_v: torch.Tensor
-) -> torch.Tensor:
-    """Grid at ``step_v`` over ``box`` (both edges included), in unit coordinates."""
+def _candidate_axes_v(box: Box, step_v: float) -> list[np.ndarray]:
+    """Per-axis candidate voltages at ``step_v`` over ``box``, both edges included."""
     axes = []
     for low, high in box:
         axis = np.arange(low, high + 1e-9, step_v)
         if high - axis[-1] > 1e-9:
             axis = np.append(axis, high)
-        axes.append(torch.as_tensor(axis, dtype=DTYPE))
-    grid_v = torch.cartesian_prod(*axes)
-    return (grid_v - low_v) / span_v
+        axes.append(axis)
+    return axes
 
 
 def in_box(observation: Observation, box: Box) -> bool:
