@@ -168,3 +168,21 @@ def test_fits_after_the_first_are_warm_started() -> None:
     surrogate.suggest(observations)  # same data, one L-BFGS iteration from the optimum
     for name, value in surrogate.model.named_parameters():
         torch.testing.assert_close(value, first[name], rtol=1e-2, atol=1e-3)
+
+
+@pytest.mark.parametrize("skip_measured", [True, False])
+def test_skip_measured_masks_the_observed_grid_points(skip_measured) -> None:
+    # a peak at a measured grid point: unmasked EI re-proposes it, masked EI must not
+    observations = [Observation(x, y, float(np.exp(-((x - 60) ** 2 + (y - 60) ** 2) / 200)))
+                    for x in (40.0, 50.0, 60.0, 70.0, 80.0) for y in (40.0, 60.0, 80.0)]
+    params = GlobalBOParams(candidate_step_v=10.0, skip_measured=skip_measured)
+    surrogate = Surrogate(((0.0, 120.0), (0.0, 120.0)), params)
+    torch.manual_seed(0)
+    x_v, y_v = surrogate.suggest(observations)
+    measured = {(o.x_v, o.y_v) for o in observations}
+    if skip_measured:
+        assert (round(x_v, 6), round(y_v, 6)) not in measured
+    else:
+        values = surrogate.grid_acquisition(torch.tensor(max(o.power_w for o in observations)))
+        best = surrogate.grid[int(torch.argmax(values))] * 120.0
+        assert (x_v, y_v) == pytest.approx(tuple(best.tolist()))
