@@ -40,6 +40,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value >= 0.0:
+        raise argparse.ArgumentTypeError(f"got {value}; expected a number >= 0")
+    return value
+
+
 def _comma_list(text: str) -> list[str]:
     return [item.strip() for item in text.split(",") if item.strip()]
 
@@ -159,7 +169,11 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     configs = _read_config_file(args.config, algorithms)
     out_dir = args.out or Path("runs/benchmarks") / datetime.now().strftime("%Y%m%d-%H%M%S")
     scenarios = _load_suite(args.scans)
-    settings = EvaluationSettings(regimes=tuple(regimes), compute=args.compute)
+    settings = EvaluationSettings(
+        regimes=tuple(regimes),
+        compute=args.compute,
+        compute_s_per_move=args.compute_s_per_move,
+    )
     output = run_benchmark(
         configs,
         scenarios,
@@ -207,6 +221,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["measured", "excluded", "fixed"],
         default="measured",
         help="how aligner compute time enters the alignment time",
+    )
+    p.add_argument(
+        "--compute-s-per-move",
+        type=_non_negative_float,
+        default=0.0,
+        help="seconds charged per move with --compute fixed",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_benchmark)

@@ -1,0 +1,67 @@
+"""`aligntune benchmark` end to end on a small suite: every output file, in the contract's shape."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from tuner.cli import main
+from tuner.evaluate import RESULT_COLUMNS
+from tuner.scans import bundled_scans_dir
+
+
+@pytest.fixture(scope="module")
+def one_scan_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    scans = tmp_path_factory.mktemp("scans")
+    (scans / "die7.csv").write_bytes((bundled_scans_dir() / "scan_07.csv").read_bytes())
+    out = tmp_path_factory.mktemp("bench") / "out"
+    code = main([
+        "benchmark", "--scans", str(scans), "--algorithms", "cross,fix_grad,var_grad",
+        "--jobs", "1", "--out", str(out), "--save-paths", "--quiet",
+        "--compute", "fixed", "--compute-s-per-move", "0.001",
+    ])
+    assert code == 0
+    return out
+
+
+def test_writes_every_file(one_scan_run: Path) -> None:
+    for name in ("results.csv", "paths.jsonl", "summary.csv", "summary.md",
+                 "data_profiles_steps.png", "data_profiles_time.png", "search_paths.png"):
+        assert (one_scan_run / name).stat().st_size > 0, name
+    assert not list(one_scan_run.glob(".*.tmp"))
+
+
+def test_results_follow_the_contract(one_scan_run: Path) -> None:
+    results = pd.read_csv(one_scan_run / "results.csv", keep_default_na=False)
+    assert list(results.columns) == RESULT_COLUMNS
+    assert len(results) == 3 * 9 * 4
+    assert set(results["regime"]) == {"HS-H", "HS-NH", "LS-H", "LS-NH"}
+    assert set(results["scenario_id"].str.slice(0, 5)) == {"die7_"}
+    assert (results["error"] == "").all()
+
+
+def test_paths_hold_every_move_and_end_at_the_final_position(one_scan_run: Path) -> None:
+    lines = (one_scan_run / "paths.jsonl").read_text().splitlines()
+    paths = [json.loads(line) for line in lines]
+    assert len(paths) == 3 * 9
+    results = pd.read_csv(one_scan_run / "results.csv")
+    for path in paths:
+        assert set(path) == {"algorithm", "scenario_id", "seed", "moves"}
+        row = results[(results["algorithm"] == path["algorithm"])
+                      & (results["scenario_id"] == path["scenario_id"])].iloc[0]
+        assert path["moves"][-1] == [row["final_x"], row["final_y"]]
+        assert len(path["moves"]) == row["steps"] + 1  # a move before each measurement + final
+
+
+def test_summary_has_the_paper_tables(one_scan_run: Path) -> None:
+    text = (one_scan_run / "summary.md").read_text()
+    for table in ("Table 2", "Table 3", "Table 4", "Table 5"):
+        assert table in text
+    summary = pd.read_csv(one_scan_run / "summary.csv")
+    assert len(summary) == 3 * 4
+    assert {"mean_steps", "success_pct", "success_low_pct", "success_high_pct", "score"} <= set(
+        summary.columns
+    )
