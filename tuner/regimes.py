@@ -55,15 +55,15 @@ class Regime:
 #: from fitting Ref-Coarse, Ref-Coarse+Fine and Cross to the paper's Table 3 with
 #: the paper's 100 V/s LS slew rate held fixed (``bench/calibrate_regimes.py``,
 #: residuals in ``docs/calibration.md``: every cell within 5 %).
-SECONDS_PER_AU = 0.5474
+SECONDS_PER_AU = 0.5431
 
 REGIMES: dict[str, Regime] = {
     r.name: r
     for r in (
-        Regime("HS-H", slew_v_per_s=3333.0, settle_s=0.01515, hysteresis=True),
-        Regime("HS-NH", slew_v_per_s=3333.0, settle_s=0.01515, hysteresis=False),
-        Regime("LS-H", slew_v_per_s=100.0, settle_s=0.1084, hysteresis=True),
-        Regime("LS-NH", slew_v_per_s=100.0, settle_s=0.1084, hysteresis=False),
+        Regime("HS-H", slew_v_per_s=3317.0, settle_s=0.01503, hysteresis=True),
+        Regime("HS-NH", slew_v_per_s=3317.0, settle_s=0.01503, hysteresis=False),
+        Regime("LS-H", slew_v_per_s=100.0, settle_s=0.1071, hysteresis=True),
+        Regime("LS-NH", slew_v_per_s=100.0, settle_s=0.1071, hysteresis=False),
     )
 }
 
