@@ -14,9 +14,17 @@ $(STAMP): pyproject.toml requirements.lock
 	$(BIN)/python -m pip install --quiet -c requirements.lock -e '.[dev]'
 	touch $(STAMP)
 
+DEMO_STUDY := fix_grad-HS-H
+DEMO_CONFIG := runs/exports/$(DEMO_STUDY).yaml
+
 demo: $(STAMP)
 	$(BIN)/aligntune scenarios
-	$(BIN)/aligntune benchmark --out runs/benchmarks/demo
+	$(BIN)/aligntune regimes
+	$(BIN)/aligntune benchmark --out runs/benchmarks/demo --save-paths
+	$(BIN)/aligntune tune --algorithm fix_grad --regime HS-H --trials 30
+	$(BIN)/aligntune export --study-name $(DEMO_STUDY) --out $(DEMO_CONFIG) --force
+	$(BIN)/aligntune align --config $(DEMO_CONFIG) --scenario scan_07_x060_y060 \
+		--plot runs/exports/$(DEMO_STUDY)-align.png
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -7,6 +7,14 @@ production controller can run an exported config without the tuning stack.
 from __future__ import annotations
 
 from algorithms.base import REGISTRY, Aligner, AlignerParams, make_aligner, register
+from algorithms.config import (
+    SCHEMA_VERSION,
+    ConfigFile,
+    dump_config,
+    load_config,
+    read_config,
+    write_config,
+)
 from algorithms.errors import (
     AlignmentError,
     AligntuneError,
@@ -18,6 +26,12 @@ from algorithms.stage import Observation, Stage, Trace, TracingStage
 
 __all__ = [
     "REGISTRY",
+    "SCHEMA_VERSION",
+    "ConfigFile",
+    "dump_config",
+    "load_config",
+    "read_config",
+    "write_config",
     "Aligner",
     "AlignerParams",
     "AlignmentError",

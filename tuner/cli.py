@@ -230,12 +230,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_benchmark)
+
+    from tuner import cli_tune
+
+    cli_tune.add_parser(sub, _positive_int, _comma_list)
+    from tuner import cli_compare
+
+    cli_compare.add_parser(sub)
+    from tuner import cli_export
+
+    cli_export.add_parser(sub)
     return parser
+
+
+def _quiet_libraries() -> None:
+    """Keep MLflow's and Alembic's INFO chatter (database migrations) off the terminal."""
+    import logging
+
+    for name in ("mlflow", "alembic"):
+        logging.getLogger(name).setLevel(logging.WARNING)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``aligntune`` console script."""
     args = build_parser().parse_args(argv)
+    _quiet_libraries()
     try:
         return args.func(args)
     except AligntuneError as exc:

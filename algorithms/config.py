@@ -1,0 +1,388 @@
+"""Exported aligner configs: a versioned YAML file -> a ready :class:`Aligner`.
+
+A config file is what the tuner hands to a production controller::
+
+    # aligntune aligner config (schema 1); load with algorithms.load_config(path)
+    schema_version: 1
+    algorithm: fix_grad
+    regime: HS-H
+    params:            # every parameter of the aligner's Params model
+      initial_step_v: 4.0
+      ...
+    provenance:        # free mapping: study, trial, scores, versions, ...
+      study: fix_grad-HS-H
+
+The file is read with ``yaml.safe_load`` only and checked strictly: unknown or
+missing keys, wrong types (a string where a number is expected is an error,
+not a coercion), out-of-range values and a newer ``schema_version`` raise
+:class:`~algorithms.errors.ConfigError` naming the field and the value.
+Floats are written with ``repr`` precision, so dump -> load round-trips exactly.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from algorithms.base import REGISTRY, Aligner, AlignerParams
+from algorithms.errors import ConfigError
+
+#: Version of the file layout this code writes and the newest it reads.
+SCHEMA_VERSION = 1
+
+REQUIRED_KEYS = ("schema_version", "algorithm", "params")
+OPTIONAL_KEYS = ("regime", "provenance")
+#: Top-level keys in the order they are written.
+TOP_LEVEL_KEYS = ("schema_version", "algorithm", "regime", "params", "provenance")
+
+_HEADER = (
+    f"# aligntune aligner config (schema {SCHEMA_VERSION}); "
+    "load with algorithms.load_config(path)\n"
+)
+
+#: pydantic error type -> what the field expected, in the user's words.
+_EXPECTED = {
+    "float_type": "expected a number",
+    "float_parsing": "expected a number",
+    "finite_number": "expected a finite number",
+    "int_type": "expected an integer",
+    "int_parsing": "expected an integer",
+    "int_from_float": "expected an integer",
+    "bool_type": "expected true or false",
+    "bool_parsing": "expected true or false",
+    "string_type": "expected a string",
+    "tuple_type": "expected a list",
+    "list_type": "expected a list",
+}
+
+
+class ConfigFile(BaseModel):
+    """The content of one exported config file.
+
+    Attributes:
+        schema_version: file layout version (<= :data:`SCHEMA_VERSION`).
+        algorithm: registry name of the aligner (e.g. ``"fix_grad"``).
+        regime: the hardware regime the params were tuned for (``"HS-H"``), or None.
+        params: every parameter of the aligner, as ``Params.model_dump(mode="json")``.
+        provenance: where the params come from (study, trial, scores, versions).
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    schema_version: int = Field(SCHEMA_VERSION, ge=1, le=SCHEMA_VERSION)
+    algorithm: str
+    regime: str | None = None
+    params: dict[str, Any]
+    provenance: dict[str, Any] = Field(default_factory=dict)
+
+    def aligner_params(self) -> AlignerParams:
+        """The validated, frozen ``Params`` of the aligner."""
+        return _validate_params(self.algorithm, self.params, "params")
+
+    def make_aligner(self) -> Aligner:
+        """The ready aligner these params describe."""
+        return REGISTRY[self.algorithm](self.aligner_params())
+
+
+# --- writing ------------------------------------------------------------------
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as plain YAML types (dict, list, str, int, float, bool, None)."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, set, frozenset)):
+        items = sorted(value, key=str) if isinstance(value, (set, frozenset)) else value
+        return [_plain(v) for v in items]
+    if hasattr(value, "item"):  # numpy scalars
+        return _plain(value.item())
+    return str(value)
+
+
+def _resolve(
+    aligner_or_name: Aligner | str, params: AlignerParams | Mapping[str, Any] | None
+) -> tuple[str, AlignerParams]:
+    """The aligner name and its full validated params (defaults filled)."""
+    if isinstance(aligner_or_name, Aligner):
+        name = aligner_or_name.name
+        params = aligner_or_name.params if params is None else params
+    elif isinstance(aligner_or_name, str):
+        name = aligner_or_name
+    else:
+        raise ConfigError(
+            f"aligner={aligner_or_name!r}: expected an Aligner or a registered name"
+        )
+    cls = REGISTRY[name]
+    if isinstance(params, cls.Params):
+        return name, params
+    if params is not None and not isinstance(params, Mapping):
+        raise ConfigError(
+            f"params={params!r}: expected {cls.Params.__name__} or a mapping for {name}"
+        )
+    return name, cls(params).params
+
+
+def build_config(
+    aligner_or_name: Aligner | str,
+    params: AlignerParams | Mapping[str, Any] | None = None,
+    regime: str | None = None,
+    provenance: Mapping[str, Any] | None = None,
+) -> ConfigFile:
+    """The :class:`ConfigFile` for an aligner (``params`` over its defaults)."""
+    name, full = _resolve(aligner_or_name, params)
+    if regime is not None and not isinstance(regime, str):
+        raise ConfigError(f"regime={regime!r}: expected a regime name such as 'HS-H'")
+    return ConfigFile(
+        schema_version=SCHEMA_VERSION,
+        algorithm=name,
+        regime=regime,
+        params=full.model_dump(mode="json"),
+        provenance=_plain(dict(provenance or {})),
+    )
+
+
+def config_text(config: ConfigFile) -> str:
+    """The YAML text of ``config`` (key order fixed, floats exact)."""
+    document = {key: getattr(config, key) for key in TOP_LEVEL_KEYS}
+    body = yaml.safe_dump(
+        document, sort_keys=False, default_flow_style=False, allow_unicode=True, width=100
+    )
+    return _HEADER + body
+
+
+def dump_config(
+    aligner_or_name: Aligner | str,
+    params: AlignerParams | Mapping[str, Any] | None = None,
+    regime: str | None = None,
+    provenance: Mapping[str, Any] | None = None,
+) -> str:
+    """The YAML text of an exported config.
+
+    Args:
+        aligner_or_name: an aligner (its params are used when ``params`` is None)
+            or a registered name.
+        params: the aligner's ``Params`` or a mapping over its defaults.
+        regime: the regime the params were tuned for.
+        provenance: free mapping (converted to plain YAML types).
+
+    Returns:
+        The file text; :func:`parse_config` of it gives the same config back.
+
+    Raises:
+        ConfigError: unknown aligner or invalid params.
+    """
+    return config_text(build_config(aligner_or_name, params, regime, provenance))
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to a temp file beside ``path``, then ``os.replace`` it over."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(text.encode("utf-8"))
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp_name, path)
+    except BaseException:
+        Path(tmp_name).unlink(missing_ok=True)
+        raise
+
+
+def write_config(
+    path: str | os.PathLike[str],
+    aligner_or_name: Aligner | str,
+    params: AlignerParams | Mapping[str, Any] | None = None,
+    regime: str | None = None,
+    provenance: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write :func:`dump_config` to ``path`` atomically (temp file + ``os.replace``).
+
+    Returns:
+        The written path.
+    """
+    path = Path(path)
+    _atomic_write_text(path, dump_config(aligner_or_name, params, regime, provenance))
+    return path
+
+
+# --- reading ------------------------------------------------------------------
+
+
+def _expected(item: Mapping[str, Any]) -> str:
+    kind = item["type"]
+    if kind in _EXPECTED:
+        return _EXPECTED[kind]
+    if kind == "literal_error":
+        return f"expected one of {item['ctx']['expected']}"
+    message = str(item["msg"])
+    for prefix in ("Input should be ", "Value error, "):
+        if message.startswith(prefix):
+            message = message[len(prefix):]
+            if prefix == "Value error, ":
+                return message
+            article = "a value " if message.startswith(("greater", "less")) else ""
+            return f"expected {article}{message}"
+    return message
+
+
+def _params_message(algorithm: str, error: ValidationError, where: str) -> str:
+    parts = []
+    for item in error.errors():
+        loc = ".".join(str(p) for p in item["loc"])
+        if loc:
+            parts.append(f"{where}.{loc}={item.get('input')!r}: {_expected(item)}")
+        else:  # a model validator: the message names the fields already
+            parts.append(f"{where} of {algorithm}: {_expected(item)}")
+    return "; ".join(parts)
+
+
+def _tuples(value: Any) -> Any:
+    """YAML lists as tuples, so strict validation accepts them for tuple fields."""
+    if isinstance(value, list):
+        return tuple(_tuples(v) for v in value)
+    return value
+
+
+def _validate_params(algorithm: str, params: Any, where: str) -> AlignerParams:
+    """Strictly validate the full parameter mapping of ``algorithm``."""
+    cls = REGISTRY[algorithm]
+    fields = list(cls.Params.model_fields)
+    if not isinstance(params, Mapping):
+        raise ConfigError(
+            f"{where}={params!r}: expected a mapping of {algorithm}'s parameters"
+        )
+    unknown = [str(k) for k in params if k not in fields]
+    if unknown:
+        raise ConfigError(
+            f"{where}.{unknown[0]}: unknown parameter of {algorithm}; "
+            f"expected one of {', '.join(fields)}"
+        )
+    missing = [f for f in fields if f not in params]
+    if missing:
+        raise ConfigError(
+            f"{where}: missing {algorithm} parameter(s) {', '.join(missing)}; "
+            "an exported config lists every parameter"
+        )
+    try:
+        return cls.Params.model_validate({k: _tuples(v) for k, v in params.items()}, strict=True)
+    except ValidationError as error:
+        raise ConfigError(_params_message(algorithm, error, where)) from None
+
+
+def _check_keys(data: Mapping[Any, Any], source: str) -> None:
+    for key in data:
+        if key not in TOP_LEVEL_KEYS:
+            raise ConfigError(
+                f"{source}: unknown key {key!r}; expected keys {', '.join(TOP_LEVEL_KEYS)}"
+            )
+    for key in REQUIRED_KEYS:
+        if key not in data:
+            raise ConfigError(f"{source}: missing key {key!r}")
+
+
+def _check_version(version: Any, source: str) -> int:
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ConfigError(f"{source}: schema_version={version!r}: expected an integer >= 1")
+    if version > SCHEMA_VERSION:
+        raise ConfigError(
+            f"{source}: schema_version {version} is newer than this aligntune "
+            f"understands ({SCHEMA_VERSION}); upgrade aligntune to load it"
+        )
+    return version
+
+
+def _check_algorithm(algorithm: Any, source: str) -> str:
+    if not isinstance(algorithm, str) or algorithm not in list(REGISTRY):
+        raise ConfigError(
+            f"{source}: algorithm={algorithm!r}: unknown aligner; "
+            f"expected one of {', '.join(REGISTRY)}"
+        )
+    return algorithm
+
+
+def config_from_mapping(data: Any, source: str = "<config>") -> ConfigFile:
+    """Validate a loaded YAML document and return its :class:`ConfigFile`.
+
+    Raises:
+        ConfigError: not a mapping, unknown or missing key, newer schema,
+            unknown aligner, or an invalid parameter (each named with its value).
+    """
+    if data is None:
+        raise ConfigError(f"{source}: the file is empty; expected an aligntune config mapping")
+    if not isinstance(data, Mapping):
+        raise ConfigError(
+            f"{source}: expected a mapping with keys {', '.join(TOP_LEVEL_KEYS)}, "
+            f"got {type(data).__name__}"
+        )
+    _check_keys(data, source)
+    version = _check_version(data["schema_version"], source)
+    algorithm = _check_algorithm(data["algorithm"], source)
+    regime = data.get("regime")
+    if regime is not None and not isinstance(regime, str):
+        raise ConfigError(f"{source}: regime={regime!r}: expected a regime name such as 'HS-H'")
+    provenance = data.get("provenance") or {}
+    if not isinstance(provenance, Mapping):
+        raise ConfigError(f"{source}: provenance={provenance!r}: expected a mapping")
+    params = _validate_params(algorithm, data["params"], f"{source}: params")
+    return ConfigFile(
+        schema_version=version,
+        algorithm=algorithm,
+        regime=regime,
+        params=params.model_dump(mode="json"),
+        provenance=dict(provenance),
+    )
+
+
+def parse_config(text: str, source: str = "<string>") -> ConfigFile:
+    """Parse config YAML text (``yaml.safe_load``) into a :class:`ConfigFile`.
+
+    Raises:
+        ConfigError: invalid YAML or an invalid config (see :func:`config_from_mapping`).
+    """
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{source}: not valid YAML{where}: {problem}") from None
+    return config_from_mapping(data, source)
+
+
+def read_config(path: str | os.PathLike[str]) -> ConfigFile:
+    """Read and validate the config file at ``path``.
+
+    Raises:
+        ConfigError: unreadable file, invalid YAML or an invalid config.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(
+            f"cannot read config {str(path)!r}: {exc.strerror or exc}"
+        ) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"cannot read config {str(path)!r}: not UTF-8 text ({exc.reason})"
+        ) from None
+    return parse_config(text, str(path))
+
+
+def load_config(path: str | os.PathLike[str]) -> Aligner:
+    """The ready aligner of the config file at ``path``.
+
+    Raises:
+        ConfigError: see :func:`read_config`.
+    """
+    return read_config(path).make_aligner()
+

@@ -1,0 +1,195 @@
+"""Optuna studies end to end on temporary stores: resume, trial 0, pruning, MLflow, compare."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import optuna
+import pytest
+from mlflow import MlflowClient
+
+from algorithms import REGISTRY
+from tuner import study as study_module
+from tuner.cli import main
+from tuner.scans import bundled_scans_dir
+from tuner.study import StudyConfig, StudyError, split_scenarios
+from tuner.surfaces import build_suite
+from tuner.tuning import run_study
+
+State = optuna.trial.TrialState
+
+
+@pytest.fixture(scope="module")
+def scans(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("scans")
+    for name in ("scan_01", "scan_04", "scan_07"):
+        (folder / f"{name}.csv").write_bytes((bundled_scans_dir() / f"{name}.csv").read_bytes())
+    return folder
+
+
+def _config(tmp_path: Path, scans: Path, **overrides) -> StudyConfig:
+    settings = dict(
+        algorithm="fix_grad", regime="HS-H", storage=f"sqlite:///{tmp_path}/optuna.db",
+        scans_dir=scans, holdout=1, sampler="random", compute="fixed", seed=3,
+    )
+    settings.update(overrides)
+    return StudyConfig(**settings)
+
+
+def _tracking(tmp_path: Path) -> str:
+    return f"sqlite:///{tmp_path}/mlflow.db"
+
+
+def test_study_resumes_adds_trials_and_keeps_its_holdout(tmp_path: Path, scans: Path) -> None:
+    config = _config(tmp_path, scans)
+    first = run_study(config, 3, tracking=False)
+    held = first.study.user_attrs["holdout_datasets"]
+    assert len(held) == 1
+    second = run_study(_config(tmp_path, scans, seed=99), 2, tracking=False)
+    assert second.n_new_trials == 2
+    assert len(second.study.trials) == 5
+    assert second.study.user_attrs["holdout_datasets"] == held
+    assert len({t.number for t in second.study.trials}) == 5
+
+
+def test_trial_0_runs_the_paper_defaults(tmp_path: Path, scans: Path) -> None:
+    outcome = run_study(_config(tmp_path, scans), 2, tracking=False)
+    trial0 = outcome.study.trials[0]
+    assert trial0.user_attrs["paper_default"] is True
+    assert trial0.user_attrs["aligner_params"] == REGISTRY["fix_grad"].Params().model_dump(mode="json")
+    assert trial0.value == trial0.user_attrs["train_score"]
+    assert 0.0 <= trial0.user_attrs["heldout_score"] <= 1.0
+    assert outcome.study.trials[1].user_attrs["paper_default"] is False
+
+
+class _PruneAll(optuna.pruners.BasePruner):
+    """Prunes every trial but the first at its first report."""
+
+    def prune(self, study: optuna.Study, trial: optuna.trial.FrozenTrial) -> bool:
+        return trial.number > 0
+
+
+def test_pruned_trials_are_recorded_as_pruned_and_mlflow_holds_every_run(
+    tmp_path: Path, scans: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(study_module, "make_pruner", lambda name: _PruneAll())
+    uri = _tracking(tmp_path)
+    outcome = run_study(_config(tmp_path, scans, report_every=3), 4, tracking_uri=uri)
+    states = [t.state for t in outcome.study.trials]
+    assert states == [State.COMPLETE, State.PRUNED, State.PRUNED, State.PRUNED]
+
+    client = MlflowClient(uri)
+    experiment = client.get_experiment_by_name("fix_grad-HS-H")
+    runs = client.search_runs([experiment.experiment_id])
+    parents = [r for r in runs if r.data.tags.get("aligntune.kind") == "study"]
+    trials = [r for r in runs if r.data.tags.get("aligntune.kind") == "trial"]
+    assert len(parents) == 1 and len(trials) == 4
+    assert {r.data.tags["mlflow.parentRunId"] for r in trials} == {parents[0].info.run_id}
+    by_number = {int(r.data.tags["aligntune.trial_number"]): r for r in trials}
+    assert [by_number[i].data.tags["aligntune.state"] for i in range(4)] == [
+        "COMPLETE", "PRUNED", "PRUNED", "PRUNED"]
+    complete = by_number[0]
+    for metric in ("objective", "success_rate", "success_low", "success_high", "mean_time_s",
+                   "median_time_s", "mean_time_au", "mean_steps", "mean_accuracy",
+                   "heldout_score", "heldout_success_rate"):
+        assert metric in complete.data.metrics, metric
+    assert complete.data.params["initial_step_v"] == "4.0"
+    for tag in ("aligntune.algorithm", "aligntune.regime", "aligntune.study",
+                "aligntune.sampler", "aligntune.version", "aligntune.git_commit"):
+        assert tag in complete.data.tags
+    artifacts = {a.path for a in client.list_artifacts(parents[0].info.run_id)}
+    assert {"best_trial_results.csv", "data_profile_best_vs_paper.png",
+            "optimization_history.png"} <= artifacts
+
+    assert main(["compare", "--tracking-uri", uri, "--format", "csv"]) == 0
+    out = capsys.readouterr().out
+    assert "fix_grad,HS-H,fix_grad-HS-H" in out
+
+
+def test_two_objectives_give_a_pareto_front(tmp_path: Path, scans: Path) -> None:
+    outcome = run_study(_config(tmp_path, scans, objectives=("success", "time")), 3,
+                        tracking=False)
+    assert len(outcome.study.directions) == 2
+    assert outcome.study.best_trials
+    assert all(len(t.values) == 2 for t in outcome.study.best_trials)
+
+
+def test_holdout_by_name_and_bad_holdouts(scans: Path) -> None:
+    suite = build_suite(scans)
+    split = split_scenarios(suite, ("scan_04",), seed=0)
+    assert split.heldout_datasets == ["scan_04"] and len(split.train) == 18
+    with pytest.raises(StudyError, match="'scan_99'|scan_99"):
+        split_scenarios(suite, ("scan_99",), seed=0)
+    with pytest.raises(StudyError, match="holdout=3"):
+        split_scenarios(suite, 3, seed=0)
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--algorithm", "simplex", "--regime", "HS-H", "--trials", "2"], "'simplex'"),
+        (["--algorithm", "fix_grad", "--regime", "HS", "--trials", "2"], "'HS'"),
+        (["--algorithm", "fix_grad", "--regime", "HS-H", "--trials", "0"], "expected an integer >= 1"),
+        (["--algorithm", "fix_grad", "--regime", "HS-H", "--trials", "2", "--sampler", "anneal"],
+         "'anneal'"),
+        (["--algorithm", "fix_grad", "--regime", "HS-H", "--trials", "2", "--storage",
+          "redis://u:hunter2@127.0.0.1/0"], "redis://u:***@127.0.0.1/0"),
+        (["--algorithm", "fix_grad", "--regime", "HS-H", "--trials", "2", "--storage",
+          "postgresql://u:hunter2@127.0.0.1:1/none"], "cannot open storage"),
+    ],
+)
+def test_bad_tune_arguments_are_one_line_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], needle: str,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    try:
+        code = main(["tune", *argv, "--tracking-uri", _tracking(tmp_path), "--quiet"])
+    except SystemExit as exit_:
+        code = exit_.code
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1, err
+    assert needle in err
+    assert "hunter2" not in err
+    assert not (tmp_path / "mlflow.db").exists() or "storage" in needle or "redis" in needle
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_completed_trials_and_the_same_command_resumes(
+    tmp_path: Path, scans: Path
+) -> None:
+    storage = f"sqlite:///{tmp_path}/optuna.db"
+    command = [sys.executable, "-m", "tuner.cli", "tune", "--algorithm", "local_bo",
+               "--regime", "HS-NH", "--trials", "50", "--storage", storage, "--scans", str(scans),
+               "--holdout", "1", "--no-tracking", "--quiet"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(command, cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        time.sleep(0.5)
+        try:
+            study = optuna.load_study(study_name="local_bo-HS-NH", storage=storage)
+        except KeyError:
+            continue
+        if len(study.get_trials(states=(State.COMPLETE,))) >= 1:
+            break
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "rerun the same command to resume" in err
+    study = optuna.load_study(study_name="local_bo-HS-NH", storage=storage)
+    complete = len(study.get_trials(states=(State.COMPLETE,)))
+    assert complete >= 1
+    assert not study.get_trials(states=(State.RUNNING,))
+    assert study.get_trials(states=(State.FAIL,))  # the interrupted trial
+    resumed = subprocess.run([*command[:9], "1", *command[10:]], cwd=tmp_path, env=env,
+                             capture_output=True, text=True, timeout=120)
+    assert resumed.returncode == 0, resumed.stderr
+    study = optuna.load_study(study_name="local_bo-HS-NH", storage=storage)
+    assert len(study.get_trials(states=(State.COMPLETE,))) == complete + 1

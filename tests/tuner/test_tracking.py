@@ -1,0 +1,313 @@
+"""MLflow tracking: URIs, parent/nested runs, artifacts, comparison and the compare CLI."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import multiprocessing
+import pickle
+import subprocess
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from tuner import tracking
+from tuner.cli_compare import add_parser, cmd_compare, markdown_table
+from tuner.tracking import (
+    COMPARE_COLUMNS,
+    Tracker,
+    TrackingError,
+    compare_runs,
+    log_benchmark_run,
+    mask_uri,
+)
+
+_REAL_GIT = tracking._git
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _no_git() -> object:
+    """The tests never shell out to git (provenance reads the commit with it)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(tracking, "_git", lambda *args: None)
+        yield
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """One migrated SQLite store for the whole module (first use costs seconds)."""
+    folder = tmp_path_factory.mktemp("mlflow")
+    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    Tracker(uri, "warmup").experiment_id
+    return uri
+
+
+def _study(
+    uri: str, name: str, algorithm: str, objectives: list[float], default_index: int
+) -> tuple[Tracker, str, list[str]]:
+    """A fake study: a parent run and one COMPLETE trial per objective."""
+    tracker = Tracker(uri, name)
+    tags = {tracking.ALGORITHM_TAG: algorithm, tracking.REGIME_TAG: "HS-H"}
+    parent = tracker.start_parent_run(name, {**tags, tracking.STUDY_TAG: name}, {"n_trials": 3})
+    run_ids = []
+    for number, objective in enumerate(objectives):
+        extra = {tracking.PAPER_DEFAULT_TAG: "true"} if number == default_index else {}
+        metrics = {
+            "objective": objective,
+            "success_rate": objective / 2,
+            "median_time_s": 10 * objective,
+            "mean_steps": 100 + number,
+            "heldout_score": objective - 0.1,
+        }
+        run_ids.append(
+            tracker.log_trial_run(parent, number, {"x": number}, metrics, extra, "COMPLETE")
+        )
+    tracker.finish_parent_run(parent, {"best_objective": max(objectives)}, {})
+    return tracker, parent, run_ids
+
+
+# ----------------------------------------------------------------------------- URIs
+
+
+@pytest.mark.parametrize(
+    ("uri", "masked"),
+    [
+        ("postgresql://user:secret@host/db", "postgresql://user:***@host/db"),
+        ("mysql+pymysql://u:p%40ss@h:3306/db", "mysql+pymysql://u:***@h:3306/db"),
+        ("http://host:5000/?password=hunter2&x=1", "http://host:5000/?password=***&x=1"),
+        ("https://h/api?token=abc", "https://h/api?token=***"),
+        ("postgresql://user@host/db", "postgresql://user@host/db"),
+        ("sqlite:////tmp/runs/mlflow.db", "sqlite:////tmp/runs/mlflow.db"),
+        ("http://127.0.0.1:5000", "http://127.0.0.1:5000"),
+        ("runs/mlruns", "runs/mlruns"),
+    ],
+)
+def test_mask_uri(uri: str, masked: str) -> None:
+    assert mask_uri(uri) == masked
+
+
+def test_default_tracking_uri_is_absolute_sqlite(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    uri = tracking.default_tracking_uri()
+    assert uri == f"sqlite:///{tmp_path.resolve() / 'runs' / 'mlflow.db'}"
+    assert (tmp_path / "runs").is_dir()
+
+
+def test_artifact_location_beside_sqlite_db(tmp_path: Path) -> None:
+    location = tracking._artifact_location(f"sqlite:///{tmp_path / 'mlflow.db'}", "my study")
+    assert location == (tmp_path / "mlartifacts" / "my_study").as_uri()
+    assert tracking._artifact_location("http://h:5000", "x") is None
+
+
+def test_unreachable_server_fails_fast_with_masked_uri() -> None:
+    started = time.perf_counter()
+    with pytest.raises(TrackingError) as info:
+        Tracker("http://alice:secret@127.0.0.1:9", "x").experiment_id
+    message = str(info.value)
+    assert time.perf_counter() - started < 5
+    assert "http://alice:***@127.0.0.1:9" in message and "secret" not in message
+    assert "\n" not in message and "expected" in message
+
+
+@pytest.mark.parametrize(
+    ("uri", "fragment"),
+    [("foo://bar", "unsupported tracking URI"), ("sqlite://x.db", "malformed SQLite")],
+)
+def test_malformed_uri_raises_one_line(uri: str, fragment: str) -> None:
+    with pytest.raises(TrackingError, match=fragment) as info:
+        Tracker(uri, "x").experiment_id
+    assert "\n" not in str(info.value)
+
+
+def test_sqlite_in_missing_folder(tmp_path: Path) -> None:
+    with pytest.raises(TrackingError, match="missing folder"):
+        Tracker(f"sqlite:///{tmp_path / 'no' / 'mlflow.db'}", "x").experiment_id
+
+
+def test_provenance_reads_version_and_commit(monkeypatch: pytest.MonkeyPatch) -> None:
+    answers = {"rev-parse": "abc123", "status": " M tuner/x.py"}
+    monkeypatch.setattr(tracking, "_git", lambda *args: answers[args[0]])
+    info = tracking.provenance()
+    assert info["aligntune.git_commit"] == "abc123" and info["aligntune.git_dirty"] == "true"
+    assert info["aligntune.version"]
+    monkeypatch.setattr(tracking, "_git", lambda *args: None)
+    info = tracking.provenance()
+    assert info["aligntune.git_commit"] == "unknown" and info["aligntune.git_dirty"] == "unknown"
+
+
+def test_git_output_or_none(monkeypatch: pytest.MonkeyPatch) -> None:
+    def no_git(*args: object, **kwargs: object) -> None:
+        raise FileNotFoundError("git")
+
+    monkeypatch.setattr(subprocess, "run", no_git)
+    assert _REAL_GIT("rev-parse", "HEAD") is None
+    done = subprocess.CompletedProcess(["git"], 0, stdout="abc123\n", stderr="")
+    monkeypatch.setattr(subprocess, "run", lambda *args, **kwargs: done)
+    assert _REAL_GIT("rev-parse", "HEAD") == "abc123"
+
+
+# ----------------------------------------------------------------------------- runs
+
+
+def test_tracker_is_picklable_without_client(store: str) -> None:
+    tracker = Tracker(store, "pickled")
+    tracker.experiment_id
+    clone = pickle.loads(pickle.dumps(tracker))
+    assert clone._client_obj is None
+    assert clone.experiment_id == tracker.experiment_id
+
+
+def test_parent_and_nested_trial_runs(store: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(tracking, "provenance", lambda: {"aligntune.git_commit": "abc"})
+    tracker = Tracker(store, "nested")
+    parent = tracker.start_parent_run("study-n", {"aligntune.study": "study-n"}, {"trials": 3})
+    results = pd.DataFrame({"scenario_id": ["a", "b"], "success": [True, False]})
+    states = ["COMPLETE", "PRUNED", "FAIL"]
+    ids = [
+        tracker.log_trial_run(
+            parent, n, {"lr": 0.1 * n, "mode": "x"}, {"objective": n, "skip": None,
+                                                       "nan": math.nan}, {"k": n}, state,
+            results if n == 0 else None,
+        )
+        for n, state in enumerate(states)
+    ]  # fmt: skip
+    tracker.finish_parent_run(parent, {"best": 0.0}, {"done": "yes"}, [])
+    client = tracker.client
+    for n, (run_id, state) in enumerate(zip(ids, states)):
+        run = client.get_run(run_id)
+        assert run.info.run_name == f"trial-{n}"
+        assert run.data.tags["mlflow.parentRunId"] == parent
+        assert run.data.tags["aligntune.state"] == state and run.data.tags["k"] == str(n)
+        assert run.data.params == {"lr": str(0.1 * n), "mode": "x"}
+        assert run.data.metrics == {"objective": n}
+        assert run.info.status == ("FAILED" if state == "FAIL" else "FINISHED")
+    parent_run = client.get_run(parent)
+    assert parent_run.info.status == "FINISHED"
+    assert parent_run.data.tags["aligntune.git_commit"] == "abc"
+    assert parent_run.data.tags["done"] == "yes"
+    assert [a.path for a in client.list_artifacts(ids[0])] == ["results.csv"]
+    pd.testing.assert_frame_equal(tracker.trial_results(ids[0]), results)
+    with pytest.raises(TrackingError, match="results.csv"):
+        tracker.trial_results(ids[1])
+
+
+def test_bad_state_and_metric_name_the_value(store: str) -> None:
+    tracker = Tracker(store, "bad-values")
+    parent = tracker.start_parent_run("p", {}, {})
+    with pytest.raises(TrackingError, match="'RUNNING'.*COMPLETE"):
+        tracker.log_trial_run(parent, 0, {}, {}, {}, "RUNNING")
+    with pytest.raises(TrackingError, match="'objective' = 'high'"):
+        tracker.log_trial_run(parent, 0, {}, {"objective": "high"}, {}, "COMPLETE")
+    with pytest.raises(TrackingError, match="'DONE'"):
+        tracker.finish_parent_run(parent, {}, {}, [], status="DONE")
+
+
+def test_finish_parent_run_logs_artifacts(store: str, tmp_path: Path) -> None:
+    (tmp_path / "a.txt").write_text("a")
+    (tmp_path / "b.txt").write_text("b")
+    tracker = Tracker(store, "artifacts")
+    parent = tracker.start_parent_run("p", {}, {})
+    tracker.finish_parent_run(parent, {}, {}, {"plots": tmp_path / "a.txt", "": tmp_path / "b.txt"})
+    client = tracker.client
+    assert {a.path for a in client.list_artifacts(parent)} == {"plots", "b.txt"}
+    assert [a.path for a in client.list_artifacts(parent, "plots")] == ["plots/a.txt"]
+
+
+def test_log_benchmark_run(store: str, tmp_path: Path) -> None:
+    out = tmp_path / "bench"
+    out.mkdir()
+    (out / "results.csv").write_text("a\n1\n")
+    (out / "summary.md").write_text("# s\n")
+    summary = pd.DataFrame(
+        {"algorithm": ["fix_grad"], "regime": ["HS-H"], "success_pct": [95.0], "score": [math.nan]}
+    )
+    run_id = log_benchmark_run(store, out, summary, {"note": "t"}, {"seeds": 2})
+    client = Tracker(store, "benchmark").client
+    run = client.get_run(run_id)
+    assert run.data.metrics == {"success_pct.fix_grad.HS-H": 95.0}
+    assert run.data.params == {"seeds": "2"} and run.data.tags["note"] == "t"
+    assert {a.path for a in client.list_artifacts(run_id)} == {"results.csv", "summary.md"}
+
+
+# ----------------------------------------------------------------------------- compare
+
+
+@pytest.fixture(scope="module")
+def two_studies(store: str) -> dict[str, list[str]]:
+    _, _, grad = _study(store, "study-grad", "fix_grad", [0.4, 0.8, 0.6], default_index=0)
+    _, _, bo = _study(store, "study-bo", "local_bo", [0.7, 0.5], default_index=1)
+    return {"fix_grad": grad, "local_bo": bo}
+
+
+def test_compare_lists_best_beside_baseline(store: str, two_studies: dict[str, list[str]]) -> None:
+    table = compare_runs(store)
+    assert list(table.columns) == COMPARE_COLUMNS
+    rows = {row["study"]: row for row in table.to_dict("records")}
+    grad, bo = rows["study-grad"], rows["study-bo"]
+    assert grad["algorithm"] == "fix_grad" and grad["regime"] == "HS-H"
+    assert grad["run_id"] == two_studies["fix_grad"][1]
+    assert grad["objective"] == 0.8 and grad["baseline_objective"] == 0.4
+    assert grad["success_rate"] == 0.4 and grad["baseline_success_rate"] == 0.2
+    assert grad["mean_steps"] == 101 and grad["baseline_mean_steps"] == 100
+    assert bo["run_id"] == two_studies["local_bo"][0]
+    assert bo["objective"] == 0.7 and bo["baseline_objective"] == 0.5
+    assert bo["heldout_score"] == pytest.approx(0.6)
+    ours = table[table["study"].isin(["study-grad", "study-bo"])]
+    assert ours["algorithm"].tolist() == ["local_bo", "fix_grad"]  # paper order
+
+
+def test_compare_empty_store(tmp_path: Path) -> None:
+    uri = f"sqlite:///{tmp_path / 'never.db'}"
+    assert compare_runs(uri).empty
+    assert not (tmp_path / "never.db").exists()
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="aligntune")
+    add_parser(parser.add_subparsers(dest="command", required=True))
+    return parser.parse_args(argv)
+
+
+@pytest.mark.parametrize("fmt", ["table", "csv", "markdown"])
+def test_cmd_compare_formats(
+    store: str, two_studies: dict[str, list[str]], fmt: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = _parse(["compare", "--tracking-uri", store, "--format", fmt])
+    assert args.func is cmd_compare
+    assert cmd_compare(args) == 0
+    out = capsys.readouterr().out
+    assert "study-grad" in out and two_studies["fix_grad"][1] in out
+    if fmt == "markdown":
+        assert out.splitlines()[1].startswith("| --- |")
+
+
+def test_cmd_compare_empty_store(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    uri = f"sqlite:///{tmp_path / 'none.db'}"
+    assert cmd_compare(_parse(["compare", "--tracking-uri", uri])) == 0
+    assert capsys.readouterr().err.strip() == f"aligntune: no tuned runs in {uri}"
+
+
+def test_markdown_table_escapes_and_blanks_nan() -> None:
+    frame = pd.DataFrame({"a": ["x|y"], "b": [math.nan], "c": [0.123456]})
+    assert markdown_table(frame).splitlines() == [
+        "| a | b | c |", "| --- | --- | --- |", "| x\\|y | - | 0.1235 |"
+    ]  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- processes
+
+
+def _experiment_id(args: tuple[str, str]) -> str:
+    return Tracker(*args).experiment_id
+
+
+@pytest.mark.slow
+def test_processes_create_one_experiment_on_a_fresh_store(tmp_path: Path) -> None:
+    uri = f"sqlite:///{tmp_path / 'fresh.db'}"
+    with multiprocessing.get_context("spawn").Pool(3) as pool:
+        ids = pool.map(_experiment_id, [(uri, "race")] * 3)
+    assert len(set(ids)) == 1

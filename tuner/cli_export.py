@@ -1,0 +1,188 @@
+"""``aligntune export`` (tuned trial -> config file) and ``aligntune align`` (config -> run).
+
+:func:`add_parser` registers both subcommands on the main parser's subparsers;
+bad values raise :class:`~algorithms.errors.AligntuneError` subclasses, which
+the main entry point prints as one line with exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from algorithms.errors import AligntuneError
+
+DEFAULT_STORAGE = "sqlite:///runs/optuna.db"
+DEFAULT_REGIME = "HS-H"
+#: Window offsets (V) used with ``--scan`` when ``--window`` is not given: the centre.
+CENTRE_WINDOW_V = (60, 60)
+
+
+class ExportCliError(AligntuneError, ValueError):
+    """A bad ``export`` / ``align`` command-line value."""
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"got {value}; expected an integer >= 0")
+    return value
+
+
+def _window(text: str) -> tuple[int, int]:
+    parts = text.split(",")
+    try:
+        x, y = (int(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected two integer offsets in volts, X,Y (e.g. 60,60)"
+        ) from None
+    return x, y
+
+
+# --- export ----------------------------------------------------------------------
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """``aligntune export``: one study (best or ``--trial``) or ``--all``."""
+    from tuner.export import DEFAULT_EXPORT_DIR, export_all, export_trial
+
+    if args.all:
+        if args.study_name or args.trial is not None:
+            raise ExportCliError(
+                "--all exports every study's best trial; expected no --study-name or --trial"
+            )
+        index = export_all(args.storage, args.out or DEFAULT_EXPORT_DIR, args.force,
+                           args.tracking_uri)
+        print(index.summary())
+        return 0
+    if not args.study_name:
+        raise ExportCliError("expected --study-name NAME (or --all)")
+    result = export_trial(args.storage, args.study_name, args.trial, args.out, args.force,
+                          args.tracking_uri)
+    print(result.summary())
+    return 0
+
+
+# --- align -----------------------------------------------------------------------
+
+
+def _scan_scenario(scan_path: Path, window: tuple[int, int] | None) -> Any:
+    from tuner.scans import read_scan
+    from tuner.surfaces import cached_surface, make_scenario, window_offsets_v
+
+    offset_x, offset_y = window or CENTRE_WINDOW_V
+    surface = cached_surface(read_scan(scan_path))
+    try:
+        return make_scenario(surface, offset_x, offset_y)
+    except ValueError as exc:
+        raise ExportCliError(
+            f"--window {offset_x},{offset_y}: {exc}; expected offsets such as "
+            f"{', '.join(f'{v},{v}' for v in window_offsets_v())}"
+        ) from None
+
+
+def load_stage_scenario(args: argparse.Namespace) -> Any:
+    """The scenario named by ``--scenario`` or cut from ``--scan``."""
+    if args.scan is not None:
+        if args.scans is not None:
+            raise ExportCliError(
+                "--scans picks the suite for --scenario; expected it without --scan"
+            )
+        return _scan_scenario(args.scan, args.window)
+    if args.window is not None:
+        raise ExportCliError("--window cuts a window of --scan; expected it with --scan CSV")
+    from tuner.surfaces import get_scenario
+
+    return get_scenario(args.scenario, args.scans)
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if hasattr(value, "item"):  # numpy scalars
+        return _finite(value.item())
+    return value
+
+
+def align_summary(config_path: Path, row: dict[str, Any], regime: str) -> dict[str, Any]:
+    """The JSON summary of one run (units in the key names)."""
+    keys = (
+        "algorithm", "scenario_id", "dataset", "offset_x", "offset_y", "seed", "final_x",
+        "final_y", "measured_power_w", "final_power_w", "max_power_w", "accuracy", "success",
+        "steps", "time_s", "time_au", "motion_s", "compute_s", "error",
+    )
+    summary = {"config": str(config_path), "regime": regime}
+    summary.update({key: _finite(row[key]) for key in keys})
+    summary["error"] = summary["error"] or None
+    return summary
+
+
+def cmd_align(args: argparse.Namespace) -> int:
+    """``aligntune align``: run an exported config on a scenario, print JSON."""
+    from algorithms.config import read_config
+    from tuner.evaluate import EvaluationSettings, run_one
+    from tuner.regimes import get_regime
+
+    config = read_config(args.config)
+    regime = get_regime(args.regime or config.regime or DEFAULT_REGIME).name
+    aligner = config.make_aligner()
+    scenario = load_stage_scenario(args)
+    outcome = run_one(aligner, scenario, args.seed, EvaluationSettings(regimes=(regime,)))
+    summary = align_summary(args.config, outcome.rows[0], regime)
+    if args.plot is not None:
+        from tuner.plots import plot_search_paths
+
+        moves = [tuple(m) for m in outcome.path["moves"]]
+        plot_search_paths(
+            scenario.grid_w, {aligner.name: moves}, args.plot,
+            title=f"{aligner.name} on {scenario.scenario_id} (seed {args.seed})",
+        )
+        summary["plot"] = str(args.plot)
+    json.dump(summary, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    return 0
+
+
+# --- parser ----------------------------------------------------------------------
+
+
+def _add_export(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export", help="write a tuned trial as an aligner config file")
+    p.add_argument("--study-name", help="the study (default name <algorithm>-<regime>)")
+    p.add_argument("--all", action="store_true", help="export every study, plus index.yaml")
+    p.add_argument("--storage", default=DEFAULT_STORAGE,
+                   help=f"Optuna storage URL or journal:PATH (default {DEFAULT_STORAGE})")
+    p.add_argument("--trial", type=_non_negative_int, help="trial number (default: best)")
+    p.add_argument("--out", type=Path,
+                   help="file (default runs/exports/<study>.yaml); folder with --all")
+    p.add_argument("--force", action="store_true", help="overwrite existing files")
+    p.add_argument("--tracking-uri", help="MLflow tracking URI (default: the study's)")
+    p.set_defaults(func=cmd_export)
+
+
+def _add_align(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("align", help="run an exported config on a simulated scenario")
+    p.add_argument("--config", type=Path, required=True, help="exported config YAML")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--scan", type=Path, help="scan CSV (window: --window, default centre)")
+    where.add_argument("--scenario", help="scenario id of the suite, e.g. scan_01_x060_y060")
+    p.add_argument("--scans", type=Path, help="scan CSV folder for --scenario (default bundled)")
+    p.add_argument("--window", type=_window, help="window offsets X,Y in volts for --scan")
+    p.add_argument("--regime", help=f"timing regime (default: the config's, else {DEFAULT_REGIME})")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="run seed (default 0)")
+    p.add_argument("--plot", type=Path, help="write the search path over the window to PNG")
+    p.set_defaults(func=cmd_align)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``export`` and ``align`` on the main parser's subparsers."""
+    _add_export(sub)
+    _add_align(sub)

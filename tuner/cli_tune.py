@@ -1,0 +1,157 @@
+"""``aligntune tune`` and ``aligntune tune-all``: Optuna studies per aligner and regime."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+DEFAULT_STORAGE = "sqlite:///runs/optuna.db"
+
+
+def _holdout(text: str) -> int | tuple[str, ...]:
+    if text.strip().lstrip("-").isdigit():
+        return int(text)
+    return tuple(name.strip() for name in text.split(",") if name.strip())
+
+
+def _add_common(p: argparse.ArgumentParser, positive_int: Any, comma_list: Any) -> None:
+    p.add_argument("--trials", type=positive_int, required=True,
+                   help="new trials to run in this invocation (over all workers)")
+    p.add_argument("--storage", default=DEFAULT_STORAGE,
+                   help=f"Optuna storage URL or journal:PATH (default {DEFAULT_STORAGE})")
+    p.add_argument("--sampler", default="tpe", help="tpe, gp, cmaes, random or nsga2")
+    p.add_argument("--pruner", default="median", help="median, halving or none")
+    p.add_argument("--seed", type=int, default=0, help="sampler and hold-out seed")
+    p.add_argument("--scans", type=Path, help="folder of scan CSVs (default: bundled)")
+    p.add_argument("--holdout", type=_holdout, default=2,
+                   help="number of whole scans to hold out, or their names (default 2)")
+    p.add_argument("--seeds", type=positive_int, default=1,
+                   help="runs per scenario for stochastic aligners")
+    p.add_argument("--n-workers", type=positive_int, default=1,
+                   help="worker processes on the same storage")
+    p.add_argument("--objectives", type=comma_list, default=["score"],
+                   help="'score' (default) or 'success,time' for a Pareto front")
+    p.add_argument("--compute", choices=["measured", "excluded", "fixed"], default="measured")
+    p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
+    p.add_argument("--no-tracking", action="store_true", help="do not log to MLflow")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def add_parser(sub: argparse._SubParsersAction, positive_int: Any, comma_list: Any) -> None:
+    """Register ``tune`` and ``tune-all``."""
+    p = sub.add_parser("tune", help="tune one aligner for one regime with Optuna")
+    p.add_argument("--algorithm", required=True, help="aligner name, e.g. fix_grad")
+    p.add_argument("--regime", required=True, help="HS-H, HS-NH, LS-H or LS-NH")
+    p.add_argument("--study-name", help="default <algorithm>-<regime>; an existing study resumes")
+    _add_common(p, positive_int, comma_list)
+    p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("tune-all", help="tune every aligner x regime")
+    p.add_argument("--algorithms", type=comma_list, help="comma-separated (default: all)")
+    p.add_argument("--regimes", type=comma_list, help="comma-separated (default: all)")
+    _add_common(p, positive_int, comma_list)
+    p.set_defaults(func=cmd_tune_all)
+
+
+def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | None):
+    from tuner.study import StudyConfig
+
+    return StudyConfig(
+        algorithm=algorithm, regime=regime, storage=args.storage, study_name=name,
+        sampler=args.sampler, seed=args.seed, scans_dir=args.scans, holdout=args.holdout,
+        seeds=args.seeds, objectives=tuple(args.objectives), pruner=args.pruner,
+        compute=args.compute,
+    )
+
+
+def _run(args: argparse.Namespace, config: Any) -> None:
+    import optuna
+    from tqdm import tqdm
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)  # the bar and the report say it all
+
+    from tuner.tuning import run_study
+
+    config.validate()
+    with tqdm(total=args.trials, desc=config.name, unit="trial", disable=args.quiet,
+              file=sys.stderr) as bar:
+        def progress(done: int, asked: int) -> None:
+            bar.update(done - bar.n)
+
+        try:
+            outcome = run_study(config, args.trials, args.n_workers, args.tracking_uri,
+                                tracking=not args.no_tracking, progress=progress)
+        except KeyboardInterrupt:
+            bar.close()
+            print(f"aligntune: interrupted; completed trials of {config.name!r} are kept, "
+                  "rerun the same command to resume", file=sys.stderr)
+            raise
+    print(report(outcome))
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    _run(args, _config(args, args.algorithm, args.regime, args.study_name))
+    return 0
+
+
+def cmd_tune_all(args: argparse.Namespace) -> int:
+    from algorithms import REGISTRY
+    from tuner.regimes import REGIMES, get_regime
+
+    algorithms = args.algorithms or list(REGISTRY)
+    regimes = args.regimes or list(REGIMES)
+    for name in algorithms:
+        REGISTRY[name]
+    for regime in regimes:
+        get_regime(regime)
+    for name in algorithms:
+        for regime in regimes:
+            _run(args, _config(args, name, regime, None))
+    return 0
+
+
+def _fmt(value: Any, spec: str) -> str:
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+        return format(value, spec)
+    return "-"
+
+
+def report(outcome: Any) -> str:
+    """Trial counts and the paper-default vs tuned table of a study."""
+    import optuna
+
+    from tuner.tuning import best_trial, paper_default_trial
+
+    study = outcome.study
+    states = optuna.trial.TrialState
+    counts = {s.name.lower(): len(outcome.trials(s)) for s in (states.COMPLETE, states.PRUNED,
+                                                                 states.FAIL)}
+    lines = [
+        f"study {study.study_name}: {outcome.n_new_trials} new trials in {outcome.wall_s:.1f} s "
+        f"({counts['complete']} complete, {counts['pruned']} pruned, {counts['fail']} failed "
+        f"in total); held out: {', '.join(study.user_attrs.get('holdout_datasets') or []) or 'none'}"
+    ]
+    if len(study.directions) > 1:
+        lines.append("Pareto front (success rate, median time s):")
+        for trial in study.best_trials:
+            lines.append(f"  trial {trial.number}: {trial.values[0]:.3f}, {trial.values[1]:.3f}")
+        return "\n".join(lines)
+    rows = [("paper default", paper_default_trial(study)), ("tuned (best)", best_trial(study))]
+    lines.append("| | trial | train score | held-out score | success | median time (s) | steps |")
+    lines.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for label, trial in rows:
+        if trial is None:
+            lines.append(f"| {label} | - | - | - | - | - | - |")
+            continue
+        a = trial.user_attrs
+        lines.append(
+            f"| {label} | {trial.number} | {_fmt(a.get('train_score'), '.4f')} | "
+            f"{_fmt(a.get('heldout_score'), '.4f')} | {_fmt(a.get('success_rate'), '.1%')} | "
+            f"{_fmt(a.get('median_time_s'), '.3f')} | {_fmt(a.get('mean_steps'), '.1f')} |"
+        )
+    if outcome.parent_run_id:
+        lines.append(f"MLflow parent run: {outcome.parent_run_id}")
+    return "\n".join(lines)

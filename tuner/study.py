@@ -1,0 +1,478 @@
+"""Optuna studies that tune one aligner for one regime against the data-profile score.
+
+A study is one aligner x one regime. Each trial suggests parameters (the
+aligner family's module in :mod:`search_spaces`), runs the aligner on the
+*training* scenarios (whole scans held out, since the nine windows of one scan
+are correlated), and returns the data-profile score of :mod:`tuner.profiles`.
+The held-out scenarios are scored too and recorded beside it, never optimised.
+
+* Trial 0 of a new study is the paper's defaults (enqueued), so "tuned vs
+  paper" is always in the study.
+* Intermediate scores are reported every ``report_every`` scenarios, on a fixed
+  shuffled order, so the pruner (median or successive halving) can stop a
+  hopeless trial early.
+* ``objectives=("success", "time")`` makes it a two-objective study (success
+  rate up, median time down): Optuna keeps the Pareto front; no pruning.
+* Storage is any Optuna URL (SQLite, PostgreSQL, MySQL) or ``journal:PATH``. RDB
+  storages get a heartbeat, so a worker killed mid-trial leaves a trial that
+  the next run marks failed. Ctrl-C marks the running trial failed and keeps
+  the completed ones; the same command resumes the study.
+* Every trial is an MLflow run nested under the invocation's parent run (see
+  :mod:`tuner.tracking`); ``n_workers`` processes share the storage.
+
+What the study stores (other tools read it: ``aligntune export``, ``compare``):
+``study.user_attrs`` (:data:`STUDY_ATTRS`) and each trial's ``user_attrs``
+(``aligner_params``, ``paper_default``, ``mlflow_run_id``, the metrics of
+:func:`trial_metrics` and their ``heldout_`` counterparts).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+import pandas as pd
+
+from algorithms import make_aligner
+from algorithms.errors import AligntuneError, ConfigError
+from tuner.evaluate import EvaluationSettings, run_one
+from tuner.profiles import DEFAULT_SCORE_BOUNDS_AU, score_runs, success_interval
+from tuner.regimes import SECONDS_PER_AU, ComputeMode, get_regime
+from tuner.surfaces import Scenario, build_suite
+
+SAMPLERS = ("tpe", "gp", "cmaes", "random", "nsga2")
+PRUNERS = ("median", "halving", "none")
+OBJECTIVES = {("score",): ["maximize"], ("success", "time"): ["maximize", "minimize"]}
+STUDY_ATTRS = (
+    "algorithm", "regime", "objectives", "holdout_datasets", "train_datasets", "scans_dir",
+    "seeds", "compute", "regime_constants", "score_bounds_au", "aligntune_version",
+    "mlflow_experiment", "tracking_uri",
+)
+
+
+class StudyError(AligntuneError, ValueError):
+    """A study that cannot be created, opened or run as asked."""
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """Everything one ``aligntune tune`` invocation needs.
+
+    Attributes:
+        algorithm: registered aligner name.
+        regime: regime name (``HS-H`` ...).
+        storage: Optuna storage URL or ``journal:PATH``.
+        study_name: defaults to ``<algorithm>-<regime>``.
+        sampler: one of :data:`SAMPLERS`.
+        seed: seed of the sampler and of the hold-out choice.
+        scans_dir: folder of scan CSVs (None: the bundled scans).
+        holdout: number of whole scans to hold out (chosen with ``seed``), or their names.
+        seeds: runs per scenario for stochastic aligners (seeds 0..n-1).
+        objectives: ``("score",)`` or ``("success", "time")``.
+        pruner: one of :data:`PRUNERS` (single objective only).
+        compute: how compute time enters alignment time (see :func:`tuner.regimes.time_trace`).
+        report_every: scenarios between intermediate reports to the pruner.
+        score_bounds_au: ``(low, high)`` of the score; default per regime.
+        heartbeat_s: RDB heartbeat interval; a trial silent for twice this is stale.
+    """
+
+    algorithm: str
+    regime: str
+    storage: str
+    study_name: str | None = None
+    sampler: str = "tpe"
+    seed: int = 0
+    scans_dir: Path | None = None
+    holdout: int | tuple[str, ...] = 2
+    seeds: int = 1
+    objectives: tuple[str, ...] = ("score",)
+    pruner: str = "median"
+    compute: ComputeMode = "measured"
+    report_every: int = 9
+    score_bounds_au: tuple[float, float] | None = None
+    heartbeat_s: int = 30
+
+    @property
+    def name(self) -> str:
+        return self.study_name or f"{self.algorithm}-{self.regime}"
+
+    @property
+    def bounds_au(self) -> tuple[float, float]:
+        return self.score_bounds_au or DEFAULT_SCORE_BOUNDS_AU[self.regime]
+
+    def validate(self) -> None:
+        """Raise a one-line error for the first bad value."""
+        from algorithms import REGISTRY
+
+        REGISTRY[self.algorithm]
+        get_regime(self.regime)
+        _check_choice("sampler", self.sampler, SAMPLERS)
+        _check_choice("pruner", self.pruner, PRUNERS)
+        if tuple(self.objectives) not in OBJECTIVES:
+            raise StudyError(
+                f"objectives {','.join(self.objectives)!r} are not supported; "
+                "expected 'score' or 'success,time'"
+            )
+        if self.seeds < 1:
+            raise StudyError(f"seeds={self.seeds}; expected an integer >= 1")
+
+
+def _check_choice(what: str, value: str, choices: Sequence[str]) -> None:
+    if value not in choices:
+        raise StudyError(f"unknown {what} {value!r}; expected one of {', '.join(choices)}")
+
+
+# --- scenarios ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Split:
+    """Training and held-out scenarios, split by whole scans."""
+
+    train: list[Scenario]
+    heldout: list[Scenario]
+
+    @property
+    def train_datasets(self) -> list[str]:
+        return sorted({s.dataset for s in self.train})
+
+    @property
+    def heldout_datasets(self) -> list[str]:
+        return sorted({s.dataset for s in self.heldout})
+
+
+def split_scenarios(
+    scenarios: Sequence[Scenario], holdout: int | Sequence[str], seed: int
+) -> Split:
+    """Hold out whole scans: ``holdout`` of them chosen with ``seed``, or by name."""
+    datasets = sorted({s.dataset for s in scenarios})
+    if isinstance(holdout, int):
+        if not 0 <= holdout < len(datasets):
+            raise StudyError(
+                f"holdout={holdout} scans; expected 0 to {len(datasets) - 1} "
+                f"(the suite has {len(datasets)})"
+            )
+        chosen = set(np.random.default_rng(seed).choice(datasets, holdout, replace=False))
+    else:
+        chosen = set(holdout)
+        unknown = chosen - set(datasets)
+        if unknown:
+            raise StudyError(
+                f"holdout scans {sorted(unknown)} are not in the suite; expected some of {datasets}"
+            )
+        if chosen == set(datasets):
+            raise StudyError("holdout leaves no scan to train on; hold out fewer")
+    train = [s for s in scenarios if s.dataset not in chosen]
+    heldout = [s for s in scenarios if s.dataset in chosen]
+    return Split(train=train, heldout=heldout)
+
+
+def training_order(scenarios: Sequence[Scenario], seed: int) -> list[Scenario]:
+    """A fixed shuffle, so each intermediate report covers a mix of scans."""
+    order = np.random.default_rng(seed).permutation(len(scenarios))
+    return [scenarios[i] for i in order]
+
+
+# --- metrics ------------------------------------------------------------------
+
+
+def trial_metrics(rows: pd.DataFrame, bounds_au: tuple[float, float]) -> dict[str, float]:
+    """Score and summary metrics of one trial's runs under one regime."""
+    solved = rows["success"].to_numpy(bool) & (rows["error"] == "").to_numpy()
+    low, high = success_interval(solved) if len(rows) else (math.nan, math.nan)
+    ok = rows[rows["error"] == ""]
+    return {
+        "score": score_runs(rows["time_au"].to_numpy(float), solved, *bounds_au),
+        "success_rate": float(solved.mean()) if len(rows) else math.nan,
+        "success_low": low,
+        "success_high": high,
+        "mean_time_s": float(ok["time_s"].mean()),
+        "median_time_s": float(ok["time_s"].median()),
+        "mean_time_au": float(ok["time_au"].mean()),
+        "median_time_au": float(ok["time_au"].median()),
+        "mean_steps": float(ok["steps"].mean()),
+        "mean_accuracy": float(ok["accuracy"].mean()),
+        "n_errors": int((rows["error"] != "").sum()),
+    }
+
+
+# --- the objective --------------------------------------------------------------
+
+
+@dataclass
+class Objective:
+    """The trial function: suggest, run on training scenarios, report, score.
+
+    Attributes:
+        config: the study's settings.
+        split: training and held-out scenarios.
+        tracker: MLflow logger (None: no tracking).
+        parent_run_id: the invocation's MLflow parent run.
+        results: per-scenario results of each finished trial, by trial number
+            (kept in memory for the parent run's artifacts).
+    """
+
+    config: StudyConfig
+    split: Split
+    tracker: Any = None
+    parent_run_id: str | None = None
+    results: dict[int, pd.DataFrame] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._settings = EvaluationSettings(regimes=(self.config.regime,), compute=self.config.compute)
+        self._regimes = [get_regime(self.config.regime)]
+        self._train = training_order(self.split.train, self.config.seed)
+        self._provenance: dict[str, str] = {}
+        if self.tracker is not None:
+            from tuner.tracking import provenance
+
+            self._provenance = provenance()  # git runs once per worker, not per trial
+
+    def __call__(self, trial: optuna.Trial) -> float | tuple[float, float]:
+        from search_spaces import suggest
+
+        params = suggest(self.config.algorithm, trial)
+        aligner = make_aligner(self.config.algorithm, params.model_dump())
+        trial.set_user_attr("aligner_params", params.model_dump(mode="json"))
+        if "paper_default" not in trial.user_attrs:  # trial 0 is enqueued with it set
+            trial.set_user_attr("paper_default", False)
+        state = "FAIL"
+        rows = pd.DataFrame()
+        try:
+            rows = self._run_training(trial, aligner)
+            metrics = trial_metrics(rows, self.config.bounds_au)
+            metrics.update(self._heldout_metrics(aligner))
+            for key, value in metrics.items():
+                trial.set_user_attr("train_score" if key == "score" else key, _jsonable(value))
+            state = "COMPLETE"
+            return self._objective_values(metrics)
+        except optuna.TrialPruned:
+            state = "PRUNED"
+            raise
+        finally:
+            self.results[trial.number] = rows
+            self._log(trial, rows, state, params.model_dump(mode="json"))
+
+    def _run_training(self, trial: optuna.Trial, aligner: Any) -> pd.DataFrame:
+        seeds = range(self.config.seeds) if aligner.stochastic else range(1)
+        rows: list[dict[str, Any]] = []
+        single = len(self.config.objectives) == 1
+        for index, scenario in enumerate(self._train, start=1):
+            for seed in seeds:
+                rows += run_one(aligner, scenario, seed, self._settings, self._regimes).rows
+            if single and index % self.config.report_every == 0 and index < len(self._train):
+                partial = pd.DataFrame(rows)
+                solved = partial["success"].to_numpy(bool)
+                trial.report(score_runs(partial["time_au"].to_numpy(float), solved,
+                                        *self.config.bounds_au), step=index)
+                if trial.should_prune():
+                    raise optuna.TrialPruned(f"pruned after {index} scenarios")
+        return pd.DataFrame(rows)
+
+    def _heldout_metrics(self, aligner: Any) -> dict[str, float]:
+        if not self.split.heldout:
+            return {"heldout_score": None, "heldout_success_rate": None,
+                    "heldout_median_time_s": None}
+        seeds = range(self.config.seeds) if aligner.stochastic else range(1)
+        rows = [
+            row
+            for scenario in self.split.heldout
+            for seed in seeds
+            for row in run_one(aligner, scenario, seed, self._settings, self._regimes).rows
+        ]
+        metrics = trial_metrics(pd.DataFrame(rows), self.config.bounds_au)
+        return {
+            "heldout_score": metrics["score"],
+            "heldout_success_rate": metrics["success_rate"],
+            "heldout_median_time_s": metrics["median_time_s"],
+        }
+
+    def _objective_values(self, metrics: dict[str, float]) -> float | tuple[float, float]:
+        if tuple(self.config.objectives) == ("score",):
+            return metrics["score"]
+        return metrics["success_rate"], metrics["median_time_s"]
+
+    def _log(self, trial: optuna.Trial, rows: pd.DataFrame, state: str,
+             params: dict[str, Any]) -> None:
+        if self.tracker is None or self.parent_run_id is None:
+            return
+        metrics = {
+            key: value for key, value in trial.user_attrs.items()
+            if isinstance(value, (int, float)) and not isinstance(value, bool)
+        }
+        if "train_score" in metrics:
+            metrics["objective"] = metrics["train_score"]
+        tags = {
+            "aligntune.kind": "trial",
+            "aligntune.trial_number": str(trial.number),
+            "aligntune.paper_default": str(bool(trial.user_attrs.get("paper_default"))).lower(),
+            "aligntune.algorithm": self.config.algorithm,
+            "aligntune.regime": self.config.regime,
+            "aligntune.study": self.config.name,
+            "aligntune.sampler": self.config.sampler,
+            "aligntune.state": state,
+            **self._provenance,
+        }
+        run_id = self.tracker.log_trial_run(
+            self.parent_run_id, trial.number, params, metrics, tags, state,
+            results=rows if len(rows) else None,
+        )
+        trial.set_user_attr("mlflow_run_id", run_id)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return value
+
+
+# --- storage, sampler, pruner ----------------------------------------------------
+
+
+def open_storage(url: str, heartbeat_s: int = 30) -> optuna.storages.BaseStorage:
+    """The Optuna storage behind ``url`` (RDB URL or ``journal:PATH``).
+
+    Raises:
+        StudyError: a malformed or unreachable storage (the URL is masked).
+    """
+    from tuner.tracking import mask_uri
+
+    if url.startswith("journal:"):
+        from optuna.storages.journal import JournalFileBackend
+
+        path = Path(url[len("journal:"):])
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+    scheme = url.split(":", 1)[0].split("+", 1)[0]
+    if scheme not in ("sqlite", "postgresql", "mysql"):
+        raise StudyError(
+            f"storage URL {mask_uri(url)!r} is not supported; expected sqlite:///PATH, "
+            "postgresql://..., mysql://... or journal:PATH"
+        )
+    if scheme == "sqlite" and url.startswith("sqlite:///"):
+        Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with warnings.catch_warnings():  # the heartbeat is "experimental" in Optuna 5
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.storages.RDBStorage(
+                url,
+                heartbeat_interval=heartbeat_s,
+                grace_period=2 * heartbeat_s,
+                engine_kwargs={"pool_pre_ping": True} if scheme != "sqlite" else None,
+            )
+    except Exception as exc:  # sqlalchemy raises many kinds; one line for the user
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise StudyError(
+            f"cannot open storage {mask_uri(url)!r}: {mask_uri(reason)}"
+        ) from None
+
+
+def make_sampler(name: str, seed: int, multi_objective: bool) -> optuna.samplers.BaseSampler:
+    """The Optuna sampler called ``name``, seeded."""
+    _check_choice("sampler", name, SAMPLERS)
+    if name == "tpe":
+        return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
+    if name == "gp":
+        return optuna.samplers.GPSampler(seed=seed)
+    if name == "cmaes":
+        if multi_objective:
+            raise StudyError("sampler 'cmaes' is single-objective; expected tpe, gp, random or nsga2")
+        return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
+    if name == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=seed)
+    return optuna.samplers.RandomSampler(seed=seed)
+
+
+def make_pruner(name: str) -> optuna.pruners.BasePruner:
+    """The pruner called ``name``: the median rule waits for 5 complete trials."""
+    _check_choice("pruner", name, PRUNERS)
+    if name == "median":
+        return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=0)
+    if name == "halving":
+        return optuna.pruners.SuccessiveHalvingPruner()
+    return optuna.pruners.NopPruner()
+
+
+def study_attrs(config: StudyConfig, split: Split, tracking_uri: str | None) -> dict[str, Any]:
+    """The study's user attributes (see the module docstring)."""
+    from dataclasses import asdict
+
+    from tuner.tracking import mask_uri, provenance
+
+    regime = get_regime(config.regime)
+    return {
+        "algorithm": config.algorithm,
+        "regime": config.regime,
+        "objectives": list(config.objectives),
+        "holdout_datasets": split.heldout_datasets,
+        "train_datasets": split.train_datasets,
+        "scans_dir": str(config.scans_dir) if config.scans_dir else None,
+        "seeds": config.seeds,
+        "compute": config.compute,
+        "regime_constants": {**asdict(regime), "seconds_per_au": SECONDS_PER_AU},
+        "score_bounds_au": list(config.bounds_au),
+        "aligntune_version": provenance()["aligntune.version"],
+        "mlflow_experiment": config.name,
+        "tracking_uri": mask_uri(tracking_uri) if tracking_uri else None,
+    }
+
+
+def create_or_load(
+    config: StudyConfig, split: Split, tracking_uri: str | None
+) -> optuna.Study:
+    """Open the study, creating it (with trial 0 = paper defaults) when new.
+
+    An existing study must be for the same aligner, regime and objectives, and
+    keeps its own hold-out split.
+    """
+    from search_spaces import paper_default_params
+
+    storage = open_storage(config.storage, config.heartbeat_s)
+    multi = len(config.objectives) > 1
+    study = optuna.create_study(
+        study_name=config.name,
+        storage=storage,
+        sampler=make_sampler(config.sampler, config.seed, multi),
+        pruner=make_pruner("none" if multi else config.pruner),
+        directions=OBJECTIVES[tuple(config.objectives)],
+        load_if_exists=True,
+    )
+    attrs = study.user_attrs
+    if not attrs:
+        for key, value in study_attrs(config, split, tracking_uri).items():
+            study.set_user_attr(key, value)
+        study.enqueue_trial(paper_default_params(config.algorithm),
+                            user_attrs={"paper_default": True})
+        return study
+    for key, expected in (("algorithm", config.algorithm), ("regime", config.regime),
+                          ("objectives", list(config.objectives))):
+        if attrs.get(key) != expected:
+            raise StudyError(
+                f"study {config.name!r} in {config.storage!r} was made for {key}="
+                f"{attrs.get(key)!r}, not {expected!r}; pick another --study-name"
+            )
+    return study
+
+
+def resumed_split(study: optuna.Study, scenarios: Sequence[Scenario]) -> Split:
+    """The split the study was created with (resumes keep their hold-out)."""
+    heldout = study.user_attrs.get("holdout_datasets", [])
+    return split_scenarios(scenarios, tuple(heldout), seed=0) if heldout else Split(
+        list(scenarios), []
+    )
+
+
+def load_scenarios(config: StudyConfig) -> list[Scenario]:
+    """The suite the study tunes on."""
+    scenarios = build_suite(config.scans_dir)
+    if not scenarios:
+        raise ConfigError(f"no scenarios in {config.scans_dir}")
+    return scenarios

@@ -1,0 +1,298 @@
+"""Run a study: in this process or in N worker processes on one storage.
+
+:func:`run_study` is what ``aligntune tune`` calls. It validates everything
+before writing anything (an unknown aligner, an unreachable storage or
+tracking server fails with one line and leaves no study or run behind), opens
+or creates the study, starts the MLflow parent run, runs ``n_trials`` new
+trials (split over ``n_workers`` processes), and closes the parent run with
+the best trial, the tuned-vs-paper data profile, the best trial's per-scenario
+results and Optuna's history and importance plots.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import optuna
+import pandas as pd
+
+from tuner.study import (
+    Objective,
+    Split,
+    StudyConfig,
+    StudyError,
+    create_or_load,
+    load_scenarios,
+    resumed_split,
+    split_scenarios,
+)
+
+FINISHED = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED,
+            optuna.trial.TrialState.FAIL)
+
+
+@dataclass
+class StudyOutcome:
+    """What one invocation did, for the CLI's report."""
+
+    study: optuna.Study
+    parent_run_id: str | None
+    n_new_trials: int
+    wall_s: float
+
+    def trials(self, state: optuna.trial.TrialState) -> list[optuna.trial.FrozenTrial]:
+        return self.study.get_trials(deepcopy=False, states=(state,))
+
+
+def run_study(
+    config: StudyConfig,
+    n_trials: int,
+    n_workers: int = 1,
+    tracking_uri: str | None = None,
+    tracking: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> StudyOutcome:
+    """Add ``n_trials`` trials to the study of ``config``.
+
+    Args:
+        config: the study's settings.
+        n_trials: new trials to run in this invocation (over all workers).
+        n_workers: worker processes (1: this process).
+        tracking_uri: MLflow tracking URI (None: ``sqlite:///runs/mlflow.db``).
+        tracking: False disables MLflow logging.
+        progress: called with (trials finished, trials asked) as they finish.
+
+    Raises:
+        StudyError: bad settings, storage or tracking.
+        KeyboardInterrupt: after marking the running trial failed and closing
+            the parent run; the same command resumes.
+    """
+    from tuner.study import open_storage
+    from tuner.tracking import Tracker, check_tracking_uri, mask_uri, resolve_tracking_uri
+
+    if n_trials < 1 or n_workers < 1:
+        raise StudyError(f"trials={n_trials}, workers={n_workers}; expected integers >= 1")
+    # Check everything before writing anything: bad input leaves no study, no run.
+    config.validate()
+    scenarios = load_scenarios(config)
+    fresh_split = split_scenarios(scenarios, config.holdout, config.seed)
+    if tracking:
+        tracking_uri = resolve_tracking_uri(tracking_uri)
+        check_tracking_uri(tracking_uri)
+    open_storage(config.storage, config.heartbeat_s)
+    tracker = Tracker(tracking_uri, config.name) if tracking else None
+    study = create_or_load(config, fresh_split, tracking_uri)
+    split = resumed_split(study, scenarios)  # a resumed study keeps its own hold-out
+    parent_run_id = None
+    if tracker is not None:
+        parent_run_id = tracker.start_parent_run(
+            run_name=f"tune-{datetime.now(timezone.utc).strftime('%Y%m%d-%H%M%S')}",
+            tags={
+                "aligntune.kind": "study",
+                "aligntune.algorithm": config.algorithm,
+                "aligntune.regime": config.regime,
+                "aligntune.study": config.name,
+                "aligntune.sampler": config.sampler,
+                "aligntune.storage": mask_uri(config.storage),
+            },
+            params={
+                "n_trials": n_trials, "n_workers": n_workers, "sampler": config.sampler,
+                "pruner": config.pruner, "seed": config.seed, "seeds": config.seeds,
+                "objectives": ",".join(config.objectives), "compute": config.compute,
+                "holdout": ",".join(split.heldout_datasets),
+                "train_datasets": ",".join(split.train_datasets),
+            },
+        )
+    started = time.perf_counter()
+    before = len(study.get_trials(deepcopy=False, states=FINISHED))
+    status = "FINISHED"
+    try:
+        if n_workers == 1:
+            objective = Objective(config, split, tracker, parent_run_id)
+            callbacks = [_progress_callback(progress, before, n_trials)] if progress else []
+            study.optimize(objective, n_trials=n_trials, callbacks=callbacks, catch=())
+        else:
+            _run_workers(config, n_trials, n_workers, tracking_uri if tracking else None,
+                         parent_run_id, study, before, progress)
+    except KeyboardInterrupt:
+        status = "KILLED"
+        raise
+    finally:
+        wall_s = time.perf_counter() - started
+        if tracker is not None and parent_run_id is not None:
+            _close_parent(tracker, parent_run_id, study, split, config, status)
+    after = len(study.get_trials(deepcopy=False, states=FINISHED))
+    return StudyOutcome(study, parent_run_id, after - before, wall_s)
+
+
+def _progress_callback(progress: Callable[[int, int], None], before: int, asked: int):
+    def callback(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        done = len(study.get_trials(deepcopy=False, states=FINISHED)) - before
+        progress(min(done, asked), asked)
+
+    return callback
+
+
+# --- worker processes -------------------------------------------------------------
+
+
+def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
+                 tracking_uri: str | None, parent_run_id: str | None) -> None:
+    """One worker process: load the study and run its share of trials."""
+    import signal
+
+    import torch
+
+    from tuner.study import make_pruner, make_sampler, open_storage
+    from tuner.tracking import Tracker
+
+    torch.set_num_threads(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    multi = len(config.objectives) > 1
+    study = optuna.load_study(
+        study_name=config.name,
+        storage=open_storage(config.storage, config.heartbeat_s),
+        sampler=make_sampler(config.sampler, config.seed + 1 + worker_index, multi),
+        pruner=make_pruner("none" if multi else config.pruner),
+    )
+    split = resumed_split(study, load_scenarios(config))
+    tracker = Tracker(tracking_uri, config.name) if tracking_uri else None
+    study.optimize(Objective(config, split, tracker, parent_run_id), n_trials=n_trials, catch=())
+
+
+def _run_workers(config: StudyConfig, n_trials: int, n_workers: int, tracking_uri: str | None,
+                 parent_run_id: str | None, study: optuna.Study, before: int,
+                 progress: Callable[[int, int], None] | None) -> None:
+    shares = [n_trials // n_workers + (i < n_trials % n_workers) for i in range(n_workers)]
+    context = get_context("spawn")
+    workers = [
+        context.Process(target=_worker_main, daemon=False, name=f"aligntune-worker-{i}",
+                        args=(config, share, i, tracking_uri, parent_run_id))
+        for i, share in enumerate(shares) if share
+    ]
+    for worker in workers:
+        worker.start()
+    try:
+        while any(w.is_alive() for w in workers):
+            time.sleep(0.5)
+            if progress:
+                done = len(study.get_trials(deepcopy=False, states=FINISHED)) - before
+                progress(min(done, n_trials), n_trials)
+    except KeyboardInterrupt:
+        for worker in workers:
+            worker.terminate()  # SIGTERM: optuna marks nothing; the heartbeat does
+        for worker in workers:
+            worker.join()
+        raise
+    failed = [w for w in workers if w.exitcode != 0]
+    if failed:
+        codes = ", ".join(f"{w.name} exit {w.exitcode}" for w in failed)
+        raise StudyError(f"{len(failed)} worker(s) failed ({codes}); completed trials are kept")
+
+
+# --- the parent run's summary --------------------------------------------------------
+
+
+def paper_default_trial(study: optuna.Study) -> optuna.trial.FrozenTrial | None:
+    """The enqueued paper-default trial, if it completed."""
+    for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
+        if trial.user_attrs.get("paper_default"):
+            return trial
+    return None
+
+
+def best_trial(study: optuna.Study) -> optuna.trial.FrozenTrial | None:
+    """The best complete trial (single objective), or None."""
+    if len(study.directions) > 1:
+        return None
+    try:
+        return study.best_trial
+    except ValueError:
+        return None
+
+
+def _close_parent(tracker: Any, run_id: str, study: optuna.Study, split: Split,
+                  config: StudyConfig, status: str) -> None:
+    import tempfile
+
+    best = best_trial(study)
+    default = paper_default_trial(study)
+    metrics: dict[str, float] = {}
+    tags: dict[str, str] = {}
+    artifacts: list[Path] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        if best is not None:
+            tags["aligntune.best_trial"] = str(best.number)
+            tags["aligntune.best_run_id"] = str(best.user_attrs.get("mlflow_run_id", ""))
+            for key in ("train_score", "heldout_score", "success_rate", "median_time_s",
+                        "mean_steps"):
+                value = best.user_attrs.get(key)
+                if isinstance(value, (int, float)) and math.isfinite(value):
+                    metrics[f"best_{key}"] = float(value)
+            artifacts += _profile_artifacts(tracker, best, default, folder)
+        if default is not None and isinstance(default.user_attrs.get("train_score"), float):
+            metrics["paper_default_train_score"] = default.user_attrs["train_score"]
+        artifacts += _optuna_plots(study, folder)
+        tracker.finish_parent_run(run_id, metrics=metrics, tags=tags, artifacts=artifacts,
+                                  status=status)
+
+
+def _profile_artifacts(tracker: Any, best: optuna.trial.FrozenTrial,
+                       default: optuna.trial.FrozenTrial | None, folder: Path) -> list[Path]:
+    from tuner.plots import plot_data_profiles
+
+    frames = []
+    for trial, label in ((best, f"tuned (trial {best.number})"), (default, "paper default")):
+        run_id = trial.user_attrs.get("mlflow_run_id") if trial is not None else None
+        if not run_id:
+            continue
+        frame = tracker.trial_results(run_id)
+        if trial is best:
+            best_csv = folder / "best_trial_results.csv"
+            frame.to_csv(best_csv, index=False)
+        frames.append(frame.assign(algorithm=label))
+    if not frames:
+        return []
+    profile = plot_data_profiles(pd.concat(frames, ignore_index=True),
+                                 folder / "data_profile_best_vs_paper.png",
+                                 title="Training scenarios: tuned vs paper default")
+    return [p for p in (folder / "best_trial_results.csv", Path(profile)) if p.exists()]
+
+
+def _optuna_plots(study: optuna.Study, folder: Path) -> list[Path]:
+    """Optuna's history and importance plots; skipped when Optuna cannot draw them."""
+    import warnings
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from optuna.visualization import matplotlib as ovm
+
+    out = []
+    complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    plots = {"optimization_history.png": ovm.plot_optimization_history}
+    if len(complete) >= 2 and len(study.directions) == 1:
+        plots["param_importances.png"] = ovm.plot_param_importances
+    for name, plot in plots.items():
+        if len(study.directions) > 1:
+            break
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                axes = plot(study)
+            figure = axes.figure if hasattr(axes, "figure") else axes.flat[0].figure
+            figure.savefig(folder / name, dpi=110, bbox_inches="tight")
+            plt.close(figure)
+            out.append(folder / name)
+        except (ValueError, RuntimeError, ZeroDivisionError):
+            continue  # e.g. importances of a study whose params never varied
+    return out
