@@ -7,7 +7,6 @@ and what was expected, and exits with status 2 (no traceback).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from datetime import datetime
@@ -27,7 +26,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse that reports errors on one line."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"aligntune: error: {message} (see '{self.prog} --help')\n")
+        self.exit(EXIT_USAGE, f"aligntune: error: {one_line(message)} (see '{self.prog} --help')\n")
 
 
 def _positive_int(text: str) -> int:
@@ -141,9 +140,14 @@ def _read_config_file(path: Path | None, algorithms: list[str]) -> dict[str, dic
     try:
         data = yaml.safe_load(path.read_text())
     except OSError as exc:
-        raise CliError(f"cannot read --config {str(path)!r}: {exc.strerror}") from None
+        raise CliError(
+            f"cannot read --config {str(path)!r}: {exc.strerror}; expected a YAML file"
+        ) from None
     except yaml.YAMLError as exc:
-        raise CliError(f"--config {str(path)!r} is not valid YAML: {exc}") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or one_line(str(exc))
+        raise CliError(f"--config {str(path)!r} is not valid YAML{where}: {problem}") from None
     if isinstance(data, dict) and "algorithm" in data and "params" in data:
         data = {data["algorithm"]: data["params"]}
     if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
@@ -168,6 +172,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     regimes = _resolve_regimes(args.regimes)
     configs = _read_config_file(args.config, algorithms)
     out_dir = args.out or Path("runs/benchmarks") / datetime.now().strftime("%Y%m%d-%H%M%S")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CliError(f"--out {str(out_dir)!r} is a file; expected a folder (new or existing)")
     scenarios = _load_suite(args.scans)
     settings = EvaluationSettings(
         regimes=tuple(regimes),
@@ -253,6 +259,19 @@ def _quiet_libraries() -> None:
         logging.getLogger(name).setLevel(logging.WARNING)
 
 
+def one_line(text: str) -> str:
+    """``text`` on one line (line breaks become ``"; "``), passwords masked.
+
+    The last guard of the CLI contract: whatever an error message holds (a
+    library's multi-line text, a URL with a password), the user sees one line
+    without secrets.
+    """
+    from tuner.tracking import mask_uri
+
+    lines = [line.strip() for line in str(text).splitlines() if line.strip()]
+    return mask_uri("; ".join(lines))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``aligntune`` console script."""
     args = build_parser().parse_args(argv)
@@ -260,7 +279,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except AligntuneError as exc:
-        print(f"aligntune: error: {exc}", file=sys.stderr)
+        print(f"aligntune: error: {one_line(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("aligntune: interrupted", file=sys.stderr)

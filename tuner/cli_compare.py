@@ -26,7 +26,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     Raises:
         TrackingError: the store is unreachable or malformed (the CLI exits 2).
     """
-    from tuner.tracking import compare_runs, mask_uri, resolve_tracking_uri
+    from tuner.compare import compare_runs
+    from tuner.uris import mask_uri, resolve_tracking_uri
 
     uri = resolve_tracking_uri(args.tracking_uri)
     table = compare_runs(uri)

@@ -53,7 +53,10 @@ def _window(text: str) -> tuple[int, int]:
 def cmd_export(args: argparse.Namespace) -> int:
     """``aligntune export``: one study (best or ``--trial``) or ``--all``."""
     from tuner.export import DEFAULT_EXPORT_DIR, export_all, export_trial
+    from tuner.tracking import check_tracking_uri
 
+    if args.tracking_uri is not None:  # asked for by name: unreachable is an error, not a note
+        check_tracking_uri(args.tracking_uri)
     if args.all:
         if args.study_name or args.trial is not None:
             raise ExportCliError(
@@ -131,6 +134,8 @@ def cmd_align(args: argparse.Namespace) -> int:
     from tuner.evaluate import EvaluationSettings, run_one
     from tuner.regimes import get_regime
 
+    if args.plot is not None and args.plot.suffix.lower() != ".png":
+        raise ExportCliError(f"--plot {str(args.plot)!r}: expected a .png file name")
     config = read_config(args.config)
     regime = get_regime(args.regime or config.regime or DEFAULT_REGIME).name
     aligner = config.make_aligner()

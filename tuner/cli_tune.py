@@ -67,6 +67,70 @@ def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | N
     )
 
 
+def _check_storage(url: str) -> None:
+    """Fail on a storage URL that cannot be opened, creating nothing.
+
+    A local file that does not exist yet (``sqlite:///PATH``, ``journal:PATH``) is
+    only parsed: opening it would create it. Anything else is opened, so an
+    unreachable server fails here, before any study or run exists.
+    """
+    from tuner.study import StudyError, open_storage
+    from tuner.tracking import mask_uri
+
+    if url.startswith("journal:"):
+        if not url[len("journal:"):].strip():
+            raise StudyError(f"storage {url!r} names no file; expected journal:PATH")
+        return
+    if url.startswith("sqlite:///") and ":memory:" not in url:
+        import urllib.parse
+
+        path = Path(urllib.parse.urlsplit(url).path[1:])
+        if not path.is_file():
+            import sqlalchemy
+
+            try:
+                sqlalchemy.engine.make_url(url)
+            except Exception as exc:  # noqa: BLE001 - one line for the user
+                raise StudyError(f"cannot parse storage {mask_uri(url)!r}: {exc}") from None
+            if path.exists():
+                raise StudyError(
+                    f"storage {mask_uri(url)!r} points at {str(path)!r}, which is not a file; "
+                    "expected sqlite:///PATH of a database file"
+                )
+            folder = next(p for p in path.absolute().parents if p.exists())
+            if not folder.is_dir():
+                raise StudyError(
+                    f"storage {mask_uri(url)!r}: {str(folder)!r} is a file, so the database "
+                    "cannot be created under it; expected sqlite:///PATH in a folder"
+                )
+            return
+    open_storage(url)
+
+
+def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
+    """Check every value :func:`tuner.tuning.run_study` will use, writing nothing.
+
+    Cheap checks first (names, sampler x objectives), then the tracking and
+    storage URIs (unreachable servers fail in seconds), then the scans and the
+    hold-out. ``run_study`` checks again; this lets the CLI fail before its
+    progress bar is drawn and before any study, run or database file exists.
+
+    Raises:
+        AligntuneError: the first bad value, named in one line.
+    """
+    from tuner.study import load_scenarios, make_pruner, make_sampler, split_scenarios
+    from tuner.tracking import check_tracking_uri, resolve_tracking_uri
+
+    config.validate()
+    multi = len(config.objectives) > 1
+    make_sampler(config.sampler, config.seed, multi)
+    make_pruner("none" if multi else config.pruner)
+    if tracking:
+        check_tracking_uri(resolve_tracking_uri(tracking_uri))
+    _check_storage(config.storage)
+    split_scenarios(load_scenarios(config), config.holdout, config.seed)
+
+
 def _run(args: argparse.Namespace, config: Any) -> None:
     import optuna
     from tqdm import tqdm
@@ -75,7 +139,7 @@ def _run(args: argparse.Namespace, config: Any) -> None:
 
     from tuner.tuning import run_study
 
-    config.validate()
+    preflight(config, args.tracking_uri, not args.no_tracking)
     with tqdm(total=args.trials, desc=config.name, unit="trial", disable=args.quiet,
               file=sys.stderr) as bar:
         def progress(done: int, asked: int) -> None:
@@ -93,6 +157,7 @@ def _run(args: argparse.Namespace, config: Any) -> None:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
+    """``aligntune tune``: one study; bad input fails before anything is written."""
     _run(args, _config(args, args.algorithm, args.regime, args.study_name))
     return 0
 
@@ -107,9 +172,11 @@ def cmd_tune_all(args: argparse.Namespace) -> int:
         REGISTRY[name]
     for regime in regimes:
         get_regime(regime)
-    for name in algorithms:
-        for regime in regimes:
-            _run(args, _config(args, name, regime, None))
+    configs = [_config(args, name, regime, None) for name in algorithms for regime in regimes]
+    for config in configs:  # every study's values, before the first one starts
+        preflight(config, args.tracking_uri, not args.no_tracking)
+    for config in configs:
+        _run(args, config)
     return 0
 
 

@@ -24,7 +24,7 @@ from algorithms import REGISTRY, make_aligner
 from algorithms.config import SCHEMA_VERSION, dump_config
 from algorithms.errors import AligntuneError
 from tuner.io import atomic_write_text
-from tuner.tracking import check_tracking_uri, mask_uri, provenance, resolve_tracking_uri
+from tuner.tracking import mask_uri, provenance, resolve_tracking_uri
 
 DEFAULT_STORAGE = "sqlite:///runs/optuna.db"
 DEFAULT_EXPORT_DIR = Path("runs/exports")
@@ -115,7 +115,9 @@ def _local_file(storage_url: str) -> Path | None:
     if storage_url.startswith("journal:"):
         return Path(storage_url[len("journal:"):])
     if storage_url.startswith("sqlite:///") and ":memory:" not in storage_url:
-        return Path(storage_url[len("sqlite:///"):])
+        import urllib.parse
+
+        return Path(urllib.parse.urlsplit(storage_url).path[1:])  # without ?query
     return None
 
 
@@ -277,10 +279,9 @@ def _tracking_uri(explicit: str | None, study: optuna.Study) -> str:
 
 def log_export(run_id: str, path: Path, tracking_uri: str) -> None:
     """Log ``path`` as an artifact on MLflow run ``run_id`` and tag the run exported."""
-    import mlflow
+    from tuner.tracking import open_client
 
-    check_tracking_uri(tracking_uri)  # fails fast instead of MLflow's long retries
-    client = mlflow.MlflowClient(tracking_uri)
+    client = open_client(tracking_uri)  # checked: fails fast instead of MLflow's long retries
     client.log_artifact(run_id, str(path), artifact_path=ARTIFACT_DIR)
     client.set_tag(run_id, EXPORTED_TAG, "true")
     client.set_tag(run_id, EXPORT_PATH_TAG, str(path.resolve()))

@@ -14,11 +14,16 @@ The held-out scenarios are scored too and recorded beside it, never optimised.
 * ``objectives=("success", "time")`` makes it a two-objective study (success
   rate up, median time down): Optuna keeps the Pareto front; no pruning.
 * Storage is any Optuna URL (SQLite, PostgreSQL, MySQL) or ``journal:PATH``. RDB
-  storages get a heartbeat, so a worker killed mid-trial leaves a trial that
+  storages get a heartbeat (``heartbeat_s``, default 30 s or
+  ``$ALIGNTUNE_HEARTBEAT_S``), so a worker killed mid-trial leaves a trial that
   the next run marks failed. Ctrl-C marks the running trial failed and keeps
   the completed ones; the same command resumes the study.
 * Every trial is an MLflow run nested under the invocation's parent run (see
-  :mod:`tuner.tracking`); ``n_workers`` processes share the storage.
+  :mod:`tuner.tracking`); ``n_workers`` processes, and any number of
+  invocations on any machines, share one study on one storage.
+* Creation is race-safe: the one process whose ``create_study`` succeeds
+  enqueues trial 0 and writes the study attributes, ``algorithm`` last; every
+  other process waits until ``algorithm`` is there (:data:`INIT_WAIT_S`).
 
 What the study stores (other tools read it: ``aligntune export``, ``compare``):
 ``study.user_attrs`` (:data:`STUDY_ATTRS`) and each trial's ``user_attrs``
@@ -28,8 +33,9 @@ What the study stores (other tools read it: ``aligntune export``, ``compare``):
 
 from __future__ import annotations
 
+import contextlib
 import math
-import warnings
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,26 +46,33 @@ import optuna
 import pandas as pd
 
 from algorithms import make_aligner
-from algorithms.errors import AligntuneError, ConfigError
+from algorithms.errors import ConfigError
 from tuner.evaluate import EvaluationSettings, run_one
 from tuner.profiles import DEFAULT_SCORE_BOUNDS_AU, score_runs, success_interval
 from tuner.regimes import SECONDS_PER_AU, ComputeMode, get_regime
+from tuner.storage import (  # noqa: F401  (re-exported for callers of this module)
+    PRUNERS,
+    SAMPLERS,
+    StudyError,
+    _check_choice,
+    default_heartbeat_s,
+    make_pruner,
+    make_sampler,
+    open_storage,
+    process_seed,
+)
 from tuner.surfaces import Scenario, build_suite
 
-SAMPLERS = ("tpe", "gp", "cmaes", "random", "nsga2")
-PRUNERS = ("median", "halving", "none")
 OBJECTIVES = {("score",): ["maximize"], ("success", "time"): ["maximize", "minimize"]}
 STUDY_ATTRS = (
     "algorithm", "regime", "objectives", "holdout_datasets", "train_datasets", "scans_dir",
     "seeds", "compute", "regime_constants", "score_bounds_au", "aligntune_version",
     "mlflow_experiment", "tracking_uri",
 )
-
-
-class StudyError(AligntuneError, ValueError):
-    """A study that cannot be created, opened or run as asked."""
-
-
+#: Written last by the creating process: a study that has it is initialised.
+INIT_MARKER = "algorithm"
+#: Seconds a process waits for another one to initialise a study it just created.
+INIT_WAIT_S = 60.0
 @dataclass(frozen=True)
 class StudyConfig:
     """Everything one ``aligntune tune`` invocation needs.
@@ -79,7 +92,8 @@ class StudyConfig:
         compute: how compute time enters alignment time (see :func:`tuner.regimes.time_trace`).
         report_every: scenarios between intermediate reports to the pruner.
         score_bounds_au: ``(low, high)`` of the score; default per regime.
-        heartbeat_s: RDB heartbeat interval; a trial silent for twice this is stale.
+        heartbeat_s: RDB heartbeat interval (s); a trial silent for twice this is
+            stale. Default :func:`default_heartbeat_s`.
     """
 
     algorithm: str
@@ -96,7 +110,7 @@ class StudyConfig:
     compute: ComputeMode = "measured"
     report_every: int = 9
     score_bounds_au: tuple[float, float] | None = None
-    heartbeat_s: int = 30
+    heartbeat_s: int = field(default_factory=default_heartbeat_s)
 
     @property
     def name(self) -> str:
@@ -121,11 +135,8 @@ class StudyConfig:
             )
         if self.seeds < 1:
             raise StudyError(f"seeds={self.seeds}; expected an integer >= 1")
-
-
-def _check_choice(what: str, value: str, choices: Sequence[str]) -> None:
-    if value not in choices:
-        raise StudyError(f"unknown {what} {value!r}; expected one of {', '.join(choices)}")
+        if self.heartbeat_s < 1:
+            raise StudyError(f"heartbeat_s={self.heartbeat_s}; expected an integer >= 1")
 
 
 # --- scenarios ----------------------------------------------------------------
@@ -334,73 +345,6 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-# --- storage, sampler, pruner ----------------------------------------------------
-
-
-def open_storage(url: str, heartbeat_s: int = 30) -> optuna.storages.BaseStorage:
-    """The Optuna storage behind ``url`` (RDB URL or ``journal:PATH``).
-
-    Raises:
-        StudyError: a malformed or unreachable storage (the URL is masked).
-    """
-    from tuner.tracking import mask_uri
-
-    if url.startswith("journal:"):
-        from optuna.storages.journal import JournalFileBackend
-
-        path = Path(url[len("journal:"):])
-        path.parent.mkdir(parents=True, exist_ok=True)
-        return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
-    scheme = url.split(":", 1)[0].split("+", 1)[0]
-    if scheme not in ("sqlite", "postgresql", "mysql"):
-        raise StudyError(
-            f"storage URL {mask_uri(url)!r} is not supported; expected sqlite:///PATH, "
-            "postgresql://..., mysql://... or journal:PATH"
-        )
-    if scheme == "sqlite" and url.startswith("sqlite:///"):
-        Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with warnings.catch_warnings():  # the heartbeat is "experimental" in Optuna 5
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            return optuna.storages.RDBStorage(
-                url,
-                heartbeat_interval=heartbeat_s,
-                grace_period=2 * heartbeat_s,
-                engine_kwargs={"pool_pre_ping": True} if scheme != "sqlite" else None,
-            )
-    except Exception as exc:  # sqlalchemy raises many kinds; one line for the user
-        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise StudyError(
-            f"cannot open storage {mask_uri(url)!r}: {mask_uri(reason)}"
-        ) from None
-
-
-def make_sampler(name: str, seed: int, multi_objective: bool) -> optuna.samplers.BaseSampler:
-    """The Optuna sampler called ``name``, seeded."""
-    _check_choice("sampler", name, SAMPLERS)
-    if name == "tpe":
-        return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
-    if name == "gp":
-        return optuna.samplers.GPSampler(seed=seed)
-    if name == "cmaes":
-        if multi_objective:
-            raise StudyError("sampler 'cmaes' is single-objective; expected tpe, gp, random or nsga2")
-        return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
-    if name == "nsga2":
-        return optuna.samplers.NSGAIISampler(seed=seed)
-    return optuna.samplers.RandomSampler(seed=seed)
-
-
-def make_pruner(name: str) -> optuna.pruners.BasePruner:
-    """The pruner called ``name``: the median rule waits for 5 complete trials."""
-    _check_choice("pruner", name, PRUNERS)
-    if name == "median":
-        return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=0)
-    if name == "halving":
-        return optuna.pruners.SuccessiveHalvingPruner()
-    return optuna.pruners.NopPruner()
-
-
 def study_attrs(config: StudyConfig, split: Split, tracking_uri: str | None) -> dict[str, Any]:
     """The study's user attributes (see the module docstring)."""
     from dataclasses import asdict
@@ -430,36 +374,87 @@ def create_or_load(
 ) -> optuna.Study:
     """Open the study, creating it (with trial 0 = paper defaults) when new.
 
-    An existing study must be for the same aligner, regime and objectives, and
-    keeps its own hold-out split.
-    """
-    from search_spaces import paper_default_params
+    Race-safe across processes and machines: the storage's unique study name
+    lets exactly one ``create_study`` succeed; that process enqueues trial 0
+    and writes the attributes (:data:`INIT_MARKER` last). The others load the
+    study and wait for the marker. An existing study must be for the same
+    aligner, regime and objectives, and keeps its own hold-out split.
 
+    Raises:
+        StudyError: the study is for another aligner, regime or objectives, or
+            it was never initialised by aligntune.
+    """
     storage = open_storage(config.storage, config.heartbeat_s)
     multi = len(config.objectives) > 1
-    study = optuna.create_study(
-        study_name=config.name,
-        storage=storage,
-        sampler=make_sampler(config.sampler, config.seed, multi),
-        pruner=make_pruner("none" if multi else config.pruner),
-        directions=OBJECTIVES[tuple(config.objectives)],
-        load_if_exists=True,
-    )
-    attrs = study.user_attrs
-    if not attrs:
-        for key, value in study_attrs(config, split, tracking_uri).items():
-            study.set_user_attr(key, value)
-        study.enqueue_trial(paper_default_params(config.algorithm),
-                            user_attrs={"paper_default": True})
+    sampler = make_sampler(config.sampler, config.seed, multi)
+    pruner = make_pruner("none" if multi else config.pruner)
+    try:
+        study = optuna.create_study(
+            study_name=config.name, storage=storage, sampler=sampler, pruner=pruner,
+            directions=OBJECTIVES[tuple(config.objectives)],
+        )
+    except optuna.exceptions.DuplicatedStudyError:
+        sampler = make_sampler(config.sampler, process_seed(config.seed), multi)
+        study = optuna.load_study(study_name=config.name, storage=storage,
+                                  sampler=sampler, pruner=pruner)
+        _check_same_study(config, _wait_initialised(study, config))
         return study
+    try:
+        _initialise(study, config, split, tracking_uri)
+    except BaseException:  # e.g. Ctrl-C: leave no half-made study behind
+        with contextlib.suppress(Exception):
+            optuna.delete_study(study_name=config.name, storage=storage)
+        raise
+    return study
+
+
+def _initialise(study: optuna.Study, config: StudyConfig, split: Split,
+                tracking_uri: str | None) -> None:
+    """Enqueue the paper-default trial 0, then the attributes, the marker last."""
+    from search_spaces import paper_default_params
+
+    study.enqueue_trial(paper_default_params(config.algorithm),
+                        user_attrs={"paper_default": True})
+    attrs = study_attrs(config, split, tracking_uri)
+    for key, value in sorted(attrs.items(), key=lambda item: item[0] == INIT_MARKER):
+        study.set_user_attr(key, value)
+
+
+def _wait_initialised(study: optuna.Study, config: StudyConfig) -> dict[str, Any]:
+    """The study's attributes once its creator has written :data:`INIT_MARKER`."""
+    deadline = time.monotonic() + INIT_WAIT_S
+    while True:
+        try:
+            attrs = study.user_attrs
+        except KeyError:  # the creator failed and deleted it
+            raise StudyError(
+                f"study {config.name!r} was deleted by the process creating it; rerun"
+            ) from None
+        if INIT_MARKER in attrs:
+            return attrs
+        if time.monotonic() > deadline:
+            raise StudyError(
+                f"study {config.name!r} in {_masked(config.storage)!r} has no aligntune "
+                f"attributes after {INIT_WAIT_S:.0f} s (made by another tool, or its creator "
+                "died); expected an aligntune study: delete it or pick another --study-name"
+            )
+        time.sleep(0.2)
+
+
+def _check_same_study(config: StudyConfig, attrs: dict[str, Any]) -> None:
     for key, expected in (("algorithm", config.algorithm), ("regime", config.regime),
                           ("objectives", list(config.objectives))):
         if attrs.get(key) != expected:
             raise StudyError(
-                f"study {config.name!r} in {config.storage!r} was made for {key}="
+                f"study {config.name!r} in {_masked(config.storage)!r} was made for {key}="
                 f"{attrs.get(key)!r}, not {expected!r}; pick another --study-name"
             )
-    return study
+
+
+def _masked(url: str) -> str:
+    from tuner.tracking import mask_uri
+
+    return mask_uri(url)
 
 
 def resumed_split(study: optuna.Study, scenarios: Sequence[Scenario]) -> Split:

@@ -27,20 +27,29 @@ import re
 import subprocess
 import tempfile
 import time
-import urllib.error
-import urllib.parse
-import urllib.request
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from algorithms.errors import AligntuneError
+from tuner.uris import (  # noqa: F401  (re-exported: the URI helpers used to live here)
+    HEALTH_TIMEOUT_S,
+    TrackingError,
+    _default_uri,
+    _driver_uri,
+    _first_line,
+    _is_server,
+    _sqlite_path,
+    check_tracking_uri,
+    default_tracking_uri,
+    mask_uri,
+    resolve_tracking_uri,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
     from mlflow import MlflowClient
-    from mlflow.entities import Run
 
 #: Tag keys (stable: other tools filter on them).
 KIND_TAG = "aligntune.kind"
@@ -55,125 +64,10 @@ PARENT_TAG = "mlflow.parentRunId"
 
 BENCHMARK_EXPERIMENT = "benchmark"
 RESULTS_ARTIFACT = "results.csv"
-HEALTH_TIMEOUT_S = 2.0
-_SCHEMES = ("http", "https", "sqlite", "postgresql", "mysql", "mssql", "file", "databricks")
 
 #: Optuna trial state -> MLflow run status.
 TRIAL_STATUS = {"COMPLETE": "FINISHED", "PRUNED": "FINISHED", "FAIL": "FAILED"}
 RUN_STATUSES = ("FINISHED", "FAILED", "KILLED")
-
-COMPARE_COLUMNS = [
-    "algorithm", "regime", "study", "objective", "baseline_objective",
-    "success_rate", "baseline_success_rate", "median_time_s", "baseline_median_time_s",
-    "mean_steps", "baseline_mean_steps", "heldout_score", "baseline_heldout_score", "run_id",
-]  # fmt: skip
-_COMPARED_METRICS = ("objective", "success_rate", "median_time_s", "mean_steps", "heldout_score")
-
-_SECRET_QUERY = re.compile(
-    r"(?i)((?:^|[?&;])[^=&;]*(?:password|passwd|pwd|secret|token)[^=&;]*=)([^&;#]*)"
-)
-
-
-class TrackingError(AligntuneError):
-    """The MLflow store is unreachable or malformed, or a logged value is invalid."""
-
-
-# ----------------------------------------------------------------------------- URIs
-
-
-def default_tracking_uri() -> str:
-    """``sqlite:///<abs path of ./runs/mlflow.db>``; creates ``runs/``."""
-    runs = Path("runs").resolve()
-    runs.mkdir(parents=True, exist_ok=True)
-    return f"sqlite:///{runs / 'mlflow.db'}"
-
-
-def resolve_tracking_uri(uri: str | None) -> str:
-    """``uri``, else ``$MLFLOW_TRACKING_URI``, else :func:`default_tracking_uri`."""
-    return uri or os.environ.get("MLFLOW_TRACKING_URI") or default_tracking_uri()
-
-
-def mask_uri(uri: str) -> str:
-    """Hide passwords in a URL (``user:***@host``, ``?password=***``); others unchanged."""
-    try:
-        parts = urllib.parse.urlsplit(uri)
-    except ValueError:
-        return uri
-    netloc = parts.netloc
-    if "@" in netloc:
-        userinfo, host = netloc.rsplit("@", 1)
-        if ":" in userinfo:
-            netloc = f"{userinfo.split(':', 1)[0]}:***@{host}"
-    query = _SECRET_QUERY.sub(r"\1***", parts.query)
-    if (netloc, query) == (parts.netloc, parts.query):
-        return uri
-    return urllib.parse.urlunsplit(parts._replace(netloc=netloc, query=query))
-
-
-def _sqlite_path(uri: str) -> Path | None:
-    """The database file of a ``sqlite:///`` URI (None for other URIs or ``:memory:``)."""
-    if not uri.startswith("sqlite:"):
-        return None
-    if not uri.startswith("sqlite:///"):
-        raise TrackingError(
-            f"malformed SQLite tracking URI {mask_uri(uri)!r}; "
-            "expected sqlite:///<relative path> or sqlite:////<absolute path>"
-        )
-    path = urllib.parse.urlsplit(uri).path[1:]
-    return None if path in ("", ":memory:") else Path(path)
-
-
-def _is_server(uri: str) -> bool:
-    return uri.startswith(("http://", "https://"))
-
-
-def check_tracking_uri(uri: str) -> None:
-    """Fail fast with one clear line if ``uri`` cannot be used.
-
-    A server is probed with ``GET <uri>/health`` (``HEALTH_TIMEOUT_S``), so an
-    unreachable one fails at once instead of after MLflow's long HTTP retries.
-
-    Raises:
-        TrackingError: the server does not answer, or the SQLite folder is missing.
-    """
-    scheme = uri.split(":", 1)[0].split("+", 1)[0].lower() if ":" in uri else ""
-    if scheme not in _SCHEMES:
-        raise TrackingError(
-            f"unsupported tracking URI {mask_uri(uri)!r}; expected one of "
-            "http(s)://host:port, sqlite:///path.db, postgresql://, mysql://, mssql://, file:"
-        )
-    if _is_server(uri):
-        _probe_health(uri)
-        return
-    path = _sqlite_path(uri)
-    if path is not None and not path.resolve().parent.is_dir():
-        raise TrackingError(
-            f"SQLite tracking URI {mask_uri(uri)!r} points into missing folder "
-            f"{str(path.resolve().parent)!r}; expected an existing folder"
-        )
-
-
-def _probe_health(uri: str) -> None:
-    parts = urllib.parse.urlsplit(uri)
-    host = parts.netloc.rsplit("@", 1)[-1]  # urllib cannot send user:password@ itself
-    url = urllib.parse.urlunsplit(parts._replace(netloc=host)).rstrip("/") + "/health"
-    expected = "expected a running server or a sqlite:/// URI"
-    try:
-        with urllib.request.urlopen(url, timeout=HEALTH_TIMEOUT_S) as response:
-            status = response.status
-    except urllib.error.HTTPError as exc:
-        status = exc.code
-    except (urllib.error.URLError, OSError, ValueError) as exc:
-        reason = getattr(exc, "reason", exc)
-        reason = getattr(reason, "strerror", None) or str(reason)
-        raise TrackingError(
-            f"cannot reach MLflow tracking server at {mask_uri(uri)}: {reason.lower()}; {expected}"
-        ) from None
-    if status != 200:
-        raise TrackingError(
-            f"MLflow tracking server at {mask_uri(uri)} answered HTTP {status} on /health; "
-            f"{expected}"
-        )
 
 
 def _artifact_location(uri: str, experiment_name: str) -> str | None:
@@ -469,14 +363,25 @@ def _no_progress_bar() -> Iterator[None]:
             os.environ[key] = old
 
 
+def open_client(uri: str) -> MlflowClient:
+    """A checked :class:`~mlflow.MlflowClient` for ``uri`` (see :func:`check_tracking_uri`).
+
+    Raises:
+        TrackingError: the store is unreachable or malformed (URI masked).
+    """
+    return _make_client(uri)
+
+
 def _make_client(uri: str) -> MlflowClient:
     """A checked client; a SQLite store is opened (and migrated) under a file lock."""
     from mlflow import MlflowClient
 
     check_tracking_uri(uri)
     path = _sqlite_path(uri)
+    if path is not None and uri == _default_uri():
+        path.parent.mkdir(parents=True, exist_ok=True)  # the default runs/ folder, on first use
     with _wrapped(uri), _file_lock(path.with_name(path.name + ".lock") if path else None):
-        client = MlflowClient(tracking_uri=uri)
+        client = MlflowClient(tracking_uri=_driver_uri(uri))
         if path is not None:  # first use creates the tables: two processes must not race
             client.search_experiments(max_results=1)
         return client
@@ -541,11 +446,6 @@ class _wrapped:
         return False
 
 
-def _first_line(exc: BaseException) -> str:
-    text = str(getattr(exc, "message", None) or exc).strip()
-    return mask_uri(text.splitlines()[0] if text else type(exc).__name__)
-
-
 # ----------------------------------------------------------------------------- benchmark
 
 
@@ -586,95 +486,8 @@ def _summary_metrics(summary: pd.DataFrame) -> dict[str, float]:
 # ----------------------------------------------------------------------------- compare
 
 
-def compare_runs(tracking_uri: str | None) -> pd.DataFrame:
-    """Best tuned trial beside the paper-default trial, per algorithm x regime x study.
+def compare_runs(tracking_uri: str | None) -> "pd.DataFrame":
+    """See :func:`tuner.compare.compare_runs` (kept here for callers of this module)."""
+    from tuner.compare import compare_runs as _compare_runs
 
-    Reads every trial run (``aligntune.kind=trial``, ``aligntune.state=COMPLETE``)
-    of every experiment; the best is chosen by ``objective`` (``aligntune.direction``
-    ``maximize`` unless tagged ``minimize``); the baseline is the study's trial tagged
-    ``aligntune.paper_default=true`` (NaN columns when there is none).
-
-    Returns:
-        Frame with :data:`COMPARE_COLUMNS`; empty when the store holds no trials.
-    """
-    import pandas as pd
-
-    uri = resolve_tracking_uri(tracking_uri)
-    path = _sqlite_path(uri)
-    if path is not None and not path.exists():
-        return pd.DataFrame(columns=COMPARE_COLUMNS)
-    client = _make_client(uri)
-    with _wrapped(uri):
-        trials = _search_all(
-            client, f"tags.`{KIND_TAG}` = 'trial' and tags.`{STATE_TAG}` = 'COMPLETE'"
-        )
-        parents = {r.info.run_id: r for r in _search_all(client, f"tags.`{KIND_TAG}` = 'study'")}
-    rows = [_trial_row(run, parents.get(run.data.tags.get(PARENT_TAG, ""))) for run in trials]
-    frame = pd.DataFrame(rows)
-    if frame.empty:
-        return pd.DataFrame(columns=COMPARE_COLUMNS)
-    best = [_compare_group(group) for _, group in frame.groupby(["algorithm", "regime", "study"])]
-    return _ordered(pd.DataFrame(best, columns=COMPARE_COLUMNS))
-
-
-def _search_all(client: MlflowClient, filter_string: str) -> list[Run]:
-    experiment_ids = [e.experiment_id for e in _paged(client.search_experiments)]
-    if not experiment_ids:
-        return []
-    return _paged(client.search_runs, experiment_ids=experiment_ids, filter_string=filter_string)
-
-
-def _paged(method: Any, **kwargs: Any) -> list[Any]:
-    items, token = [], None
-    while True:
-        page = method(page_token=token, **kwargs)
-        items.extend(page)
-        token = page.token
-        if not token:
-            return items
-
-
-def _trial_row(run: Run, parent: Run | None) -> dict[str, Any]:
-    tags, parent_tags = run.data.tags, parent.data.tags if parent else {}
-
-    def tag(key: str, default: str) -> str:
-        return tags.get(key) or parent_tags.get(key) or default
-
-    parent_id = tags.get(PARENT_TAG, "")
-    study = tag(STUDY_TAG, parent.info.run_name if parent and parent.info.run_name else parent_id)
-    return {
-        "algorithm": tag(ALGORITHM_TAG, "unknown"),
-        "regime": tag(REGIME_TAG, "unknown"),
-        "study": study,
-        "minimize": tag(DIRECTION_TAG, "maximize").lower() == "minimize",
-        "paper_default": tags.get(PAPER_DEFAULT_TAG, "").lower() == "true",
-        "run_id": run.info.run_id,
-        **{m: run.data.metrics.get(m, math.nan) for m in _COMPARED_METRICS},
-    }
-
-
-def _compare_group(group: pd.DataFrame) -> dict[str, Any]:
-    scored = group.dropna(subset=["objective"])
-    scored = scored if not scored.empty else group
-    minimize = bool(group["minimize"].iloc[0])
-    best = scored.sort_values("objective", ascending=minimize, kind="stable").iloc[0]
-    baselines = group[group["paper_default"]]
-    base = baselines.iloc[0] if not baselines.empty else None
-    row = {key: best[key] for key in ("algorithm", "regime", "study", "run_id")}
-    for metric in _COMPARED_METRICS:
-        row[metric] = best[metric]
-        row[f"baseline_{metric}"] = base[metric] if base is not None else math.nan
-    return row
-
-
-def _ordered(frame: pd.DataFrame) -> pd.DataFrame:
-    from tuner.profiles import order_algorithms, order_regimes
-
-    rank_a = {n: i for i, n in enumerate(order_algorithms(frame["algorithm"]))}
-    rank_r = {n: i for i, n in enumerate(order_regimes(frame["regime"]))}
-    ranks = {"algorithm": rank_a, "regime": rank_r}
-    frame = frame.sort_values(
-        ["algorithm", "regime", "study"],
-        key=lambda col: col.map(ranks[col.name]) if col.name in ranks else col,
-    )
-    return frame.reset_index(drop=True)
+    return _compare_runs(tracking_uri)

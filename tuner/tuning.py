@@ -111,16 +111,16 @@ def run_study(
             },
         )
     started = time.perf_counter()
-    before = len(study.get_trials(deepcopy=False, states=FINISHED))
+    done = [0] * n_workers  # trials finished by this invocation, per worker
     status = "FINISHED"
     try:
         if n_workers == 1:
             objective = Objective(config, split, tracker, parent_run_id)
-            callbacks = [_progress_callback(progress, before, n_trials)] if progress else []
-            study.optimize(objective, n_trials=n_trials, callbacks=callbacks, catch=())
+            callback = _counting_callback(done, 0, progress, n_trials)
+            study.optimize(objective, n_trials=n_trials, callbacks=[callback], catch=())
         else:
             _run_workers(config, n_trials, n_workers, tracking_uri if tracking else None,
-                         parent_run_id, study, before, progress)
+                         parent_run_id, done, progress)
     except KeyboardInterrupt:
         status = "KILLED"
         raise
@@ -128,14 +128,16 @@ def run_study(
         wall_s = time.perf_counter() - started
         if tracker is not None and parent_run_id is not None:
             _close_parent(tracker, parent_run_id, study, split, config, status)
-    after = len(study.get_trials(deepcopy=False, states=FINISHED))
-    return StudyOutcome(study, parent_run_id, after - before, wall_s)
+    return StudyOutcome(study, parent_run_id, sum(done), wall_s)
 
 
-def _progress_callback(progress: Callable[[int, int], None], before: int, asked: int):
+def _counting_callback(done: Any, slot: int, progress: Callable[[int, int], None] | None,
+                       asked: int) -> Callable[[optuna.Study, optuna.trial.FrozenTrial], None]:
+    """Counts this process's finished trials in ``done[slot]`` (other invocations' are not)."""
     def callback(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
-        done = len(study.get_trials(deepcopy=False, states=FINISHED)) - before
-        progress(min(done, asked), asked)
+        done[slot] += 1
+        if progress:
+            progress(min(sum(done), asked), asked)
 
     return callback
 
@@ -144,37 +146,52 @@ def _progress_callback(progress: Callable[[int, int], None], before: int, asked:
 
 
 def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
-                 tracking_uri: str | None, parent_run_id: str | None) -> None:
-    """One worker process: load the study and run its share of trials."""
+                 tracking_uri: str | None, parent_run_id: str | None, done: Any,
+                 verbosity: int = optuna.logging.WARNING) -> None:
+    """One worker process: load the study and run its share of trials.
+
+    ``done`` is a lock-free shared array; this worker writes only
+    ``done[worker_index]``, so a worker killed at any point cannot block the parent.
+    ``verbosity`` is the parent's Optuna log level (spawned processes start afresh).
+    """
     import signal
 
     import torch
 
-    from tuner.study import make_pruner, make_sampler, open_storage
+    from tuner.study import make_pruner, make_sampler, open_storage, process_seed
     from tuner.tracking import Tracker
 
     torch.set_num_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    optuna.logging.set_verbosity(verbosity)
     multi = len(config.objectives) > 1
     study = optuna.load_study(
         study_name=config.name,
         storage=open_storage(config.storage, config.heartbeat_s),
-        sampler=make_sampler(config.sampler, config.seed + 1 + worker_index, multi),
+        sampler=make_sampler(config.sampler, process_seed(config.seed, 1 + worker_index), multi),
         pruner=make_pruner("none" if multi else config.pruner),
     )
     split = resumed_split(study, load_scenarios(config))
     tracker = Tracker(tracking_uri, config.name) if tracking_uri else None
-    study.optimize(Objective(config, split, tracker, parent_run_id), n_trials=n_trials, catch=())
+    study.optimize(Objective(config, split, tracker, parent_run_id), n_trials=n_trials,
+                   callbacks=[_counting_callback(done, worker_index, None, n_trials)], catch=())
 
 
 def _run_workers(config: StudyConfig, n_trials: int, n_workers: int, tracking_uri: str | None,
-                 parent_run_id: str | None, study: optuna.Study, before: int,
+                 parent_run_id: str | None, done: list[int],
                  progress: Callable[[int, int], None] | None) -> None:
+    """Run ``n_trials`` over ``n_workers`` spawned processes; ``done`` gets their counts.
+
+    Raises:
+        StudyError: a worker exited non-zero or was killed (named with its exit code).
+    """
     shares = [n_trials // n_workers + (i < n_trials % n_workers) for i in range(n_workers)]
     context = get_context("spawn")
+    shared = context.Array("i", n_workers, lock=False)
     workers = [
         context.Process(target=_worker_main, daemon=False, name=f"aligntune-worker-{i}",
-                        args=(config, share, i, tracking_uri, parent_run_id))
+                        args=(config, share, i, tracking_uri, parent_run_id, shared,
+                              optuna.logging.get_verbosity()))
         for i, share in enumerate(shares) if share
     ]
     for worker in workers:
@@ -182,19 +199,36 @@ def _run_workers(config: StudyConfig, n_trials: int, n_workers: int, tracking_ur
     try:
         while any(w.is_alive() for w in workers):
             time.sleep(0.5)
+            done[:] = shared[:]
             if progress:
-                done = len(study.get_trials(deepcopy=False, states=FINISHED)) - before
-                progress(min(done, n_trials), n_trials)
+                progress(min(sum(done), n_trials), n_trials)
     except KeyboardInterrupt:
         for worker in workers:
             worker.terminate()  # SIGTERM: optuna marks nothing; the heartbeat does
         for worker in workers:
             worker.join()
         raise
+    finally:
+        done[:] = shared[:]
     failed = [w for w in workers if w.exitcode != 0]
     if failed:
-        codes = ", ".join(f"{w.name} exit {w.exitcode}" for w in failed)
-        raise StudyError(f"{len(failed)} worker(s) failed ({codes}); completed trials are kept")
+        codes = ", ".join(f"{w.name} {_exit_text(w.exitcode)}" for w in failed)
+        raise StudyError(
+            f"{len(failed)} of {len(workers)} worker(s) failed ({codes}); completed trials "
+            "are kept, the same command resumes"
+        )
+
+
+def _exit_text(code: int | None) -> str:
+    """``exit 1`` or, for a worker killed by a signal, ``exit -9 (SIGKILL)``."""
+    import signal
+
+    if code is not None and code < 0:
+        try:
+            return f"exit {code} ({signal.Signals(-code).name})"
+        except ValueError:
+            pass
+    return f"exit {code}"
 
 
 # --- the parent run's summary --------------------------------------------------------

@@ -15,14 +15,9 @@ import pytest
 
 from tuner import tracking
 from tuner.cli_compare import add_parser, cmd_compare, markdown_table
-from tuner.tracking import (
-    COMPARE_COLUMNS,
-    Tracker,
-    TrackingError,
-    compare_runs,
-    log_benchmark_run,
-    mask_uri,
-)
+from tuner.compare import COMPARE_COLUMNS, compare_runs
+from tuner.tracking import Tracker, log_benchmark_run
+from tuner.uris import TrackingError, mask_uri
 
 _REAL_GIT = tracking._git
 

@@ -1,0 +1,171 @@
+"""Optuna storages, samplers and pruners by name, for studies and their workers.
+
+:func:`open_storage` turns a URL into a storage: SQLite, PostgreSQL and MySQL
+become an ``RDBStorage`` with a heartbeat (a trial whose worker died is marked
+failed when the study is next run), ``journal:PATH`` a journal file. Errors are
+one line with the URL masked.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import time
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import optuna
+
+from algorithms.errors import AligntuneError
+
+SAMPLERS = ("tpe", "gp", "cmaes", "random", "nsga2")
+PRUNERS = ("median", "halving", "none")
+
+
+HEARTBEAT_ENV = "ALIGNTUNE_HEARTBEAT_S"
+DEFAULT_HEARTBEAT_S = 30
+
+
+class StudyError(AligntuneError, ValueError):
+    """A study that cannot be created, opened or run as asked."""
+
+
+def default_heartbeat_s() -> int:
+    """``$ALIGNTUNE_HEARTBEAT_S`` if set (seconds, >= 1), else :data:`DEFAULT_HEARTBEAT_S`.
+
+    Raises:
+        StudyError: the variable is not an integer >= 1.
+    """
+    text = os.environ.get(HEARTBEAT_ENV, "").strip()
+    if not text:
+        return DEFAULT_HEARTBEAT_S
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise StudyError(f"{HEARTBEAT_ENV}={text!r}; expected an integer number of seconds >= 1")
+    return value
+
+
+def _check_choice(what: str, value: str, choices: Sequence[str]) -> None:
+    if value not in choices:
+        raise StudyError(f"unknown {what} {value!r}; expected one of {', '.join(choices)}")
+
+
+def open_storage(url: str, heartbeat_s: int | None = None) -> optuna.storages.BaseStorage:
+    """The Optuna storage behind ``url`` (RDB URL or ``journal:PATH``).
+
+    Args:
+        url: ``sqlite:///PATH``, ``postgresql://...``, ``mysql://...`` or ``journal:PATH``;
+            a bare ``postgresql://`` uses psycopg2 when psycopg 3 is not installed.
+        heartbeat_s: RDB heartbeat interval (s); None: :func:`default_heartbeat_s`.
+
+    Raises:
+        StudyError: a malformed or unreachable storage (the URL is masked).
+    """
+    from tuner.tracking import mask_uri
+
+    if url.startswith("journal:"):
+        from optuna.storages.journal import JournalFileBackend
+
+        path = Path(url[len("journal:"):])
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+    scheme = url.split(":", 1)[0].split("+", 1)[0]
+    if scheme not in ("sqlite", "postgresql", "mysql"):
+        raise StudyError(
+            f"storage URL {mask_uri(url)!r} is not supported; expected sqlite:///PATH, "
+            "postgresql://..., mysql://... or journal:PATH"
+        )
+    if scheme == "sqlite" and url.startswith("sqlite:///"):
+        Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
+    heartbeat_s = default_heartbeat_s() if heartbeat_s is None else heartbeat_s
+    try:
+        return _rdb_storage(_with_driver(url), heartbeat_s, pre_ping=scheme != "sqlite")
+    except Exception as exc:  # sqlalchemy raises many kinds; one line for the user
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise StudyError(
+            f"cannot open storage {mask_uri(url)!r}: {mask_uri(reason)}"
+        ) from None
+
+
+def _with_driver(url: str) -> str:
+    """``postgresql://`` -> ``postgresql+psycopg2://`` when only psycopg2 is installed.
+
+    SQLAlchemy 2.1 maps a bare ``postgresql://`` to psycopg 3; the project
+    depends on psycopg2-binary.
+    """
+    if not url.startswith("postgresql://") or importlib.util.find_spec("psycopg"):
+        return url
+    if importlib.util.find_spec("psycopg2") is None:
+        return url
+    return "postgresql+psycopg2://" + url[len("postgresql://"):]
+
+
+def _rdb_storage(url: str, heartbeat_s: int, pre_ping: bool,
+                 attempts: int = 5) -> optuna.storages.RDBStorage:
+    """An RDBStorage; retried when concurrent processes race to create the tables.
+
+    Two processes opening an empty PostgreSQL database both issue
+    ``CREATE TABLE``; the loser fails with a duplicate-object error, and a
+    second try finds the tables made.
+    """
+    import sqlalchemy.exc
+
+    for attempt in range(attempts):
+        try:
+            with warnings.catch_warnings():  # the heartbeat is "experimental" in Optuna 5
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                return optuna.storages.RDBStorage(
+                    url,
+                    heartbeat_interval=heartbeat_s,
+                    grace_period=2 * heartbeat_s,
+                    engine_kwargs={"pool_pre_ping": True} if pre_ping else None,
+                )
+        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError,
+                optuna.exceptions.StorageInternalError):
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.2 * (attempt + 1))
+    raise AssertionError("unreachable")
+
+
+def process_seed(seed: int, salt: int = 0) -> int:
+    """A sampler seed for a process joining an existing study.
+
+    Only the process that creates a study seeds its sampler with ``seed``
+    itself (a fresh study is reproducible). Resumes, concurrent invocations and
+    worker processes mix in their pid and the clock, so two of them with the
+    same ``--seed`` do not propose the same parameters.
+    """
+    entropy = [seed, salt, os.getpid(), time.time_ns()]
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0])
+
+
+def make_sampler(name: str, seed: int, multi_objective: bool) -> optuna.samplers.BaseSampler:
+    """The Optuna sampler called ``name``, seeded."""
+    _check_choice("sampler", name, SAMPLERS)
+    if name == "tpe":
+        return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
+    if name == "gp":
+        return optuna.samplers.GPSampler(seed=seed)
+    if name == "cmaes":
+        if multi_objective:
+            raise StudyError("sampler 'cmaes' is single-objective; expected tpe, gp, random or nsga2")
+        return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
+    if name == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=seed)
+    return optuna.samplers.RandomSampler(seed=seed)
+
+
+def make_pruner(name: str) -> optuna.pruners.BasePruner:
+    """The pruner called ``name``: the median rule waits for 5 complete trials."""
+    _check_choice("pruner", name, PRUNERS)
+    if name == "median":
+        return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=0)
+    if name == "halving":
+        return optuna.pruners.SuccessiveHalvingPruner()
+    return optuna.pruners.NopPruner()

@@ -1,0 +1,193 @@
+"""Tracking URIs: the default store, masking secrets, and fail-fast reachability checks.
+
+Every URI that aligntune logs, stores or prints goes through :func:`mask_uri`
+first, so a password in a storage or tracking URI never leaves the process.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import urllib.error
+import urllib.parse
+import urllib.request
+from pathlib import Path
+
+from algorithms.errors import AligntuneError
+
+HEALTH_TIMEOUT_S = 2.0
+_SCHEMES = ("http", "https", "sqlite", "postgresql", "mysql", "mssql", "file", "databricks")
+
+#: ``scheme://userinfo@`` anywhere in a text (userinfo up to the authority's last ``@``).
+_USERINFO = re.compile(r"(?i)\b([a-z][a-z0-9+.\-]*://)([^\s/?#'\"]*@)")
+#: ``password=...``-like pairs of a query string, a DSN or a message.
+_SECRET_PAIR = re.compile(
+    r"(?i)((?:^|[?&;\s])[^=&;\s'\"]*(?:password|passwd|pwd|secret|token)[^=&;\s'\"]*=)"
+    r"([^&;#\s'\"]*)"
+)
+#: Database URI schemes whose server :func:`check_tracking_uri` connects to.
+_DATABASES = ("postgresql", "mysql", "mssql")
+#: SQLAlchemy drivers known to accept a ``connect_timeout`` (s) argument.
+_TIMEOUT_DRIVERS = ("", "psycopg2", "psycopg", "pymysql", "mysqldb")
+
+
+class TrackingError(AligntuneError):
+    """The MLflow store is unreachable or malformed, or a logged value is invalid."""
+
+
+# ----------------------------------------------------------------------------- URIs
+
+
+def _default_uri() -> str:
+    """The default tracking URI, without creating its folder."""
+    return f"sqlite:///{Path('runs').resolve() / 'mlflow.db'}"
+
+
+def default_tracking_uri() -> str:
+    """``sqlite:///<abs path of ./runs/mlflow.db>``; creates ``runs/``."""
+    Path("runs").resolve().mkdir(parents=True, exist_ok=True)
+    return _default_uri()
+
+
+def resolve_tracking_uri(uri: str | None) -> str:
+    """``uri``, else ``$MLFLOW_TRACKING_URI``, else the default ``sqlite:///<cwd>/runs/mlflow.db``.
+
+    Nothing is created: the default ``runs/`` folder is made when a client first
+    opens the store, so a command that fails on bad input leaves no folder behind.
+    """
+    return uri or os.environ.get("MLFLOW_TRACKING_URI") or _default_uri()
+
+
+def mask_uri(uri: str) -> str:
+    """Hide passwords in a URL (``user:***@host``, ``?password=***``); others unchanged.
+
+    Works on any text, so a whole error message can be passed: every
+    ``scheme://user:password@`` and every ``password=``/``token=``/``secret=`` pair
+    in it is masked. The rest of the text is kept byte for byte.
+    """
+
+    def userinfo(match: re.Match[str]) -> str:
+        info = match.group(2)[:-1]
+        if ":" not in info:
+            return match.group(0)
+        return f"{match.group(1)}{info.split(':', 1)[0]}:***@"
+
+    return _SECRET_PAIR.sub(r"\1***", _USERINFO.sub(userinfo, uri))
+
+
+def _sqlite_path(uri: str) -> Path | None:
+    """The database file of a ``sqlite:///`` URI (None for other URIs or ``:memory:``)."""
+    if not uri.startswith("sqlite:"):
+        return None
+    if not uri.startswith("sqlite:///"):
+        raise TrackingError(
+            f"malformed SQLite tracking URI {mask_uri(uri)!r}; "
+            "expected sqlite:///<relative path> or sqlite:////<absolute path>"
+        )
+    path = urllib.parse.urlsplit(uri).path[1:]
+    return None if path in ("", ":memory:") else Path(path)
+
+
+def _is_server(uri: str) -> bool:
+    return uri.startswith(("http://", "https://"))
+
+
+def check_tracking_uri(uri: str) -> None:
+    """Fail fast with one clear line if ``uri`` cannot be used.
+
+    A server is probed with ``GET <uri>/health`` (``HEALTH_TIMEOUT_S``), so an
+    unreachable one fails at once instead of after MLflow's long HTTP retries.
+
+    Raises:
+        TrackingError: the server does not answer, or the SQLite folder is missing.
+    """
+    scheme = uri.split(":", 1)[0].split("+", 1)[0].lower() if ":" in uri else ""
+    if scheme not in _SCHEMES:
+        raise TrackingError(
+            f"unsupported tracking URI {mask_uri(uri)!r}; expected one of "
+            "http(s)://host:port, sqlite:///path.db, postgresql://, mysql://, mssql://, file:"
+        )
+    if _is_server(uri):
+        _probe_health(uri)
+        return
+    if scheme in _DATABASES:
+        _probe_database(uri)
+        return
+    path = _sqlite_path(uri)
+    if path is not None and not path.resolve().parent.is_dir() and uri != _default_uri():
+        raise TrackingError(
+            f"SQLite tracking URI {mask_uri(uri)!r} points into missing folder "
+            f"{str(path.resolve().parent)!r}; expected an existing folder"
+        )
+
+
+def _probe_health(uri: str) -> None:
+    parts = urllib.parse.urlsplit(uri)
+    host = parts.netloc.rsplit("@", 1)[-1]  # urllib cannot send user:password@ itself
+    url = urllib.parse.urlunsplit(parts._replace(netloc=host)).rstrip("/") + "/health"
+    expected = "expected a running server or a sqlite:/// URI"
+    try:
+        with urllib.request.urlopen(url, timeout=HEALTH_TIMEOUT_S) as response:
+            status = response.status
+    except urllib.error.HTTPError as exc:
+        status = exc.code
+    except (urllib.error.URLError, OSError, ValueError) as exc:
+        reason = getattr(exc, "reason", exc)
+        reason = getattr(reason, "strerror", None) or str(reason)
+        raise TrackingError(
+            f"cannot reach MLflow tracking server at {mask_uri(uri)}: {reason.lower()}; {expected}"
+        ) from None
+    if status != 200:
+        raise TrackingError(
+            f"MLflow tracking server at {mask_uri(uri)} answered HTTP {status} on /health; "
+            f"{expected}"
+        )
+
+
+def _driver_uri(uri: str) -> str:
+    """``postgresql://`` -> ``postgresql+psycopg2://`` when only psycopg2 is installed.
+
+    SQLAlchemy 2.1 maps a bare ``postgresql://`` to psycopg 3, but the project
+    depends on psycopg2-binary. The URI as given is what is recorded; this one
+    is only handed to SQLAlchemy and MLflow.
+    """
+    import importlib.util
+
+    if not uri.startswith("postgresql://") or importlib.util.find_spec("psycopg"):
+        return uri
+    if importlib.util.find_spec("psycopg2") is None:
+        return uri
+    return "postgresql+psycopg2://" + uri[len("postgresql://"):]
+
+
+def _probe_database(uri: str) -> None:
+    """Connect once to a database tracking store (``HEALTH_TIMEOUT_S``), or fail in one line.
+
+    MLflow itself retries a refused connection for minutes, printing each attempt.
+    """
+    import sqlalchemy
+    from sqlalchemy.pool import NullPool
+
+    expected = "expected a reachable database server or a sqlite:/// URI"
+    try:
+        url = sqlalchemy.engine.make_url(_driver_uri(uri))
+        driver = url.drivername.partition("+")[2]
+        connect_args = {"connect_timeout": max(1, int(HEALTH_TIMEOUT_S))} if (
+            url.get_backend_name() in ("postgresql", "mysql") and driver in _TIMEOUT_DRIVERS
+        ) else {}
+        engine = sqlalchemy.create_engine(url, poolclass=NullPool, connect_args=connect_args)
+        try:
+            with engine.connect():
+                pass
+        finally:
+            engine.dispose()
+    except Exception as exc:  # noqa: BLE001 - drivers raise many kinds; one line for the user
+        raise TrackingError(
+            f"cannot reach MLflow tracking database {mask_uri(uri)}: {_first_line(exc)}; {expected}"
+        ) from None
+
+
+def _first_line(exc: BaseException) -> str:
+    """The first line of an exception's message, masked."""
+    text = str(getattr(exc, "message", None) or exc).strip()
+    return mask_uri(text.splitlines()[0] if text else type(exc).__name__)
