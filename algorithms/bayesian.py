@@ -125,6 +125,12 @@ class BayesianLoopParams(AlignerParams):
     fit_maxiter: int = Field(
         4, ge=1, description="L-BFGS-B iteration cap of each warm-started GP fit."
     )
+    refit_every: int = Field(
+        1,
+        ge=1,
+        description="Optimise the GP hyperparameters every this many iterations; in "
+        "between, the GP is conditioned on the new data with the last hyperparameters.",
+    )
 
 
 class LocalBOParams(CrossSeedParams, BayesianLoopParams):
@@ -162,6 +168,7 @@ class Surrogate:
         grid_v = torch.cartesian_prod(*(torch.as_tensor(a, dtype=DTYPE) for a in self._axes_v))
         self._grid = (grid_v - self._low_v) / self._span_v
         self._hyperparameters: dict[str, torch.Tensor] | None = None
+        self._fits = 0
         self.model: SingleTaskGP | None = None
 
     def suggest(self, observations: list[Observation]) -> tuple[float, float]:
@@ -210,6 +217,9 @@ class Surrogate:
         if self._hyperparameters is not None:
             model.load_state_dict(self._hyperparameters, strict=False)
             optimizer_kwargs = {"options": {"maxiter": self.params.fit_maxiter}}
+            self._fits += 1
+            if self._fits % self.params.refit_every:
+                return model.eval()  # same hyperparameters, new data: exact posterior
         mll = ExactMarginalLogLikelihood(model.likelihood, model)
         try:
             fit_gpytorch_mll(mll, optimizer_kwargs=optimizer_kwargs)

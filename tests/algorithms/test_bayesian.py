@@ -186,3 +186,30 @@ def test_skip_measured_masks_the_observed_grid_points(skip_measured) -> None:
         values = surrogate.grid_acquisition(torch.tensor(max(o.power_w for o in observations)))
         best = surrogate.grid[int(torch.argmax(values))] * 120.0
         assert (x_v, y_v) == pytest.approx(tuple(best.tolist()))
+
+
+def test_refit_every_skips_hyperparameter_fits_between_refits(monkeypatch) -> None:
+    import algorithms.bayesian as bayesian
+
+    calls: list[int] = []
+    real_fit = bayesian.fit_gpytorch_mll
+
+    def counting_fit(*args, **kwargs):
+        calls.append(1)
+        return real_fit(*args, **kwargs)
+
+    monkeypatch.setattr(bayesian, "fit_gpytorch_mll", counting_fit)
+    counts = {}
+    for every in (1, 3):
+        calls.clear()
+        params = bayesian.GlobalBOParams(refit_every=every, max_iterations=9, patience=9)
+        surrogate = bayesian.Surrogate(((0.0, 120.0), (0.0, 120.0)), params)
+        observations = [bayesian.Observation(float(x), float(y), 1e-6 * (1 + x + y))
+                        for x, y in [(10, 20), (60, 60), (100, 30), (30, 90), (80, 110)]]
+        for i in range(7):
+            x_v, y_v = surrogate.suggest(observations)
+            observations.append(bayesian.Observation(x_v, y_v, 1e-6 * (2 + i)))
+        counts[every] = len(calls)
+    # the first fit always runs; then every warm fit (1) or every third (3)
+    assert counts[1] == 7
+    assert counts[3] == 1 + 2
