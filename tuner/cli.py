@@ -174,6 +174,12 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     out_dir = args.out or Path("runs/benchmarks") / datetime.now().strftime("%Y%m%d-%H%M%S")
     if out_dir.exists() and not out_dir.is_dir():
         raise CliError(f"--out {str(out_dir)!r} is a file; expected a folder (new or existing)")
+    tracking_uri = None
+    if not args.no_tracking:
+        from tuner.uris import check_tracking_uri, resolve_tracking_uri
+
+        tracking_uri = resolve_tracking_uri(args.tracking_uri)
+        check_tracking_uri(tracking_uri)  # before the run: an unreachable store fails fast
     scenarios = _load_suite(args.scans)
     settings = EvaluationSettings(
         regimes=tuple(regimes),
@@ -194,6 +200,19 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     n_runs = len(output.evaluation.paths)
     print(f"{n_runs} runs, {len(output.evaluation.results)} rows in {output.wall_s:.1f} s wall")
     print(f"wrote {out_dir}/: " + ", ".join(f.name for f in output.files))
+    if tracking_uri is not None:
+        from tuner.tracking import log_benchmark_run
+        from tuner.uris import mask_uri
+
+        run_id = log_benchmark_run(
+            tracking_uri, out_dir, output.summary,
+            tags={"aligntune.out_dir": str(out_dir)},
+            params={"algorithms": ",".join(algorithms), "regimes": ",".join(regimes),
+                    "seeds": args.seeds, "compute": args.compute,
+                    "scans": str(args.scans) if args.scans else "bundled",
+                    "scenarios": len(scenarios)},
+        )
+        print(f"MLflow run {run_id} in experiment 'benchmark' at {mask_uri(tracking_uri)}")
     return 0
 
 
@@ -234,6 +253,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         help="seconds charged per move with --compute fixed",
     )
+    p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
+    p.add_argument("--no-tracking", action="store_true", help="do not log the run to MLflow")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_benchmark)
 

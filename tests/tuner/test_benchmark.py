@@ -22,9 +22,25 @@ def one_scan_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
         "benchmark", "--scans", str(scans), "--algorithms", "cross,fix_grad,var_grad",
         "--jobs", "1", "--out", str(out), "--save-paths", "--quiet",
         "--compute", "fixed", "--compute-s-per-move", "0.001",
+        "--tracking-uri", f"sqlite:///{out.parent / 'mlflow.db'}",
     ])
     assert code == 0
     return out
+
+
+def test_the_run_is_logged_to_mlflow_with_its_tables_and_figures(one_scan_run: Path) -> None:
+    from mlflow import MlflowClient
+
+    client = MlflowClient(f"sqlite:///{one_scan_run.parent / 'mlflow.db'}")
+    experiment = client.get_experiment_by_name("benchmark")
+    (run,) = client.search_runs([experiment.experiment_id])
+    assert run.data.tags["aligntune.kind"] == "benchmark"
+    assert run.data.params["algorithms"] == "cross,fix_grad,var_grad"
+    assert "success_pct.fix_grad.HS-H" in run.data.metrics
+    names = {a.path.rsplit("/", 1)[-1] for a in client.list_artifacts(run.info.run_id)}
+    names |= {a.path.rsplit("/", 1)[-1] for f in client.list_artifacts(run.info.run_id)
+              if f.is_dir for a in client.list_artifacts(run.info.run_id, f.path)}
+    assert {"results.csv", "summary.md", "data_profiles_time.png"} <= names
 
 
 def test_writes_every_file(one_scan_run: Path) -> None:

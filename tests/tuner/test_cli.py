@@ -75,6 +75,8 @@ def test_malformed_csv_is_one_line_and_exit_2(
         (["benchmark", "--regimes", "XS-H"], "'XS-H'"),
         (["benchmark", "--seeds", "0"], "expected an integer >= 1"),
         (["benchmark", "--jobs", "-2"], "expected an integer >= 1"),
+        (["benchmark", "--algorithms", "cross", "--tracking-uri", "http://u:pw@127.0.0.1:9"],
+         "http://u:***@127.0.0.1:9"),
         (["scenarios", "--format", "xml"], "'xml'"),
     ],
 )
