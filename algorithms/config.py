@@ -22,7 +22,6 @@ Floats are written with ``repr`` precision, so dump -> load round-trips exactly.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from algorithms.base import REGISTRY, Aligner, AlignerParams
 from algorithms.errors import ConfigError
+from algorithms.files import atomic_write_text
 
 #: Version of the file layout this code writes and the newest it reads.
 SCHEMA_VERSION = 1
@@ -182,21 +182,6 @@ def dump_config(
     return config_text(build_config(aligner_or_name, params, regime, provenance))
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to a temp file beside ``path``, then ``os.replace`` it over."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(text.encode("utf-8"))
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp_name, path)
-    except BaseException:
-        Path(tmp_name).unlink(missing_ok=True)
-        raise
-
-
 def write_config(
     path: str | os.PathLike[str],
     aligner_or_name: Aligner | str,
@@ -210,7 +195,7 @@ def write_config(
         The written path.
     """
     path = Path(path)
-    _atomic_write_text(path, dump_config(aligner_or_name, params, regime, provenance))
+    atomic_write_text(path, dump_config(aligner_or_name, params, regime, provenance))
     return path
 
 

@@ -29,14 +29,22 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"aligntune: error: {one_line(message)} (see '{self.prog} --help')\n")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"got {value}; expected an integer >= 1")
-    return value
+def int_at_least(minimum: int):
+    """An argparse type: an integer >= ``minimum``, or one clear line."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"got {value}; expected an integer >= {minimum}")
+        return value
+
+    return parse
+
+
+_positive_int = int_at_least(1)
 
 
 def _non_negative_float(text: str) -> float:

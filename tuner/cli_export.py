@@ -27,13 +27,9 @@ class ExportCliError(AligntuneError, ValueError):
 
 
 def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"got {value}; expected an integer >= 0")
-    return value
+    from tuner.cli import int_at_least
+
+    return int_at_least(0)(text)
 
 
 def _window(text: str) -> tuple[int, int]:
