@@ -31,7 +31,8 @@ def suggest_bo_loop(
     - ``min_improvement_rel`` 0-0.05 (paper 0): relative gain that counts.
     - ``acquisition`` ei / logei; ``outcome_transform`` standardize / log.
     - ``log_floor_rel`` 1e-4-0.1 (log; paper 1e-3), only with ``"log"``.
-    - ``fit_maxiter`` 1-50 (log int; paper 4): L-BFGS-B cap per warm fit.
+    - ``fit_maxiter`` 1-16 (log int; default 4): L-BFGS-B cap per warm fit (each
+      L-BFGS iteration costs ~2-3 ms of the per-iteration compute; 16 is already 4x).
     - ``refit_every`` 1-4 (default 1): hyperparameter fits every k iterations; on
       the default suite k = 2 cut Global BO's compute by 20 % and its success by
       about 4 points, so it is the tuner's call, not a default.
@@ -54,7 +55,7 @@ def suggest_bo_loop(
     }
     if values["outcome_transform"] == "log":
         values["log_floor_rel"] = trial.suggest_float("log_floor_rel", 1e-4, 0.1, log=True)
-    values["fit_maxiter"] = trial.suggest_int("fit_maxiter", 1, 50, log=True)
+    values["fit_maxiter"] = trial.suggest_int("fit_maxiter", 1, 16, log=True)
     values["refit_every"] = trial.suggest_int("refit_every", 1, 4)
     values["candidate_step_v"] = trial.suggest_float(
         "candidate_step_v", *candidate_step_v, log=True

@@ -14,6 +14,7 @@ import pytest
 from mlflow import MlflowClient
 
 from algorithms import REGISTRY
+from search_spaces import paper_default_params
 from tuner import study as study_module
 from tuner.cli import main
 from tuner.scans import bundled_scans_dir
@@ -188,8 +189,10 @@ def test_ctrl_c_keeps_completed_trials_and_the_same_command_resumes(
     assert complete >= 1
     assert not study.get_trials(states=(State.RUNNING,))
     assert study.get_trials(states=(State.FAIL,))  # the interrupted trial
+    # The next trial runs the paper defaults: a sampled Local BO config can take minutes.
+    study.enqueue_trial(paper_default_params("local_bo"))
     resumed = subprocess.run([*command[:9], "1", *command[10:]], cwd=tmp_path, env=env,
-                             capture_output=True, text=True, timeout=120)
+                             capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
     study = optuna.load_study(study_name="local_bo-HS-NH", storage=storage)
     assert len(study.get_trials(states=(State.COMPLETE,))) == complete + 1

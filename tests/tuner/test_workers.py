@@ -25,6 +25,7 @@ import optuna
 import pytest
 from mlflow import MlflowClient
 
+from search_spaces import paper_default_params
 from tuner import study as study_module
 from tuner import tuning
 from tuner.scans import bundled_scans_dir
@@ -265,6 +266,8 @@ def test_sigkilled_worker_its_trial_fails_and_the_same_command_resumes(
     complete = _complete(frozen)
     (killed,) = [t.number for t in frozen.get_trials(states=(State.RUNNING,))]
     _wait_stale(postgres, study_name)
+    # The next trial runs the paper defaults: a sampled Local BO config can take minutes.
+    frozen.enqueue_trial(paper_default_params("local_bo"))
 
     resumed = subprocess.run([*command[:-4], "1", *command[-3:]], cwd=tmp_path, env=env,
                              capture_output=True, text=True, timeout=WAIT_S)
