@@ -35,6 +35,9 @@ def _add_common(p: argparse.ArgumentParser, positive_int: Any, comma_list: Any) 
     p.add_argument("--objectives", type=comma_list, default=["score"],
                    help="'score' (default) or 'success,time' for a Pareto front")
     p.add_argument("--compute", choices=["measured", "excluded", "fixed"], default="measured")
+    p.add_argument("--heartbeat-s", type=positive_int, default=None,
+                   help="database heartbeat (s): a trial silent for twice this is failed on "
+                        "the next run (default $ALIGNTUNE_HEARTBEAT_S or 30)")
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
     p.add_argument("--no-tracking", action="store_true", help="do not log to MLflow")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -64,6 +67,7 @@ def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | N
         sampler=args.sampler, seed=args.seed, scans_dir=args.scans, holdout=args.holdout,
         seeds=args.seeds, objectives=tuple(args.objectives), pruner=args.pruner,
         compute=args.compute,
+        **({"heartbeat_s": args.heartbeat_s} if args.heartbeat_s is not None else {}),
     )
 
 

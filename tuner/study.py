@@ -254,9 +254,9 @@ class Objective:
         if "paper_default" not in trial.user_attrs:  # trial 0 is enqueued with it set
             trial.set_user_attr("paper_default", False)
         state = "FAIL"
-        rows = pd.DataFrame()
+        done: list[dict[str, Any]] = []  # filled as scenarios finish: a pruned trial keeps them
         try:
-            rows = self._run_training(trial, aligner)
+            rows = self._run_training(trial, aligner, done)
             metrics = trial_metrics(rows, self.config.bounds_au)
             metrics.update(self._heldout_metrics(aligner))
             for key, value in metrics.items():
@@ -267,12 +267,13 @@ class Objective:
             state = "PRUNED"
             raise
         finally:
-            self.results[trial.number] = rows
-            self._log(trial, rows, state, params.model_dump(mode="json"))
+            self.results[trial.number] = pd.DataFrame(done)
+            self._log(trial, self.results[trial.number], state, params.model_dump(mode="json"))
 
-    def _run_training(self, trial: optuna.Trial, aligner: Any) -> pd.DataFrame:
+    def _run_training(self, trial: optuna.Trial, aligner: Any,
+                      rows: list[dict[str, Any]]) -> pd.DataFrame:
+        """Run the training scenarios in order, appending to ``rows``; report and prune."""
         seeds = range(self.config.seeds) if aligner.stochastic else range(1)
-        rows: list[dict[str, Any]] = []
         single = len(self.config.objectives) == 1
         for index, scenario in enumerate(self._train, start=1):
             for seed in seeds:

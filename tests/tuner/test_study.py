@@ -103,6 +103,8 @@ def test_pruned_trials_are_recorded_as_pruned_and_mlflow_holds_every_run(
     for tag in ("aligntune.algorithm", "aligntune.regime", "aligntune.study",
                 "aligntune.sampler", "aligntune.version", "aligntune.git_commit"):
         assert tag in complete.data.tags
+    pruned_results = client.list_artifacts(by_number[1].info.run_id)
+    assert [a.path for a in pruned_results] == ["results.csv"]  # the scenarios run before pruning
     artifacts = {a.path for a in client.list_artifacts(parents[0].info.run_id)}
     assert {"best_trial_results.csv", "data_profile_best_vs_paper.png",
             "optimization_history.png"} <= artifacts
@@ -110,6 +112,23 @@ def test_pruned_trials_are_recorded_as_pruned_and_mlflow_holds_every_run(
     assert main(["compare", "--tracking-uri", uri, "--format", "csv"]) == 0
     out = capsys.readouterr().out
     assert "fix_grad,HS-H,fix_grad-HS-H" in out
+
+
+@pytest.mark.parametrize("sampler", ["tpe", "gp", "cmaes", "random", "nsga2"])
+def test_every_sampler_runs_a_study(tmp_path: Path, scans: Path, sampler: str) -> None:
+    outcome = run_study(_config(tmp_path, scans, sampler=sampler, heartbeat_s=7), 3,
+                        tracking=False)
+    assert [t.state for t in outcome.study.trials] == [State.COMPLETE] * 3
+    assert len({tuple(sorted(t.params.items())) for t in outcome.study.trials}) == 3
+
+
+def test_heartbeat_flag_reaches_the_study_config(capsys: pytest.CaptureFixture[str]) -> None:
+    from tuner.cli import build_parser
+    from tuner.cli_tune import _config
+
+    args = build_parser().parse_args(["tune", "--algorithm", "cross", "--regime", "HS-H",
+                                      "--trials", "1", "--heartbeat-s", "5"])
+    assert _config(args, "cross", "HS-H", None).heartbeat_s == 5
 
 
 def test_two_objectives_give_a_pareto_front(tmp_path: Path, scans: Path) -> None:
