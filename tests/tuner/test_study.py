@@ -17,20 +17,11 @@ from algorithms import REGISTRY
 from search_spaces import paper_default_params
 from tuner import study as study_module
 from tuner.cli import main
-from tuner.scans import bundled_scans_dir
 from tuner.study import StudyConfig, StudyError, split_scenarios
 from tuner.surfaces import build_suite
 from tuner.tuning import run_study
 
 State = optuna.trial.TrialState
-
-
-@pytest.fixture(scope="module")
-def scans(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("scans")
-    for name in ("scan_01", "scan_04", "scan_07"):
-        (folder / f"{name}.csv").write_bytes((bundled_scans_dir() / f"{name}.csv").read_bytes())
-    return folder
 
 
 def _config(tmp_path: Path, scans: Path, **overrides) -> StudyConfig:

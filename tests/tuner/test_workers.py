@@ -28,7 +28,6 @@ from mlflow import MlflowClient
 from search_spaces import paper_default_params
 from tuner import study as study_module
 from tuner import tuning
-from tuner.scans import bundled_scans_dir
 from tuner.study import StudyConfig, StudyError, create_or_load, open_storage, split_scenarios
 from tuner.surfaces import build_suite
 from tuner.tuning import run_study
@@ -60,14 +59,6 @@ def study_name(postgres: str) -> Iterator[str]:
         optuna.delete_study(study_name=name, storage=_storage(postgres))
     except KeyError:
         pass
-
-
-@pytest.fixture(scope="module")
-def scans(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("scans")
-    for name in ("scan_01", "scan_04", "scan_07"):
-        (folder / f"{name}.csv").write_bytes((bundled_scans_dir() / f"{name}.csv").read_bytes())
-    return folder
 
 
 def _command(name: str, storage: str, scans: Path, tracking: str, trials: int,
