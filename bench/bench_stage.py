@@ -90,9 +90,23 @@ def bench_suite() -> Scenario:
     return suite[4]
 
 
+def bench_construction(scenario: Scenario, repeats: int = 2000) -> None:
+    """One stage per run: its set-up against converting the grid every time."""
+    import timeit
+
+    SimulatedStage(scenario)  # the scenario's row list is made once
+    ours_s = timeit.timeit(lambda: SimulatedStage(scenario), number=repeats) / repeats
+    grid_w = np.asarray(scenario.grid_w)
+    base_s = timeit.timeit(grid_w.tolist, number=repeats) / repeats
+    print(f"SimulatedStage(scenario), rows cached:       {ours_s * 1e6:8.1f} us/stage")
+    print(f"grid_w.tolist() per stage (baseline):        {base_s * 1e6:8.1f} us/stage "
+          f"({base_s / ours_s:.0f}x)")
+
+
 def main() -> None:
     scenario = bench_suite()
     bench_pairs(scenario)
+    bench_construction(scenario)
 
 
 if __name__ == "__main__":

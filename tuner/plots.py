@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import zlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -21,6 +20,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from algorithms.files import atomic_write
 from tuner.profiles import (
     PAPER_ORDER,
     ProfileBy,
@@ -58,18 +58,8 @@ def save_png(fig: Figure, path: str | os.PathLike[str], dpi: int = 120) -> Path:
 
     The parent folder is created when missing.
     """
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
-    handle, temp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}-", suffix=".png")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            fig.savefig(stream, format="png", dpi=dpi)
-        os.chmod(temp, 0o644)
-        os.replace(temp, target)
-    except BaseException:
-        Path(temp).unlink(missing_ok=True)
-        raise
+    target = atomic_write(path, lambda stream: fig.savefig(stream, format="png", dpi=dpi))
     return target
 
 

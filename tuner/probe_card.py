@@ -94,17 +94,17 @@ class SimulatedStage:
     """
 
     def __init__(self, scenario: Scenario, noise: MeterNoise | None = None, seed: int = 0) -> None:
-        grid_w = np.asarray(scenario.grid_w, dtype=float)
-        if grid_w.ndim != 2 or grid_w.shape[0] < 2 or grid_w.shape[1] < 2:
-            raise ValueError(f"scenario grid must be 2-D, at least 2 x 2; got shape {grid_w.shape}")
+        shape = np.shape(scenario.grid_w)
+        if len(shape) != 2 or shape[0] < 2 or shape[1] < 2:
+            raise ValueError(f"scenario grid must be 2-D, at least 2 x 2; got shape {shape}")
         self.bounds_v: tuple[float, float] = (STAGE_MIN_V, STAGE_MAX_V)
         self.scenario = scenario
         self.noise = noise
         self.moves = 0
         self.measurements = 0
-        self._rows: list[list[float]] = grid_w.tolist()
-        self._last_ix = grid_w.shape[0] - 2
-        self._last_iy = grid_w.shape[1] - 2
+        self._rows: list[list[float]] = scenario.grid_rows
+        self._last_ix = shape[0] - 2
+        self._last_iy = shape[1] - 2
         self._rng = np.random.default_rng(seed)
         self._normals: list[float] = []
         self._x_v = STAGE_MIN_V

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import csv
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -28,6 +26,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from algorithms.errors import AligntuneError
+from algorithms.files import atomic_write_text
 from algorithms.stage import STAGE_MAX_V, STAGE_MIN_V, VOLTS_PER_UM
 
 
@@ -356,23 +355,9 @@ def write_scan(scan: Scan, path: str | Path) -> None:
             f"scan {scan.name!r} has {x_v.size} x, {y_v.size} y and "
             f"{power_w.size} power values; expected equal lengths"
         )
-    path = Path(path)
-    mode = path.stat().st_mode & 0o777 if path.exists() else 0o644
-    handle = tempfile.NamedTemporaryFile(
-        "w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
-        delete=False, newline="", encoding="utf-8",
-    )
-    try:
-        with handle:
-            writer = csv.writer(handle, lineterminator="\n")
-            writer.writerow(("x", "y", "power"))
-            writer.writerows(zip(map(repr, x_v.tolist()), map(repr, y_v.tolist()),
-                                 map(repr, power_w.tolist())))
-        os.chmod(handle.name, mode)
-        os.replace(handle.name, path)
-    except BaseException:
-        Path(handle.name).unlink(missing_ok=True)
-        raise
+    rows = zip(map(repr, x_v.tolist()), map(repr, y_v.tolist()), map(repr, power_w.tolist()))
+    body = "x,y,power\n" + "".join(f"{x},{y},{p}\n" for x, y, p in rows)
+    atomic_write_text(path, body)
 
 
 # ---- Reading and validation

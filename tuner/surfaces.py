@@ -26,9 +26,9 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import asdict, dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Literal
 
@@ -36,6 +36,7 @@ import numpy as np
 from scipy.interpolate import RBFInterpolator
 
 from algorithms.errors import AligntuneError
+from algorithms.files import atomic_write
 from tuner.scans import Scan, ScanFormatError
 
 #: Size of the global simulation domain per axis, in volts (paper 3.3.1).
@@ -135,6 +136,16 @@ class Scenario:
     max_power_w: float
     peak_x: float
     peak_y: float
+
+    @cached_property
+    def grid_rows(self) -> list[list[float]]:
+        """``grid_w`` as nested Python floats, made once per scenario.
+
+        The simulated stage interpolates with plain float arithmetic on these
+        (its hot path); converting the grid for every run would cost as much
+        as a whole Fix-Grad run.
+        """
+        return np.asarray(self.grid_w, dtype=float).tolist()
 
 
 def centre_shift_v(scan: Scan) -> tuple[float, float]:
@@ -328,21 +339,13 @@ def _load_cached(path: Path, dataset: str) -> Surface | None:
 
 
 def _store(path: Path, surface: Surface) -> None:
-    """Write a surface to ``path`` atomically (temp file in the same folder + ``os.replace``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temp_name = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            np.savez(
-                stream,
-                grid_w=surface.grid_w,
-                measured_box_v=np.asarray(surface.measured_box_v),
-                measured_peak_w=np.asarray(surface.measured_peak_w),
-            )
-        os.replace(temp_name, path)
-    except BaseException:
-        Path(temp_name).unlink(missing_ok=True)
-        raise
+    """Write a surface to ``path`` atomically (see :func:`algorithms.files.atomic_write`)."""
+    atomic_write(path, lambda stream: np.savez(
+        stream,
+        grid_w=surface.grid_w,
+        measured_box_v=np.asarray(surface.measured_box_v),
+        measured_peak_w=np.asarray(surface.measured_peak_w),
+    ))
 
 
 def cached_surface(
