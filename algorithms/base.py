@@ -46,11 +46,14 @@ class Aligner(ABC):
         name: registry name (a stable contract, e.g. ``"fix_grad"``).
         Params: the frozen pydantic model of the hyperparameters.
         stochastic: whether the result depends on the seed.
+        expensive: whether one run costs much more compute than the others.
     """
 
     name: ClassVar[str]
     Params: ClassVar[type[AlignerParams]]
     stochastic: ClassVar[bool] = False
+    #: Runs cost far more compute than motion (BO): schedulers start them first.
+    expensive: ClassVar[bool] = False
 
     def __init__(self, params: AlignerParams | Mapping[str, Any] | None = None) -> None:
         if params is None:

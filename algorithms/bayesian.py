@@ -348,6 +348,7 @@ class LocalBO(Aligner):
     name = "local_bo"
     Params = LocalBOParams
     stochastic = True
+    expensive = True
     params: LocalBOParams
 
     def _search(self, stage: Stage, rng: np.random.Generator) -> None:
@@ -384,6 +385,7 @@ class GlobalBO(Aligner):
     name = "global_bo"
     Params = GlobalBOParams
     stochastic = True
+    expensive = True
     params: GlobalBOParams
 
     def _search(self, stage: Stage, rng: np.random.Generator) -> None:

@@ -99,13 +99,10 @@ def write_outputs(
     files.append(plot_data_profiles(results, out_dir / "data_profiles_steps.png", by="steps"))
     files.append(plot_data_profiles(results, out_dir / "data_profiles_time.png", by="time_au"))
     scenario = _paths_scenario(scenarios)
-    paths = {
-        p["algorithm"]: [tuple(m) for m in p["moves"]]
-        for p in evaluation.paths
-        if p["scenario_id"] == scenario.scenario_id and p["seed"] == min(
-            q["seed"] for q in evaluation.paths if q["algorithm"] == p["algorithm"]
-        )
-    }
+    paths: dict[str, list[tuple[float, float]]] = {}
+    for p in sorted(evaluation.paths, key=lambda p: p["seed"]):  # each aligner's first seed
+        if p["scenario_id"] == scenario.scenario_id:
+            paths.setdefault(p["algorithm"], [tuple(m) for m in p["moves"]])
     files.append(
         plot_search_paths(
             scenario.grid_w,

@@ -16,7 +16,7 @@ from typing import Any
 
 from algorithms.errors import AligntuneError
 
-DEFAULT_STORAGE = "sqlite:///runs/optuna.db"
+from tuner.cli_tune import DEFAULT_STORAGE
 DEFAULT_REGIME = "HS-H"
 #: Window offsets (V) used with ``--scan`` when ``--window`` is not given: the centre.
 CENTRE_WINDOW_V = (60, 60)

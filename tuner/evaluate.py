@@ -8,6 +8,7 @@ thread per worker; ``jobs=1`` runs in-process (tests, the tuner's inner loop).
 
 from __future__ import annotations
 
+import json
 import os
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
@@ -18,7 +19,7 @@ from typing import Any
 
 import pandas as pd
 
-from algorithms.base import Aligner, make_aligner
+from algorithms.base import REGISTRY, Aligner, make_aligner
 from algorithms.errors import AligntuneError, StageFaultError
 from algorithms.stage import Trace
 from tuner.probe_card import MeterNoise, SimulatedStage
@@ -166,7 +167,7 @@ def _init_worker(scenarios: Sequence[Scenario], settings: EvaluationSettings) ->
 
 
 def _run_task(task: RunTask) -> RunOutcome:
-    key = (task.algorithm, tuple(sorted(task.params.items())))
+    key = (task.algorithm, json.dumps(task.params, sort_keys=True))  # params may hold lists
     aligners = _WORKER_STATE["aligners"]
     if key not in aligners:
         aligners[key] = make_aligner(task.algorithm, task.params)
@@ -207,7 +208,8 @@ def iter_outcomes(
             yield _run_task(task)
         return
     # Heavy tasks (BO) first keeps both cores busy to the end.
-    order = sorted(range(len(tasks)), key=lambda i: tasks[i].algorithm not in _HEAVY)
+    heavy = {name for name in {t.algorithm for t in tasks} if REGISTRY[name].expensive}
+    order = sorted(range(len(tasks)), key=lambda i: tasks[i].algorithm not in heavy)
     with ProcessPoolExecutor(
         max_workers=jobs,
         mp_context=get_context("spawn"),
@@ -217,9 +219,6 @@ def iter_outcomes(
         futures = [pool.submit(_run_task, tasks[i]) for i in order]
         for future in as_completed(futures):
             yield future.result()
-
-
-_HEAVY = frozenset({"local_bo", "global_bo"})
 
 
 def evaluate(

@@ -26,7 +26,6 @@ from algorithms.errors import AligntuneError
 from tuner.io import atomic_write_text
 from tuner.tracking import mask_uri, provenance, resolve_tracking_uri
 
-DEFAULT_STORAGE = "sqlite:///runs/optuna.db"
 DEFAULT_EXPORT_DIR = Path("runs/exports")
 INDEX_FILE = "index.yaml"
 EXPORTED_TAG = "aligntune.exported"

@@ -8,7 +8,6 @@ one line with the URL masked.
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import time
 import warnings
@@ -19,6 +18,7 @@ import numpy as np
 import optuna
 
 from algorithms.errors import AligntuneError
+from tuner.uris import _driver_uri as driver_uri
 
 SAMPLERS = ("tpe", "gp", "cmaes", "random", "nsga2")
 PRUNERS = ("median", "halving", "none")
@@ -84,25 +84,12 @@ def open_storage(url: str, heartbeat_s: int | None = None) -> optuna.storages.Ba
         Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
     heartbeat_s = default_heartbeat_s() if heartbeat_s is None else heartbeat_s
     try:
-        return _rdb_storage(_with_driver(url), heartbeat_s, pre_ping=scheme != "sqlite")
+        return _rdb_storage(driver_uri(url), heartbeat_s, pre_ping=scheme != "sqlite")
     except Exception as exc:  # sqlalchemy raises many kinds; one line for the user
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise StudyError(
             f"cannot open storage {mask_uri(url)!r}: {mask_uri(reason)}"
         ) from None
-
-
-def _with_driver(url: str) -> str:
-    """``postgresql://`` -> ``postgresql+psycopg2://`` when only psycopg2 is installed.
-
-    SQLAlchemy 2.1 maps a bare ``postgresql://`` to psycopg 3; the project
-    depends on psycopg2-binary.
-    """
-    if not url.startswith("postgresql://") or importlib.util.find_spec("psycopg"):
-        return url
-    if importlib.util.find_spec("psycopg2") is None:
-        return url
-    return "postgresql+psycopg2://" + url[len("postgresql://"):]
 
 
 def _rdb_storage(url: str, heartbeat_s: int, pre_ping: bool,

@@ -225,15 +225,12 @@ class Objective:
         split: training and held-out scenarios.
         tracker: MLflow logger (None: no tracking).
         parent_run_id: the invocation's MLflow parent run.
-        results: per-scenario results of each finished trial, by trial number
-            (kept in memory for the parent run's artifacts).
     """
 
     config: StudyConfig
     split: Split
     tracker: Any = None
     parent_run_id: str | None = None
-    results: dict[int, pd.DataFrame] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self._settings = EvaluationSettings(regimes=(self.config.regime,), compute=self.config.compute)
@@ -267,8 +264,7 @@ class Objective:
             state = "PRUNED"
             raise
         finally:
-            self.results[trial.number] = pd.DataFrame(done)
-            self._log(trial, self.results[trial.number], state, params.model_dump(mode="json"))
+            self._log(trial, pd.DataFrame(done), state, params.model_dump(mode="json"))
 
     def _run_training(self, trial: optuna.Trial, aligner: Any,
                       rows: list[dict[str, Any]]) -> pd.DataFrame:
@@ -443,17 +439,23 @@ def _wait_initialised(study: optuna.Study, config: StudyConfig) -> dict[str, Any
 
 
 def _check_same_study(config: StudyConfig, attrs: dict[str, Any]) -> None:
-    for key, expected in (("algorithm", config.algorithm), ("regime", config.regime),
-                          ("objectives", list(config.objectives))):
-        if attrs.get(key) != expected:
+    """A resumed study must score trials the way its earlier trials were scored."""
+    expected_attrs = {
+        "algorithm": config.algorithm, "regime": config.regime,
+        "objectives": list(config.objectives), "compute": config.compute,
+        "seeds": config.seeds, "score_bounds_au": list(config.bounds_au),
+    }
+    for key, expected in expected_attrs.items():
+        if attrs.get(key, expected) != expected:
             raise StudyError(
                 f"study {config.name!r} in {_masked(config.storage)!r} was made for {key}="
-                f"{attrs.get(key)!r}, not {expected!r}; pick another --study-name"
+                f"{attrs[key]!r}, not {expected!r}; resume it with the same settings or "
+                "pick another --study-name"
             )
 
 
 def _masked(url: str) -> str:
-    from tuner.tracking import mask_uri
+    from tuner.uris import mask_uri
 
     return mask_uri(url)
 

@@ -300,10 +300,6 @@ class Tracker:
             else:
                 self.client.log_artifact(run_id, str(path), artifact_path)
 
-    def set_tags(self, run_id: str, tags: dict) -> None:
-        """Set (overwrite) tags on a run."""
-        self._log_batch(run_id, {}, {}, tags)
-
     def trial_results(self, run_id: str) -> pd.DataFrame:
         """The per-scenario ``results.csv`` of a trial run."""
         import pandas as pd
@@ -484,10 +480,3 @@ def _summary_metrics(summary: pd.DataFrame) -> dict[str, float]:
 
 
 # ----------------------------------------------------------------------------- compare
-
-
-def compare_runs(tracking_uri: str | None) -> "pd.DataFrame":
-    """See :func:`tuner.compare.compare_runs` (kept here for callers of this module)."""
-    from tuner.compare import compare_runs as _compare_runs
-
-    return _compare_runs(tracking_uri)

@@ -34,8 +34,6 @@ from tuner.study import (
     split_scenarios,
 )
 
-FINISHED = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED,
-            optuna.trial.TrialState.FAIL)
 
 
 @dataclass
@@ -123,6 +121,9 @@ def run_study(
                          parent_run_id, done, progress)
     except KeyboardInterrupt:
         status = "KILLED"
+        raise
+    except Exception:
+        status = "FAILED"  # e.g. a worker died: the parent run says so
         raise
     finally:
         wall_s = time.perf_counter() - started

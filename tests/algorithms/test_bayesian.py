@@ -16,6 +16,14 @@ from algorithms.errors import ConfigError
 from algorithms.stage import Observation
 
 
+@pytest.fixture(autouse=True)
+def _isolated_torch_rng():
+    """Tests that call ``Surrogate`` directly draw from torch's global RNG: seed and restore it."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        yield
+
+
 class FlatStage:
     """Constant power everywhere: nothing can ever improve."""
 

@@ -96,4 +96,10 @@ def test_no_pyplot_figures_leak(tmp_path: Path) -> None:
 def test_algorithm_colours_are_stable_and_distinct() -> None:
     colours = [algorithm_colour(a) for a in PAPER_ORDER]
     assert len(set(colours)) == len(PAPER_ORDER)
-    assert algorithm_colour("my_new_aligner") == algorithm_colour("my_new_aligner")
+    # any other name: a tab20 colour picked by CRC32, the same in every process
+    import zlib
+
+    from matplotlib import colormaps
+
+    expected = colormaps["tab20"](zlib.crc32(b"my_new_aligner") % 20)
+    assert tuple(algorithm_colour("my_new_aligner")) == tuple(expected)

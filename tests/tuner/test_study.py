@@ -46,7 +46,7 @@ def test_study_resumes_adds_trials_and_keeps_its_holdout(tmp_path: Path, scans: 
     assert second.n_new_trials == 2
     assert len(second.study.trials) == 5
     assert second.study.user_attrs["holdout_datasets"] == held
-    assert len({t.number for t in second.study.trials}) == 5
+    assert sorted(t.number for t in second.study.trials) == list(range(5))
 
 
 def test_trial_0_runs_the_paper_defaults(tmp_path: Path, scans: Path) -> None:
@@ -168,7 +168,8 @@ def test_bad_tune_arguments_are_one_line_exit_2(
     assert len(err.strip().splitlines()) == 1, err
     assert needle in err
     assert "hunter2" not in err
-    assert not (tmp_path / "mlflow.db").exists() or "storage" in needle or "redis" in needle
+    assert not (tmp_path / "mlflow.db").exists()  # nothing written on bad input
+    assert not (tmp_path / "runs").exists()
 
 
 @pytest.mark.slow

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 import os
 from pathlib import Path
 
@@ -299,14 +298,6 @@ def test_get_scenario_finds_ids_and_names_unknown_ones(fake_reader, tmp_path) ->
         get_scenario("gamma_x000_y000", folder, cache)
 
 
-def _bundled_available() -> bool:
-    scans = importlib.import_module("tuner.scans")
-    if not hasattr(scans, "bundled_scans_dir"):
-        return False
-    return len(list(Path(scans.bundled_scans_dir()).glob("*.csv"))) == 8
-
-
-@pytest.mark.skipif(not _bundled_available(), reason="bundled scans not present yet")
 def test_bundled_suite_has_72_physical_scenarios(tmp_path) -> None:
     suite = build_suite(cache_dir=tmp_path)
     assert len(suite) == 72
