@@ -118,3 +118,11 @@ def test_process_pool_matches_in_process(suite: list[Scenario]) -> None:
     serial = evaluate(configs, suite[:6], settings, jobs=1).results
     pooled = evaluate(configs, suite[:6], settings, jobs=2).results
     pd.testing.assert_frame_equal(serial, pooled)
+
+
+def test_params_with_lists_as_from_an_exported_config(suite: list[Scenario]) -> None:
+    from algorithms import make_aligner
+
+    params = make_aligner("fix_grad").params.model_dump(mode="json")  # seed_grid_v is a list
+    results = evaluate({"fix_grad": params}, suite[:2]).results
+    assert (results["error"] == "").all() and len(results) == 2 * 4

@@ -207,3 +207,11 @@ def test_ctrl_c_keeps_completed_trials_and_the_same_command_resumes(
     assert resumed.returncode == 0, resumed.stderr
     study = optuna.load_study(study_name="local_bo-HS-NH", storage=storage)
     assert len(study.get_trials(states=(State.COMPLETE,))) == complete + 1
+
+
+def test_a_resumed_study_refuses_other_scoring_settings(tmp_path: Path, scans: Path) -> None:
+    run_study(_config(tmp_path, scans), 1, tracking=False)
+    with pytest.raises(StudyError, match=r"compute='fixed', not 'measured'"):
+        run_study(_config(tmp_path, scans, compute="measured"), 1, tracking=False)
+    with pytest.raises(StudyError, match=r"seeds=1, not 2"):
+        run_study(_config(tmp_path, scans, seeds=2), 1, tracking=False)
