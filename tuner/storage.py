@@ -12,6 +12,7 @@ import os
 import time
 import warnings
 from collections.abc import Sequence
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import numpy as np
@@ -106,7 +107,7 @@ def _rdb_storage(url: str, heartbeat_s: int, pre_ping: bool,
         try:
             with warnings.catch_warnings():  # the heartbeat is "experimental" in Optuna 5
                 warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-                return optuna.storages.RDBStorage(
+                return HeartbeatRDBStorage(
                     url,
                     heartbeat_interval=heartbeat_s,
                     grace_period=2 * heartbeat_s,
@@ -118,6 +119,54 @@ def _rdb_storage(url: str, heartbeat_s: int, pre_ping: bool,
                 raise
             time.sleep(0.2 * (attempt + 1))
     raise AssertionError("unreachable")
+
+
+class HeartbeatRDBStorage(optuna.storages.RDBStorage):
+    """An ``RDBStorage`` on which no RUNNING trial can escape the heartbeat.
+
+    Optuna creates a trial RUNNING and starts its heartbeat thread a few
+    queries later; a worker killed in between leaves a RUNNING trial with no
+    heartbeat row, which Optuna never calls stale, so it stays RUNNING for
+    ever. Here a trial gets its first heartbeat as soon as it is RUNNING, and a
+    RUNNING trial that has none and started more than the grace period ago
+    counts as stale too (its start is the creating client's clock, in UTC, so
+    workers on other hosts need synchronised clocks, as Optuna's durations do).
+    """
+
+    def create_new_trial(self, study_id: int,
+                         template_trial: optuna.trial.FrozenTrial | None = None) -> int:
+        trial_id = super().create_new_trial(study_id, template_trial)
+        if template_trial is None or template_trial.state == optuna.trial.TrialState.RUNNING:
+            self.record_heartbeat(trial_id)
+        return trial_id
+
+    def set_trial_state_values(self, trial_id: int, state: optuna.trial.TrialState,
+                               values: Sequence[float] | None = None) -> bool:
+        changed = super().set_trial_state_values(trial_id, state, values)
+        if changed and state == optuna.trial.TrialState.RUNNING:  # a WAITING trial popped
+            self.record_heartbeat(trial_id)
+        return changed
+
+    def _get_stale_trial_ids(self, study_id: int) -> list[int]:
+        stale = super()._get_stale_trial_ids(study_id)
+        return stale + [t for t in self._unbeaten_trial_ids(study_id) if t not in stale]
+
+    def _unbeaten_trial_ids(self, study_id: int) -> list[int]:
+        """RUNNING trials with no heartbeat row, started more than the grace period ago."""
+        from optuna.storages._rdb import models
+        from optuna.storages._rdb.storage import _create_scoped_session
+
+        grace_s = self.grace_period or 2 * (self.heartbeat_interval or 0)
+        oldest = datetime.now(timezone.utc).replace(tzinfo=None) - timedelta(seconds=grace_s)
+        with _create_scoped_session(self.scoped_session, True) as session:
+            rows = (session.query(models.TrialModel.trial_id)
+                    .outerjoin(models.TrialHeartbeatModel)
+                    .filter(models.TrialModel.study_id == study_id,
+                            models.TrialModel.state == optuna.trial.TrialState.RUNNING,
+                            models.TrialHeartbeatModel.trial_heartbeat_id.is_(None),
+                            models.TrialModel._datetime_start_utc < oldest)
+                    .all())
+        return [row[0] for row in rows]
 
 
 def process_seed(seed: int, salt: int = 0) -> int:

@@ -1,0 +1,69 @@
+"""The heartbeat storage: no RUNNING trial escapes it, even one whose worker died before beating."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import optuna
+import pytest
+
+from tuner.storage import open_storage
+
+State = optuna.trial.TrialState
+# ask() outside optimize() is how these tests stand in for a worker; Optuna warns of it.
+pytestmark = pytest.mark.filterwarnings("ignore:Heartbeat of storage:UserWarning")
+
+
+def _plain_storage(url: str) -> optuna.storages.RDBStorage:
+    """Optuna's own storage, without a heartbeat: what a worker killed before its first beat leaves."""
+    return optuna.storages.RDBStorage(url)
+
+
+def _wait_past_grace(storage: optuna.storages.RDBStorage) -> None:
+    """Past the grace period; SQLite's CURRENT_TIMESTAMP has 1 s resolution, hence the extra 1.1 s."""
+    time.sleep(storage.grace_period + 1.1)
+
+
+def test_a_new_trial_has_its_heartbeat_at_once(tmp_path: Path) -> None:
+    storage = open_storage(f"sqlite:///{tmp_path}/s.db", heartbeat_s=1)
+    study = optuna.create_study(study_name="s", storage=storage)
+    trial = study.ask()
+    study_id = storage.get_study_id_from_name("s")
+    assert storage._get_stale_trial_ids(study_id) == []
+    _wait_past_grace(storage)
+    assert storage._get_stale_trial_ids(study_id) == [trial._trial_id]
+
+
+def test_an_enqueued_trial_gets_its_heartbeat_when_it_starts(tmp_path: Path) -> None:
+    storage = open_storage(f"sqlite:///{tmp_path}/s.db", heartbeat_s=1)
+    study = optuna.create_study(study_name="s", storage=storage)
+    study.enqueue_trial({"x": 1.0})
+    trial = study.ask()
+    assert trial.number == 0 and trial.params == {} and trial.suggest_float("x", 0, 2) == 1.0
+    _wait_past_grace(storage)
+    assert storage._get_stale_trial_ids(study._study_id) == [trial._trial_id]
+
+
+def test_a_running_trial_without_any_heartbeat_is_failed_when_the_study_runs_again(
+    tmp_path: Path,
+) -> None:
+    url = f"sqlite:///{tmp_path}/s.db"
+    optuna.create_study(study_name="s", storage=_plain_storage(url)).ask()  # never beats
+    storage = open_storage(url, heartbeat_s=1)
+    study = optuna.load_study(study_name="s", storage=storage)
+    orphan = study.get_trials(states=(State.RUNNING,))[0]
+    assert storage._get_stale_trial_ids(study._study_id) == []  # inside the grace period
+    _wait_past_grace(storage)
+    study.optimize(lambda trial: trial.suggest_float("x", 0, 1), n_trials=1)
+    assert study.trials[orphan.number].state == State.FAIL
+    assert [t.state for t in study.trials] == [State.FAIL, State.COMPLETE]
+
+
+def test_finished_trials_are_never_stale(tmp_path: Path) -> None:
+    storage = open_storage(f"sqlite:///{tmp_path}/s.db", heartbeat_s=1)
+    study = optuna.create_study(study_name="s", storage=storage)
+    for state in (State.COMPLETE, State.FAIL, State.PRUNED):
+        study.tell(study.ask(), 1.0 if state == State.COMPLETE else None, state=state)
+    _wait_past_grace(storage)
+    assert storage._get_stale_trial_ids(study._study_id) == []
