@@ -221,3 +221,37 @@ def test_refit_every_skips_hyperparameter_fits_between_refits(monkeypatch) -> No
     # the first fit always runs; then every warm fit (1) or every third (3)
     assert counts[1] == 7
     assert counts[3] == 1 + 2
+
+
+@pytest.mark.parametrize("name", ["local_bo", "global_bo"])
+def test_lean_fitting_changes_no_number_and_restores_what_it_touched(
+    name, gaussian_stage_factory, monkeypatch
+) -> None:
+    import contextlib
+
+    import algorithms.bayesian as bayesian
+
+    validate = torch.distributions.Distribution._validate_args
+    limits = bayesian.botorch_timeout.threadpool_limits
+    lean = make_aligner(name).run(gaussian_stage_factory(40.0, 70.0), seed=3)
+    assert torch.distributions.Distribution._validate_args == validate
+    assert bayesian.botorch_timeout.threadpool_limits is limits
+    monkeypatch.setattr(bayesian, "lean_fitting", contextlib.nullcontext)
+    plain = make_aligner(name).run(gaussian_stage_factory(40.0, 70.0), seed=3)
+    assert lean.moves_v == plain.moves_v and lean.powers_w == plain.powers_w
+
+
+def test_lean_fitting_still_limits_blas_threads_during_the_fit(monkeypatch) -> None:
+    import algorithms.bayesian as bayesian
+
+    seen: list[tuple] = []
+    real = bayesian._cached_threadpool_limits
+
+    def recording(limits=None, user_api=None):
+        seen.append((limits, user_api))
+        return real(limits, user_api)
+
+    monkeypatch.setattr(bayesian, "_cached_threadpool_limits", recording)
+    surrogate, observations = _fitted_surrogate("ei")
+    surrogate.suggest(observations)
+    assert seen and set(seen) == {(1, "blas")}
