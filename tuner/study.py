@@ -73,6 +73,10 @@ STUDY_ATTRS = (
 INIT_MARKER = "algorithm"
 #: Seconds a process waits for another one to initialise a study it just created.
 INIT_WAIT_S = 60.0
+#: ``aligntune.failure`` tag of a trial the heartbeat failed (its worker died mid-trial).
+STALE_FAILURE = "its worker stopped beating (killed or lost) mid-trial; failed by the heartbeat"
+
+
 @dataclass(frozen=True)
 class StudyConfig:
     """Everything one ``aligntune tune`` invocation needs.
@@ -316,7 +320,27 @@ class Objective:
         }
         if "train_score" in metrics:
             metrics["objective"] = metrics["train_score"]
-        tags = {
+        run_id = self.tracker.log_trial_run(
+            self.parent_run_id, trial.number, params, metrics, self._tags(trial, state), state,
+            results=rows if len(rows) else None,
+        )
+        trial.set_user_attr("mlflow_run_id", run_id)
+
+    def log_stale(self, study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        """Record a trial whose worker died (failed by the heartbeat) as a failed MLflow run.
+
+        Optuna calls this, as the storage's ``heartbeat_stale_trial_callback``,
+        in the one process that failed the trial; the run goes under that
+        process's parent run, tagged ``aligntune.failure``.
+        """
+        if self.tracker is None or self.parent_run_id is None:
+            return
+        tags = {**self._tags(trial, "FAIL"), "aligntune.failure": STALE_FAILURE}
+        params = trial.user_attrs.get("aligner_params", trial.params)
+        self.tracker.log_trial_run(self.parent_run_id, trial.number, params, {}, tags, "FAIL")
+
+    def _tags(self, trial: optuna.Trial | optuna.trial.FrozenTrial, state: str) -> dict[str, str]:
+        return {
             "aligntune.kind": "trial",
             "aligntune.trial_number": str(trial.number),
             "aligntune.paper_default": str(bool(trial.user_attrs.get("paper_default"))).lower(),
@@ -327,11 +351,6 @@ class Objective:
             "aligntune.state": state,
             **self._provenance,
         }
-        run_id = self.tracker.log_trial_run(
-            self.parent_run_id, trial.number, params, metrics, tags, state,
-            results=rows if len(rows) else None,
-        )
-        trial.set_user_attr("mlflow_run_id", run_id)
 
 
 def _jsonable(value: Any) -> Any:

@@ -114,6 +114,7 @@ def run_study(
     try:
         if n_workers == 1:
             objective = Objective(config, split, tracker, parent_run_id)
+            record_stale_trials(study, objective)
             callback = _counting_callback(done, 0, progress, n_trials)
             study.optimize(objective, n_trials=n_trials, callbacks=[callback], catch=())
         else:
@@ -130,6 +131,20 @@ def run_study(
         if tracker is not None and parent_run_id is not None:
             _close_parent(tracker, parent_run_id, study, split, config, status)
     return StudyOutcome(study, parent_run_id, sum(done), wall_s)
+
+
+def record_stale_trials(study: optuna.Study, objective: Objective) -> None:
+    """Have the storage log each trial this process fails by the heartbeat to MLflow.
+
+    Optuna fails stale trials (their worker died) at the start of each new
+    trial and calls the storage's ``heartbeat_stale_trial_callback`` for those
+    it failed itself; here that is :meth:`Objective.log_stale`, so a killed
+    worker's trial gets its failed MLflow run too. Journal storages have no
+    heartbeat and are left alone.
+    """
+    backend = getattr(study._storage, "_backend", study._storage)  # under Optuna's cache
+    if isinstance(backend, optuna.storages.RDBStorage):
+        backend.heartbeat_stale_trial_callback = objective.log_stale
 
 
 def _counting_callback(done: Any, slot: int, progress: Callable[[int, int], None] | None,
@@ -174,7 +189,9 @@ def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
     )
     split = resumed_split(study, load_scenarios(config))
     tracker = Tracker(tracking_uri, config.name) if tracking_uri else None
-    study.optimize(Objective(config, split, tracker, parent_run_id), n_trials=n_trials,
+    objective = Objective(config, split, tracker, parent_run_id)
+    record_stale_trials(study, objective)
+    study.optimize(objective, n_trials=n_trials,
                    callbacks=[_counting_callback(done, worker_index, None, n_trials)], catch=())
 
 

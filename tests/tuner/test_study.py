@@ -215,3 +215,25 @@ def test_a_resumed_study_refuses_other_scoring_settings(tmp_path: Path, scans: P
         run_study(_config(tmp_path, scans, compute="measured"), 1, tracking=False)
     with pytest.raises(StudyError, match=r"seeds=1, not 2"):
         run_study(_config(tmp_path, scans, seeds=2), 1, tracking=False)
+
+
+def test_a_trial_whose_worker_died_is_failed_on_resume_and_gets_a_failed_mlflow_run(
+    tmp_path: Path, scans: Path
+) -> None:
+    config = _config(tmp_path, scans, heartbeat_s=1)
+    run_study(config, 1, tracking_uri=_tracking(tmp_path))
+    # A worker that died between creating its trial and its first heartbeat left this:
+    plain = optuna.storages.RDBStorage(config.storage)
+    orphan_id = plain.create_new_trial(plain.get_study_id_from_name(config.name))
+    orphan = plain.get_trial(orphan_id).number
+    time.sleep(2 * config.heartbeat_s + 1.1)  # past the grace period (SQLite clock: 1 s steps)
+    outcome = run_study(config, 1, tracking_uri=_tracking(tmp_path))
+    assert outcome.study.trials[orphan].state == State.FAIL
+    assert [t.state for t in outcome.study.trials] == [State.COMPLETE, State.FAIL, State.COMPLETE]
+    client = MlflowClient(_tracking(tmp_path))
+    experiment = client.get_experiment_by_name(config.name)
+    (run,) = client.search_runs([experiment.experiment_id],
+                                f"tags.`aligntune.trial_number` = '{orphan}'")
+    assert run.info.status == "FAILED"
+    assert run.data.tags["aligntune.failure"] == study_module.STALE_FAILURE
+    assert run.data.tags["mlflow.parentRunId"] == outcome.parent_run_id

@@ -268,6 +268,16 @@ def test_sigkilled_worker_its_trial_fails_and_the_same_command_resumes(
     assert not study.get_trials(states=(State.RUNNING,))
     _assert_kept(complete, study, tracking)
     assert len(_complete(study)) == len(complete) + 1
+    _assert_failed_run(tracking, study_name, killed)
+
+
+def _assert_failed_run(tracking: str, study_name: str, number: int) -> None:
+    """The trial the heartbeat failed has exactly one MLflow run: FAILED, saying why."""
+    _, trial_runs = _runs(tracking, study_name)
+    (run,) = [r for r in trial_runs.values()
+              if r.data.tags["aligntune.trial_number"] == str(number)]
+    assert run.info.status == "FAILED" and run.data.tags["aligntune.state"] == "FAIL"
+    assert run.data.tags["aligntune.failure"] == study_module.STALE_FAILURE
 
 
 class _RecordingContext:
@@ -333,6 +343,8 @@ def test_a_dead_worker_is_reported_and_completed_trials_are_kept(
     assert not outcome.study.get_trials(states=(State.RUNNING,))
     _assert_kept(complete, outcome.study, tracking)
     assert len(_complete(outcome.study)) == len(complete) + 1
+    for trial in outcome.study.get_trials(states=(State.FAIL,)):
+        _assert_failed_run(tracking, study_name, trial.number)
 
 
 @pytest.mark.slow
