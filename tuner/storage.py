@@ -111,7 +111,7 @@ def _rdb_storage(url: str, heartbeat_s: int, pre_ping: bool,
                     url,
                     heartbeat_interval=heartbeat_s,
                     grace_period=2 * heartbeat_s,
-                    engine_kwargs={"pool_pre_ping": True} if pre_ping else None,
+                    engine_kwargs=_engine_kwargs(url, pre_ping),
                 )
         except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError,
                 optuna.exceptions.StorageInternalError):
@@ -121,8 +121,41 @@ def _rdb_storage(url: str, heartbeat_s: int, pre_ping: bool,
     raise AssertionError("unreachable")
 
 
+#: Seconds a SQLite writer waits for another process's transaction to end.
+SQLITE_BUSY_TIMEOUT_S = 60.0
+
+
+def _engine_kwargs(url: str, pre_ping: bool) -> dict[str, object]:
+    if url.startswith("sqlite"):
+        # The driver opens no transaction itself; _serialise_sqlite issues BEGIN IMMEDIATE.
+        return {"connect_args": {"isolation_level": None, "timeout": SQLITE_BUSY_TIMEOUT_S}}
+    return {"pool_pre_ping": True} if pre_ping else {}
+
+
+def _serialise_sqlite(engine: object) -> None:
+    """Make every transaction on a SQLite ``engine`` take the write lock at BEGIN.
+
+    Python's sqlite3 driver starts a transaction only at the first write, so
+    Optuna's read-then-update (popping an enqueued trial: "is it WAITING? then
+    RUNNING") runs its read outside the transaction, and two processes can both
+    pop the same trial: with ``--n-workers 2`` on SQLite, trial 0 ran twice and
+    one worker died with "Cannot tell a COMPLETE trial". With ``BEGIN
+    IMMEDIATE`` the second process waits (up to :data:`SQLITE_BUSY_TIMEOUT_S`)
+    and then sees the trial RUNNING. This is SQLAlchemy's documented recipe
+    for pysqlite; Optuna's transactions are milliseconds long.
+    """
+    import sqlalchemy
+
+    @sqlalchemy.event.listens_for(engine, "begin")
+    def _begin_immediate(connection: sqlalchemy.engine.Connection) -> None:
+        connection.exec_driver_sql("BEGIN IMMEDIATE")
+
+
 class HeartbeatRDBStorage(optuna.storages.RDBStorage):
     """An ``RDBStorage`` on which no RUNNING trial can escape the heartbeat.
+
+    On SQLite its transactions are serialised (:func:`_serialise_sqlite`), so
+    several local workers can share a SQLite study safely.
 
     Optuna creates a trial RUNNING and starts its heartbeat thread a few
     queries later; a worker killed in between leaves a RUNNING trial with no
@@ -132,6 +165,18 @@ class HeartbeatRDBStorage(optuna.storages.RDBStorage):
     counts as stale too (its start is the creating client's clock, in UTC, so
     workers on other hosts need synchronised clocks, as Optuna's durations do).
     """
+
+    def __init__(self, url: str, **kwargs: object) -> None:
+        super().__init__(url, **kwargs)
+        self._serialise_if_sqlite()
+
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        self._serialise_if_sqlite()
+
+    def _serialise_if_sqlite(self) -> None:
+        if self.engine.dialect.name == "sqlite":
+            _serialise_sqlite(self.engine)
 
     def create_new_trial(self, study_id: int,
                          template_trial: optuna.trial.FrozenTrial | None = None) -> int:

@@ -67,3 +67,46 @@ def test_finished_trials_are_never_stale(tmp_path: Path) -> None:
         study.tell(study.ask(), 1.0 if state == State.COMPLETE else None, state=state)
     _wait_past_grace(storage)
     assert storage._get_stale_trial_ids(study._study_id) == []
+
+
+ASKER = """
+import json, pathlib, sys, time, warnings
+import optuna
+from tuner.storage import open_storage
+warnings.simplefilter("ignore")
+optuna.logging.set_verbosity(optuna.logging.ERROR)
+url, folder, index, rounds = sys.argv[1], pathlib.Path(sys.argv[2]), sys.argv[3], int(sys.argv[4])
+study = optuna.load_study(study_name="s", storage=open_storage(url, 30))
+(folder / f"ready-{index}").touch()
+numbers = []
+for round_ in range(rounds):
+    while not (folder / f"go-{round_}").exists():
+        time.sleep(0.001)
+    numbers.append(study.ask().number)
+(folder / f"asked-{index}.json").write_text(json.dumps(numbers))
+"""
+
+
+def test_sqlite_workers_never_pop_the_same_enqueued_trial(tmp_path: Path) -> None:
+    """Optuna on plain pysqlite lets two processes pop one WAITING trial (seen in 5 of 10 tries)."""
+    import json
+    import subprocess
+    import sys
+
+    url, n_workers, rounds = f"sqlite:///{tmp_path}/s.db", 4, 5
+    study = optuna.create_study(study_name="s", storage=open_storage(url, 30))
+    for value in range(n_workers * rounds):
+        study.enqueue_trial({"x": float(value)})
+    procs = [subprocess.Popen([sys.executable, "-c", ASKER, url, str(tmp_path), str(i),
+                               str(rounds)]) for i in range(n_workers)]
+    deadline = time.monotonic() + 120
+    while len(list(tmp_path.glob("ready-*"))) < n_workers and time.monotonic() < deadline:
+        time.sleep(0.01)
+    for round_ in range(rounds):  # each round, all workers ask at once
+        (tmp_path / f"go-{round_}").touch()
+        time.sleep(0.2)
+    for proc in procs:
+        assert proc.wait(timeout=120) == 0
+    asked = [n for i in range(n_workers)
+             for n in json.loads((tmp_path / f"asked-{i}.json").read_text())]
+    assert sorted(asked) == list(range(n_workers * rounds))  # each trial popped exactly once
