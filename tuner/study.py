@@ -335,7 +335,9 @@ class Objective:
         """
         if self.tracker is None or self.parent_run_id is None:
             return
-        tags = {**self._tags(trial, "FAIL"), "aligntune.failure": STALE_FAILURE}
+        from tuner.tracking import FAILURE_TAG
+
+        tags = {**self._tags(trial, "FAIL"), FAILURE_TAG: STALE_FAILURE}
         params = trial.user_attrs.get("aligner_params", trial.params)
         self.tracker.log_trial_run(self.parent_run_id, trial.number, params, {}, tags, "FAIL")
 

@@ -24,6 +24,7 @@ import contextlib
 import math
 import os
 import re
+import socket
 import subprocess
 import tempfile
 import time
@@ -61,6 +62,9 @@ STUDY_TAG = "aligntune.study"
 DIRECTION_TAG = "aligntune.direction"
 PAPER_DEFAULT_TAG = "aligntune.paper_default"
 PARENT_TAG = "mlflow.parentRunId"
+HOST_TAG = "aligntune.host"
+PID_TAG = "aligntune.pid"
+FAILURE_TAG = "aligntune.failure"
 
 BENCHMARK_EXPERIMENT = "benchmark"
 RESULTS_ARTIFACT = "results.csv"
@@ -120,6 +124,17 @@ def _git(*args: str) -> str | None:
 
 
 # ----------------------------------------------------------------------------- entities
+
+
+def _process_exists(pid: int) -> bool:
+    """Whether a process ``pid`` exists on this host (one of another user counts)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _now_ms() -> int:
@@ -220,9 +235,34 @@ class Tracker:
         return self._experiment_id
 
     def start_parent_run(self, run_name: str, tags: dict, params: dict) -> str:
-        """Create the study's parent run (provenance tags added); return its id."""
-        all_tags = {KIND_TAG: "study", **provenance(), **tags}
+        """Create the study's parent run (provenance, host and pid tags added); return its id."""
+        all_tags = {KIND_TAG: "study", HOST_TAG: socket.gethostname(), PID_TAG: os.getpid(),
+                    **provenance(), **tags}
         return self._create_run(run_name, all_tags, params, {})
+
+    def close_abandoned_parent_runs(self) -> list[str]:
+        """Mark KILLED the RUNNING parent runs of invocations on this host that are gone.
+
+        An invocation killed outright (SIGKILL, power loss) cannot close its
+        parent run; the next invocation of the study on the same host finds it
+        by its ``aligntune.host`` / ``aligntune.pid`` tags and, when no such
+        process exists any more, ends it KILLED with an ``aligntune.failure``
+        tag. Runs started on other hosts are left alone. Returns their ids.
+        """
+        host = socket.gethostname()
+        query = f"tags.`{KIND_TAG}` = 'study' and attributes.status = 'RUNNING'"
+        closed = []
+        with _wrapped(self.tracking_uri):
+            for run in self.client.search_runs([self.experiment_id], query, max_results=1000):
+                tags = run.data.tags
+                pid = int(tags.get(PID_TAG, "0") or 0)
+                if tags.get(HOST_TAG) != host or pid <= 0 or _process_exists(pid):
+                    continue
+                self.client.set_tag(run.info.run_id, FAILURE_TAG,
+                                    f"its invocation (pid {pid} on {host}) ended without closing it")
+                self.client.set_terminated(run.info.run_id, "KILLED")
+                closed.append(run.info.run_id)
+        return closed
 
     def log_trial_run(
         self,

@@ -90,6 +90,7 @@ def run_study(
     split = resumed_split(study, scenarios)  # a resumed study keeps its own hold-out
     parent_run_id = None
     if tracker is not None:
+        tracker.close_abandoned_parent_runs()
         parent_run_id = tracker.start_parent_run(
             run_name=f"tune-{datetime.now(timezone.utc).strftime('%Y%m%d-%H%M%S')}",
             tags={

@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 import math
 import multiprocessing
+import os
 import pickle
 import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -185,6 +187,27 @@ def test_parent_and_nested_trial_runs(store: str, monkeypatch: pytest.MonkeyPatc
     pd.testing.assert_frame_equal(tracker.trial_results(ids[0]), results)
     with pytest.raises(TrackingError, match="results.csv"):
         tracker.trial_results(ids[1])
+
+
+def test_abandoned_parent_runs_on_this_host_are_closed_killed(store: str) -> None:
+    tracker = Tracker(store, "abandoned")
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    dead_pid = int(dead.stdout)  # that process has exited
+    live = tracker.start_parent_run("live", {}, {})  # this process
+    gone = tracker.start_parent_run("gone", {tracking.PID_TAG: dead_pid}, {})
+    remote = tracker.start_parent_run("remote", {tracking.PID_TAG: dead_pid,
+                                                 tracking.HOST_TAG: "another-host"}, {})
+    done = tracker.start_parent_run("done", {tracking.PID_TAG: dead_pid}, {})
+    tracker.finish_parent_run(done, {}, {}, [])
+    assert tracker.close_abandoned_parent_runs() == [gone]
+    client = tracker.client
+    assert client.get_run(gone).info.status == "KILLED"
+    assert f"pid {dead_pid}" in client.get_run(gone).data.tags[tracking.FAILURE_TAG]
+    assert client.get_run(live).info.status == "RUNNING"
+    assert client.get_run(remote).info.status == "RUNNING"
+    assert client.get_run(done).info.status == "FINISHED"
+    assert client.get_run(live).data.tags[tracking.PID_TAG] == str(os.getpid())
 
 
 def test_bad_state_and_metric_name_the_value(store: str) -> None:

@@ -269,6 +269,9 @@ def test_sigkilled_worker_its_trial_fails_and_the_same_command_resumes(
     _assert_kept(complete, study, tracking)
     assert len(_complete(study)) == len(complete) + 1
     _assert_failed_run(tracking, study_name, killed)
+    parents, _ = _runs(tracking, study_name)
+    statuses = sorted(run.info.status for run in parents.values())
+    assert statuses == ["FINISHED", "KILLED"]  # the killed invocation's run closed by the next
 
 
 def _assert_failed_run(tracking: str, study_name: str, number: int) -> None:
