@@ -70,6 +70,7 @@ from botorch.models import SingleTaskGP
 from botorch.models.transforms.outcome import Standardize
 from botorch.optim import optimize_acqf
 from botorch.optim.utils import timeout as botorch_timeout
+from gpytorch import settings as gpytorch_settings
 from gpytorch.mlls import ExactMarginalLogLikelihood
 from pydantic import Field
 from scipy.stats import qmc
@@ -318,15 +319,17 @@ def lean_fitting() -> Iterator[None]:
       which scans the process's loaded libraries every time (~1.5 ms a fit);
       inside, it uses one controller found once. The limit itself is applied
       as before.
+    * GPyTorch's ``settings.debug`` shape checks (on inputs we build) are off.
 
-    Both are restored on exit. The trace is identical with or without (tested).
+    All are restored on exit. The trace is identical with or without (tested).
     """
     validate = torch.distributions.Distribution._validate_args
     limits = botorch_timeout.threadpool_limits
     torch.distributions.Distribution.set_default_validate_args(False)
     botorch_timeout.threadpool_limits = _cached_threadpool_limits
     try:
-        yield
+        with gpytorch_settings.debug(False):
+            yield
     finally:
         botorch_timeout.threadpool_limits = limits
         torch.distributions.Distribution.set_default_validate_args(validate)
