@@ -49,6 +49,7 @@ trace exactly and the global torch RNG is left untouched.
 from __future__ import annotations
 
 import math
+import threading
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -307,9 +308,50 @@ def _cached_threadpool_limits(limits: int | None = None, user_api: str | None = 
     return _threadpool_controller().limit(limits=limits, user_api=user_api)
 
 
+class _LeanFitting:
+    """Process-wide switch behind :func:`lean_fitting`, counted so threads may overlap.
+
+    The first fit to enter turns the settings on, the last to leave restores
+    them, under a lock: two threads fitting at once can neither restore too
+    early nor leave the settings on for good.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._depth = 0
+        self._restore: list = []
+
+    def enter(self) -> None:
+        with self._lock:
+            if self._depth == 0:
+                validate = torch.distributions.Distribution._validate_args
+                limits = botorch_timeout.threadpool_limits
+                debug = gpytorch_settings.debug(False)
+                torch.distributions.Distribution.set_default_validate_args(False)
+                botorch_timeout.threadpool_limits = _cached_threadpool_limits
+                debug.__enter__()
+                self._restore = [
+                    lambda: debug.__exit__(None, None, None),
+                    lambda: setattr(botorch_timeout, "threadpool_limits", limits),
+                    lambda: torch.distributions.Distribution.set_default_validate_args(validate),
+                ]
+            self._depth += 1
+
+    def exit(self) -> None:
+        with self._lock:
+            self._depth -= 1
+            if self._depth == 0:
+                for undo in self._restore:
+                    undo()
+                self._restore = []
+
+
+_LEAN = _LeanFitting()
+
+
 @contextmanager
 def lean_fitting() -> Iterator[None]:
-    """Cut two per-fit overheads of the BoTorch / GPyTorch stack; the numbers are unchanged.
+    """Cut per-fit overheads of the BoTorch / GPyTorch stack; the numbers are unchanged.
 
     * ``torch.distributions`` argument validation is off for the distributions
       made inside (the GP's priors and each marginal-likelihood evaluation's
@@ -318,21 +360,18 @@ def lean_fitting() -> Iterator[None]:
     * BoTorch wraps each L-BFGS-B call in ``threadpool_limits(1, "blas")``,
       which scans the process's loaded libraries every time (~1.5 ms a fit);
       inside, it uses one controller found once. The limit itself is applied
-      as before.
+      as before (a BLAS library loaded after the first fit would not be seen).
     * GPyTorch's ``settings.debug`` shape checks (on inputs we build) are off.
 
-    All are restored on exit. The trace is identical with or without (tested).
+    These are process-wide settings: while any thread is inside, other
+    threads' BoTorch / GPyTorch code runs with them too. All are restored when
+    the last one leaves. The trace is identical with or without (tested).
     """
-    validate = torch.distributions.Distribution._validate_args
-    limits = botorch_timeout.threadpool_limits
-    torch.distributions.Distribution.set_default_validate_args(False)
-    botorch_timeout.threadpool_limits = _cached_threadpool_limits
+    _LEAN.enter()
     try:
-        with gpytorch_settings.debug(False):
-            yield
+        yield
     finally:
-        botorch_timeout.threadpool_limits = limits
-        torch.distributions.Distribution.set_default_validate_args(validate)
+        _LEAN.exit()
 
 
 def _candidate_axes_v(box: Box, step_v: float) -> list[np.ndarray]:

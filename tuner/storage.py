@@ -97,9 +97,9 @@ def _rdb_storage(url: str, heartbeat_s: int, pre_ping: bool,
                  attempts: int = 5) -> optuna.storages.RDBStorage:
     """An RDBStorage; retried when concurrent processes race to create the tables.
 
-    Two processes opening an empty PostgreSQL database both issue
-    ``CREATE TABLE``; the loser fails with a duplicate-object error, and a
-    second try finds the tables made.
+    Two processes opening an empty database both issue ``CREATE TABLE``; the
+    loser fails with a duplicate-object error (SQLite: "table ... already
+    exists"), and a second try finds the tables made.
     """
     import sqlalchemy.exc
 
@@ -114,8 +114,10 @@ def _rdb_storage(url: str, heartbeat_s: int, pre_ping: bool,
                     engine_kwargs=_engine_kwargs(url, pre_ping),
                 )
         except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError,
-                optuna.exceptions.StorageInternalError):
-            if attempt == attempts - 1:
+                sqlalchemy.exc.OperationalError, optuna.exceptions.StorageInternalError) as exc:
+            lost_race = not isinstance(exc, sqlalchemy.exc.OperationalError) or (
+                "already exists" in str(exc))  # SQLite's word for the same race
+            if not lost_race or attempt == attempts - 1:
                 raise
             time.sleep(0.2 * (attempt + 1))
     raise AssertionError("unreachable")
@@ -155,7 +157,9 @@ class HeartbeatRDBStorage(optuna.storages.RDBStorage):
     """An ``RDBStorage`` on which no RUNNING trial can escape the heartbeat.
 
     On SQLite its transactions are serialised (:func:`_serialise_sqlite`), so
-    several local workers can share a SQLite study safely.
+    several local aligntune workers can share a SQLite study safely (reads
+    queue behind writes too; a plain Optuna process on the same file, e.g.
+    optuna-dashboard, does not take part in that and can still race).
 
     Optuna creates a trial RUNNING and starts its heartbeat thread a few
     queries later; a worker killed in between leaves a RUNNING trial with no
@@ -164,6 +168,9 @@ class HeartbeatRDBStorage(optuna.storages.RDBStorage):
     RUNNING trial that has none and started more than the grace period ago
     counts as stale too (its start is the creating client's clock, in UTC, so
     workers on other hosts need synchronised clocks, as Optuna's durations do).
+    Unlike plain Optuna, this also fails a trial made by ``ask()`` outside
+    ``optimize()`` and left RUNNING past the grace period without a heartbeat;
+    aligntune itself runs every trial through ``optimize()``.
     """
 
     def __init__(self, url: str, **kwargs: object) -> None:
@@ -178,12 +185,14 @@ class HeartbeatRDBStorage(optuna.storages.RDBStorage):
         if self.engine.dialect.name == "sqlite":
             _serialise_sqlite(self.engine)
 
-    def create_new_trial(self, study_id: int,
-                         template_trial: optuna.trial.FrozenTrial | None = None) -> int:
-        trial_id = super().create_new_trial(study_id, template_trial)
-        if template_trial is None or template_trial.state == optuna.trial.TrialState.RUNNING:
-            self.record_heartbeat(trial_id)
-        return trial_id
+    def _create_new_trial(self, study_id: int,
+                          template_trial: optuna.trial.FrozenTrial | None = None
+                          ) -> optuna.trial.FrozenTrial:
+        # Optuna's cache (the storage a Study holds) calls this, not create_new_trial.
+        trial = super()._create_new_trial(study_id, template_trial)
+        if trial.state == optuna.trial.TrialState.RUNNING:
+            self.record_heartbeat(trial._trial_id)
+        return trial
 
     def set_trial_state_values(self, trial_id: int, state: optuna.trial.TrialState,
                                values: Sequence[float] | None = None) -> bool:

@@ -36,6 +36,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -335,11 +336,15 @@ class Objective:
         """
         if self.tracker is None or self.parent_run_id is None:
             return
-        from tuner.tracking import FAILURE_TAG
+        from tuner.tracking import FAILURE_TAG, TrackingError
 
         tags = {**self._tags(trial, "FAIL"), FAILURE_TAG: STALE_FAILURE}
         params = trial.user_attrs.get("aligner_params", trial.params)
-        self.tracker.log_trial_run(self.parent_run_id, trial.number, params, {}, tags, "FAIL")
+        try:
+            self.tracker.log_trial_run(self.parent_run_id, trial.number, params, {}, tags, "FAIL")
+        except TrackingError as exc:  # the trial is FAIL already; do not stop the study for it
+            warnings.warn(f"trial {trial.number} failed by the heartbeat has no MLflow run: {exc}",
+                          stacklevel=2)
 
     def _tags(self, trial: optuna.Trial | optuna.trial.FrozenTrial, state: str) -> dict[str, str]:
         return {

@@ -64,6 +64,7 @@ PAPER_DEFAULT_TAG = "aligntune.paper_default"
 PARENT_TAG = "mlflow.parentRunId"
 HOST_TAG = "aligntune.host"
 PID_TAG = "aligntune.pid"
+PROCESS_TAG = "aligntune.process"
 FAILURE_TAG = "aligntune.failure"
 
 BENCHMARK_EXPERIMENT = "benchmark"
@@ -126,15 +127,22 @@ def _git(*args: str) -> str | None:
 # ----------------------------------------------------------------------------- entities
 
 
-def _process_exists(pid: int) -> bool:
-    """Whether a process ``pid`` exists on this host (one of another user counts)."""
+def process_identity(pid: int | None = None) -> str | None:
+    """``<boot id>:<pid namespace>:<pid>:<start time>`` of a process, None if unknown.
+
+    Linux only (read from ``/proc``); None elsewhere, or when ``pid`` (default:
+    this process) does not exist. Two processes with the same identity are
+    the same process: a recycled pid has another start time.
+    """
+    pid = os.getpid() if pid is None else pid
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+        namespace = os.readlink("/proc/self/ns/pid").replace(":", "")
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    start_ticks = stat.rsplit(")", 1)[1].split()[19]  # field 22, after the command name
+    return f"{boot}:{namespace}:{pid}:{start_ticks}"
 
 
 def _now_ms() -> int:
@@ -237,27 +245,36 @@ class Tracker:
     def start_parent_run(self, run_name: str, tags: dict, params: dict) -> str:
         """Create the study's parent run (provenance, host and pid tags added); return its id."""
         all_tags = {KIND_TAG: "study", HOST_TAG: socket.gethostname(), PID_TAG: os.getpid(),
-                    **provenance(), **tags}
+                    PROCESS_TAG: process_identity() or "", **provenance(), **tags}
         return self._create_run(run_name, all_tags, params, {})
 
     def close_abandoned_parent_runs(self) -> list[str]:
-        """Mark KILLED the RUNNING parent runs of invocations on this host that are gone.
+        """Mark KILLED the RUNNING parent runs whose invocation is gone; return their ids.
 
         An invocation killed outright (SIGKILL, power loss) cannot close its
-        parent run; the next invocation of the study on the same host finds it
-        by its ``aligntune.host`` / ``aligntune.pid`` tags and, when no such
-        process exists any more, ends it KILLED with an ``aligntune.failure``
-        tag. Runs started on other hosts are left alone. Returns their ids.
+        parent run. Each parent run carries ``aligntune.process``, the
+        identity of the process that started it (:func:`process_identity`:
+        boot id, pid namespace, pid and start time, Linux only). The next
+        invocation on the same host, boot and pid namespace ends a run KILLED,
+        with an ``aligntune.failure`` tag, when that process no longer exists
+        (or its pid now belongs to a later process). Runs from other hosts,
+        containers or boots, and runs without the tag, are left alone.
         """
-        host = socket.gethostname()
+        here = process_identity()
+        if here is None:
+            return []
+        host, boot, namespace = socket.gethostname(), *here.split(":")[:2]
         query = f"tags.`{KIND_TAG}` = 'study' and attributes.status = 'RUNNING'"
         closed = []
         with _wrapped(self.tracking_uri):
             for run in self.client.search_runs([self.experiment_id], query, max_results=1000):
                 tags = run.data.tags
-                pid = int(tags.get(PID_TAG, "0") or 0)
-                if tags.get(HOST_TAG) != host or pid <= 0 or _process_exists(pid):
+                parts = tags.get(PROCESS_TAG, "").split(":")
+                if tags.get(HOST_TAG) != host or len(parts) != 4 or parts[:2] != [boot, namespace]:
                     continue
+                pid = parts[2]
+                if not pid.isdigit() or process_identity(int(pid)) == tags[PROCESS_TAG]:
+                    continue  # malformed, or still running
                 self.client.set_tag(run.info.run_id, FAILURE_TAG,
                                     f"its invocation (pid {pid} on {host}) ended without closing it")
                 self.client.set_terminated(run.info.run_id, "KILLED")

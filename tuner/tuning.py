@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -90,7 +91,7 @@ def run_study(
     split = resumed_split(study, scenarios)  # a resumed study keeps its own hold-out
     parent_run_id = None
     if tracker is not None:
-        tracker.close_abandoned_parent_runs()
+        _close_abandoned_parent_runs(tracker)
         parent_run_id = tracker.start_parent_run(
             run_name=f"tune-{datetime.now(timezone.utc).strftime('%Y%m%d-%H%M%S')}",
             tags={
@@ -132,6 +133,16 @@ def run_study(
         if tracker is not None and parent_run_id is not None:
             _close_parent(tracker, parent_run_id, study, split, config, status)
     return StudyOutcome(study, parent_run_id, sum(done), wall_s)
+
+
+def _close_abandoned_parent_runs(tracker: Any) -> None:
+    """End the parent runs of this study's dead invocations; a tracking error only warns."""
+    from tuner.tracking import TrackingError
+
+    try:
+        tracker.close_abandoned_parent_runs()
+    except TrackingError as exc:
+        warnings.warn(f"could not close abandoned parent runs: {exc}", stacklevel=2)
 
 
 def record_stale_trials(study: optuna.Study, objective: Objective) -> None:

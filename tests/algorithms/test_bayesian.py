@@ -255,3 +255,42 @@ def test_lean_fitting_still_limits_blas_threads_during_the_fit(monkeypatch) -> N
     surrogate, observations = _fitted_surrogate("ei")
     surrogate.suggest(observations)
     assert seen and set(seen) == {(1, "blas")}
+
+
+def test_lean_fitting_overlapping_in_threads_restores_everything_at_the_end() -> None:
+    import threading
+
+    import gpytorch
+
+    import algorithms.bayesian as bayesian
+
+    before = (torch.distributions.Distribution._validate_args,
+              bayesian.botorch_timeout.threadpool_limits, gpytorch.settings.debug.on())
+    first_in, second_in, first_out = threading.Event(), threading.Event(), threading.Event()
+    seen_inside: list[tuple] = []
+
+    def first() -> None:
+        with bayesian.lean_fitting():
+            first_in.set()
+            second_in.wait(10)
+        first_out.set()  # leaves before the second: the settings must stay lean
+
+    def second() -> None:
+        first_in.wait(10)
+        with bayesian.lean_fitting():
+            second_in.set()
+            first_out.wait(10)
+            seen_inside.append((torch.distributions.Distribution._validate_args,
+                                bayesian.botorch_timeout.threadpool_limits,
+                                gpytorch.settings.debug.on()))
+
+    threads = [threading.Thread(target=f) for f in (first, second)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(10)
+    assert first_out.is_set()
+    assert seen_inside == [(False, bayesian._cached_threadpool_limits, False)]
+    after = (torch.distributions.Distribution._validate_args,
+             bayesian.botorch_timeout.threadpool_limits, gpytorch.settings.debug.on())
+    assert after == before

@@ -25,10 +25,18 @@ def _wait_past_grace(storage: optuna.storages.RDBStorage) -> None:
     time.sleep(storage.grace_period + 1.1)
 
 
+def _has_heartbeat(storage: optuna.storages.RDBStorage, trial_id: int) -> bool:
+    from optuna.storages._rdb import models
+
+    with storage.scoped_session() as session:
+        return models.TrialHeartbeatModel.where_trial_id(trial_id, session) is not None
+
+
 def test_a_new_trial_has_its_heartbeat_at_once(tmp_path: Path) -> None:
     storage = open_storage(f"sqlite:///{tmp_path}/s.db", heartbeat_s=1)
     study = optuna.create_study(study_name="s", storage=storage)
-    trial = study.ask()
+    trial = study.ask()  # through Optuna's cache, as in optimize()
+    assert _has_heartbeat(storage, trial._trial_id)
     study_id = storage.get_study_id_from_name("s")
     assert storage._get_stale_trial_ids(study_id) == []
     _wait_past_grace(storage)
@@ -41,6 +49,7 @@ def test_an_enqueued_trial_gets_its_heartbeat_when_it_starts(tmp_path: Path) -> 
     study.enqueue_trial({"x": 1.0})
     trial = study.ask()
     assert trial.number == 0 and trial.params == {} and trial.suggest_float("x", 0, 2) == 1.0
+    assert _has_heartbeat(storage, trial._trial_id)
     _wait_past_grace(storage)
     assert storage._get_stale_trial_ids(study._study_id) == [trial._trial_id]
 
@@ -50,7 +59,7 @@ def test_a_running_trial_without_any_heartbeat_is_failed_when_the_study_runs_aga
 ) -> None:
     url = f"sqlite:///{tmp_path}/s.db"
     optuna.create_study(study_name="s", storage=_plain_storage(url)).ask()  # never beats
-    storage = open_storage(url, heartbeat_s=1)
+    storage = open_storage(url, heartbeat_s=3)  # the check below must run inside 6 s
     study = optuna.load_study(study_name="s", storage=storage)
     orphan = study.get_trials(states=(State.RUNNING,))[0]
     assert storage._get_stale_trial_ids(study._study_id) == []  # inside the grace period

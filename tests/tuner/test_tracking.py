@@ -189,25 +189,36 @@ def test_parent_and_nested_trial_runs(store: str, monkeypatch: pytest.MonkeyPatc
         tracker.trial_results(ids[1])
 
 
+@pytest.mark.skipif(tracking.process_identity() is None, reason="needs Linux /proc")
 def test_abandoned_parent_runs_on_this_host_are_closed_killed(store: str) -> None:
     tracker = Tracker(store, "abandoned")
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True, check=True)
     dead_pid = int(dead.stdout)  # that process has exited
-    live = tracker.start_parent_run("live", {}, {})  # this process
-    gone = tracker.start_parent_run("gone", {tracking.PID_TAG: dead_pid}, {})
-    remote = tracker.start_parent_run("remote", {tracking.PID_TAG: dead_pid,
-                                                 tracking.HOST_TAG: "another-host"}, {})
-    done = tracker.start_parent_run("done", {tracking.PID_TAG: dead_pid}, {})
+    boot, namespace, pid, start = tracking.process_identity().split(":")
+    assert pid == str(os.getpid())
+
+    def parent(name: str, **tags: str) -> str:
+        return tracker.start_parent_run(name, {getattr(tracking, k): v for k, v in tags.items()}, {})
+
+    live = parent("live")  # this process
+    gone = parent("gone", PROCESS_TAG=f"{boot}:{namespace}:{dead_pid}:{start}")
+    recycled = parent("recycled", PROCESS_TAG=f"{boot}:{namespace}:{pid}:{int(start) + 1}")
+    container = parent("container", PROCESS_TAG=f"{boot}:pid[1]:{dead_pid}:{start}")
+    rebooted = parent("rebooted", PROCESS_TAG=f"another-boot:{namespace}:{dead_pid}:{start}")
+    remote = parent("remote", PROCESS_TAG=f"{boot}:{namespace}:{dead_pid}:{start}",
+                    HOST_TAG="another-host")
+    garbled = parent("garbled", PROCESS_TAG="not:an:identity")
+    done = parent("done", PROCESS_TAG=f"{boot}:{namespace}:{dead_pid}:{start}")
     tracker.finish_parent_run(done, {}, {}, [])
-    assert tracker.close_abandoned_parent_runs() == [gone]
-    client = tracker.client
-    assert client.get_run(gone).info.status == "KILLED"
-    assert f"pid {dead_pid}" in client.get_run(gone).data.tags[tracking.FAILURE_TAG]
-    assert client.get_run(live).info.status == "RUNNING"
-    assert client.get_run(remote).info.status == "RUNNING"
-    assert client.get_run(done).info.status == "FINISHED"
-    assert client.get_run(live).data.tags[tracking.PID_TAG] == str(os.getpid())
+
+    assert sorted(tracker.close_abandoned_parent_runs()) == sorted([gone, recycled])
+    status = {run_id: tracker.client.get_run(run_id).info.status
+              for run_id in (live, gone, recycled, container, rebooted, remote, garbled, done)}
+    assert status == {live: "RUNNING", gone: "KILLED", recycled: "KILLED", container: "RUNNING",
+                      rebooted: "RUNNING", remote: "RUNNING", garbled: "RUNNING", done: "FINISHED"}
+    assert f"pid {dead_pid}" in tracker.client.get_run(gone).data.tags[tracking.FAILURE_TAG]
+    assert tracker.close_abandoned_parent_runs() == []
 
 
 def test_bad_state_and_metric_name_the_value(store: str) -> None:
