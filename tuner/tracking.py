@@ -63,7 +63,6 @@ DIRECTION_TAG = "aligntune.direction"
 PAPER_DEFAULT_TAG = "aligntune.paper_default"
 PARENT_TAG = "mlflow.parentRunId"
 HOST_TAG = "aligntune.host"
-PID_TAG = "aligntune.pid"
 PROCESS_TAG = "aligntune.process"
 FAILURE_TAG = "aligntune.failure"
 
@@ -243,8 +242,8 @@ class Tracker:
         return self._experiment_id
 
     def start_parent_run(self, run_name: str, tags: dict, params: dict) -> str:
-        """Create the study's parent run (provenance, host and pid tags added); return its id."""
-        all_tags = {KIND_TAG: "study", HOST_TAG: socket.gethostname(), PID_TAG: os.getpid(),
+        """Create the study's parent run (provenance, host and process tags added); return its id."""
+        all_tags = {KIND_TAG: "study", HOST_TAG: socket.gethostname(),
                     PROCESS_TAG: process_identity() or "", **provenance(), **tags}
         return self._create_run(run_name, all_tags, params, {})
 

@@ -109,7 +109,7 @@ def _wait_for(condition: Any, what: str, proc: subprocess.Popen | None = None) -
 
 
 def _wait_stale(storage: str, name: str) -> None:
-    """Until every RUNNING trial's heartbeat is older than the grace period."""
+    """Until the storage calls every RUNNING trial stale (old heartbeat, or none past the grace)."""
     rdb = _storage(storage)
     study_id = rdb.get_study_id_from_name(name)
 
