@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from algorithms.errors import ConfigError
+from algorithms.motion import MotionModel
 from algorithms.stage import Stage, Trace, TracingStage
 
 
@@ -47,6 +48,9 @@ class Aligner(ABC):
         Params: the frozen pydantic model of the hyperparameters.
         stochastic: whether the result depends on the seed.
         expensive: whether one run costs much more compute than the others.
+        regime_aware: whether the search plans with :attr:`motion` (the cost of
+            moves), so its trace depends on the regime; regime-blind aligners
+            ignore the motion model and one run serves every regime.
     """
 
     name: ClassVar[str]
@@ -54,8 +58,13 @@ class Aligner(ABC):
     stochastic: ClassVar[bool] = False
     #: Runs cost far more compute than motion (BO): schedulers start them first.
     expensive: ClassVar[bool] = False
+    regime_aware: ClassVar[bool] = False
 
-    def __init__(self, params: AlignerParams | Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        params: AlignerParams | Mapping[str, Any] | None = None,
+        motion: MotionModel | None = None,
+    ) -> None:
         if params is None:
             params = {}
         if isinstance(params, Mapping):
@@ -70,6 +79,8 @@ class Aligner(ABC):
                 f"{self.name} expects {self.Params.__name__}, got {type(params).__name__}"
             )
         self.params = params
+        #: The card's motion model, for regime-aware aligners (``None``: unknown).
+        self.motion = motion
 
     def run(self, stage: Stage, seed: int | None = 0) -> Trace:
         """Align on ``stage`` and return what was done.
@@ -138,6 +149,16 @@ REGISTRY = Registry()
 register = REGISTRY.register
 
 
-def make_aligner(name: str, params: Mapping[str, Any] | None = None) -> Aligner:
-    """Build the registered aligner ``name`` with ``params`` over its defaults."""
-    return REGISTRY[name](params)
+def make_aligner(
+    name: str,
+    params: Mapping[str, Any] | None = None,
+    motion: MotionModel | None = None,
+) -> Aligner:
+    """Build the registered aligner ``name`` with ``params`` over its defaults.
+
+    Args:
+        name: registry name.
+        params: overrides of the paper defaults.
+        motion: the card's motion model (used by regime-aware aligners only).
+    """
+    return REGISTRY[name](params, motion=motion)

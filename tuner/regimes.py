@@ -26,6 +26,7 @@ from typing import Literal
 import numpy as np
 
 from algorithms.errors import AligntuneError
+from algorithms.motion import MotionModel
 from algorithms.stage import Trace
 
 ComputeMode = Literal["measured", "excluded", "fixed"]
@@ -47,6 +48,12 @@ class Regime:
     slew_v_per_s: float
     settle_s: float
     hysteresis: bool
+
+    @property
+    def motion(self) -> MotionModel:
+        """The regime as the controller-side motion model an aligner may plan with."""
+        strategy = "reset" if self.hysteresis else "compensated"
+        return MotionModel(self.slew_v_per_s, self.settle_s, strategy)
 
 
 #: Seconds per arbitrary unit (a.u.) of alignment time. The paper defines
@@ -99,19 +106,7 @@ def move_times_s(
     Returns:
         ``(n,)`` seconds per move, settling included.
     """
-    targets = np.asarray(moves_v, dtype=float).reshape(-1, 2)
-    if len(targets) == 0:
-        return np.zeros(0)
-    currents = np.vstack([np.asarray(start_v, dtype=float), targets[:-1]])
-    direct_v = np.hypot(*(targets - currents).T)
-    time_s = direct_v / regime.slew_v_per_s + regime.settle_s
-    if regime.hysteresis:
-        lowers = np.any(targets < currents, axis=1)
-        reset_v = np.hypot(*currents.T) + np.hypot(*targets.T)
-        time_s = np.where(
-            lowers, reset_v / regime.slew_v_per_s + 2.0 * regime.settle_s, time_s
-        )
-    return time_s
+    return regime.motion.move_times_s(moves_v, start_v)
 
 
 @dataclass(frozen=True)
