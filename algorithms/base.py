@@ -51,6 +51,8 @@ class Aligner(ABC):
         regime_aware: whether the search plans with :attr:`motion` (the cost of
             moves), so its trace depends on the regime; regime-blind aligners
             ignore the motion model and one run serves every regime.
+        display_name: the name tables and figures show (the paper's, for its seven).
+        paper_order: rank in the paper's Tables 2-5 (0 first); None beyond the paper.
     """
 
     name: ClassVar[str]
@@ -59,6 +61,14 @@ class Aligner(ABC):
     #: Runs cost far more compute than motion (BO): schedulers start them first.
     expensive: ClassVar[bool] = False
     regime_aware: ClassVar[bool] = False
+    display_name: ClassVar[str]
+    paper_order: ClassVar[int | None] = None
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "name" in cls.__dict__:  # a new aligner: nothing inherited from its base class
+            cls.display_name = cls.__dict__.get("display_name", cls.name)
+            cls.paper_order = cls.__dict__.get("paper_order")
 
     def __init__(
         self,

@@ -434,6 +434,8 @@ class LocalBO(Aligner):
     """Local BO (paper Algorithm 4): cross-scan seed, then GP/EI in a +-20 V box."""
 
     name = "local_bo"
+    display_name = "Local BO"
+    paper_order = 3
     Params = LocalBOParams
     stochastic = True
     expensive = True
@@ -471,6 +473,8 @@ class GlobalBO(Aligner):
     """Global BO (paper Algorithm 5): Latin hypercube over 0-120 V, then GP/EI."""
 
     name = "global_bo"
+    display_name = "Global BO"
+    paper_order = 4
     Params = GlobalBOParams
     stochastic = True
     expensive = True

@@ -21,11 +21,13 @@ Floats are written with ``repr`` precision, so dump -> load round-trips exactly.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -93,17 +95,28 @@ class ConfigFile(BaseModel):
 # --- writing ------------------------------------------------------------------
 
 
-def _plain(value: Any) -> Any:
-    """``value`` as plain YAML types (dict, list, str, int, float, bool, None)."""
+def plain(value: Any, finite: bool = False) -> Any:
+    """``value`` as plain YAML/JSON types (dict, list, str, int, float, bool, None).
+
+    NumPy scalars become the Python number they hold; anything else unknown its ``str``.
+
+    Args:
+        value: any value (nested mappings and sequences are converted throughout).
+        finite: also turn NaN and infinite floats into None (JSON has no NaN).
+    """
+    if isinstance(value, np.generic):  # numpy scalars (np.float64 is also a float)
+        value = value.item()
+    if isinstance(value, float) and finite and not math.isfinite(value):
+        return None
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): plain(v, finite) for k, v in value.items()}
     if isinstance(value, (list, tuple, set, frozenset)):
         items = sorted(value, key=str) if isinstance(value, (set, frozenset)) else value
-        return [_plain(v) for v in items]
-    if hasattr(value, "item"):  # numpy scalars
-        return _plain(value.item())
+        return [plain(v, finite) for v in items]
+    if hasattr(value, "item"):  # 0-d arrays and tensors
+        return plain(value.item(), finite)
     return str(value)
 
 
@@ -145,7 +158,7 @@ def build_config(
         algorithm=name,
         regime=regime,
         params=full.model_dump(mode="json"),
-        provenance=_plain(dict(provenance or {})),
+        provenance=plain(dict(provenance or {})),
     )
 
 
@@ -327,6 +340,19 @@ def config_from_mapping(data: Any, source: str = "<config>") -> ConfigFile:
     )
 
 
+def yaml_problem(exc: yaml.YAMLError) -> str:
+    """Where and what a YAML error is: ``" at line L, column C: problem"`` (1-based).
+
+    The location is left out when PyYAML gives none; the problem falls back to
+    the first line of the message.
+    """
+    mark = getattr(exc, "problem_mark", None)
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+    lines = str(exc).strip().splitlines()
+    problem = getattr(exc, "problem", None) or (lines[0] if lines else type(exc).__name__)
+    return f"{where}: {problem}"
+
+
 def parse_config(text: str, source: str = "<string>") -> ConfigFile:
     """Parse config YAML text (``yaml.safe_load``) into a :class:`ConfigFile`.
 
@@ -336,10 +362,7 @@ def parse_config(text: str, source: str = "<string>") -> ConfigFile:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{source}: not valid YAML{where}: {problem}") from None
+        raise ConfigError(f"{source}: not valid YAML{yaml_problem(exc)}") from None
     return config_from_mapping(data, source)
 
 

@@ -73,6 +73,8 @@ class Cross(Aligner):
     """
 
     name = "cross"
+    display_name = "Cross Scan"
+    paper_order = 2
 
     class Params(ScanRangeParams):
         """Cross hyperparameters (paper section 3.4 defaults)."""

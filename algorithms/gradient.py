@@ -112,6 +112,8 @@ class VarGrad(Aligner):
     """
 
     name = "var_grad"
+    display_name = "Var-Grad"
+    paper_order = 5
 
     class Params(GradientParams):
         """Var-Grad hyperparameters (paper section 3.4 defaults)."""
@@ -188,6 +190,8 @@ class FixGrad(Aligner):
     """
 
     name = "fix_grad"
+    display_name = "Fix-Grad"
+    paper_order = 6
 
     class Params(GradientParams):
         """Fix-Grad hyperparameters (paper section 3.4 defaults)."""

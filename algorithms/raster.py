@@ -105,6 +105,8 @@ class RefCoarse(Aligner):
     """Ref-Coarse (Algorithm 1): exhaustive raster at a fixed step, then the best point."""
 
     name = "ref_coarse"
+    display_name = "Ref-Coarse"
+    paper_order = 0
 
     class Params(ScanRangeParams):
         """Ref-Coarse hyperparameters (paper section 3.4 defaults)."""
@@ -134,6 +136,8 @@ class RefCoarseFine(Aligner):
     """
 
     name = "ref_coarse_fine"
+    display_name = "Ref-Coarse+Fine"
+    paper_order = 1
 
     class Params(ScanRangeParams):
         """Ref-Coarse+Fine hyperparameters (paper section 3.4 defaults)."""

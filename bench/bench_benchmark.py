@@ -19,8 +19,8 @@ import time
 import torch
 
 from algorithms import REGISTRY
-from tuner.evaluate import EvaluationSettings, default_jobs, evaluate
-from tuner.surfaces import build_suite
+from tuner.eval.evaluate import EvaluationSettings, default_jobs, evaluate
+from tuner.sim.scenarios import build_suite
 
 
 def main() -> None:

@@ -21,8 +21,8 @@ import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
 from tuner import surfaces
-from tuner.probe_card import MeterNoise, SimulatedStage
-from tuner.surfaces import Scenario, build_suite
+from tuner.sim.probe_card import MeterNoise, SimulatedStage
+from tuner.sim.scenarios import Scenario, build_suite
 
 PAIRS = 200_000
 REPEATS = 5

@@ -23,10 +23,10 @@ import json
 import numpy as np
 
 from algorithms import make_aligner
-from tuner.benchmark import paper_tables
-from tuner.probe_card import SimulatedStage
-from tuner.regimes import Regime, move_times_s
-from tuner.surfaces import build_suite
+from tuner.report.benchmark import paper_tables
+from tuner.sim.probe_card import SimulatedStage
+from tuner.eval.regimes import Regime, move_times_s
+from tuner.sim.scenarios import build_suite
 
 ALIGNERS = ("ref_coarse", "ref_coarse_fine", "cross")
 LS_SLEW_V_PER_S = 100.0  # paper section 3.3.3

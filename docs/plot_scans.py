@@ -2,7 +2,7 @@
 
 Usage: ``.venv/bin/python docs/plot_scans.py [OUT.png]`` (default
 ``docs/bundled_scans.png``). Reads the CSVs in ``tuner/data`` and labels each
-panel with the knobs of its :data:`tuner.scans.BUNDLED_SPECS` entry.
+panel with the knobs of its :data:`tuner.sim.synthetic.BUNDLED_SPECS` entry.
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from tuner.scans import BUNDLED_SPECS, Scan, ScanSpec, bundled_scans_dir, read_scan  # noqa: E402
+from tuner.sim.scans import Scan, bundled_scans_dir, read_scan  # noqa: E402
+from tuner.sim.synthetic import BUNDLED_SPECS, ScanSpec  # noqa: E402
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "bundled_scans.png"
 #: Colour range of every panel in dBm, so the panels compare directly.

@@ -1,7 +1,7 @@
 """Export a tuned trial as a versioned aligner config with provenance.
 
-:func:`export_trial` opens an Optuna study written by :mod:`tuner.study`, picks
-its best COMPLETE trial (or a named one), writes the trial's full aligner
+:func:`export_trial` opens an Optuna study written by :mod:`tuner.optimize.study`, picks
+its best COMPLETE trial (:func:`~tuner.optimize.study.best_trial`) (or a named one), writes the trial's full aligner
 params as an :mod:`algorithms.config` file (atomically, never over an existing
 file unless forced), and logs the file as an artifact on the trial's MLflow run
 (tags ``aligntune.exported=true``, ``aligntune.export_path``).
@@ -22,17 +22,18 @@ import yaml
 
 from algorithms import REGISTRY, make_aligner
 from algorithms.config import SCHEMA_VERSION, dump_config
-from algorithms.errors import AligntuneError
-from tuner.io import atomic_write_text
-from tuner.tracking import mask_uri, provenance, resolve_tracking_uri
+from algorithms.files import atomic_write_text
+from tuner.errors import ExportError
+from tuner.optimize.study import best_trial
+from tuner.tracking import tags as T
+from tuner.tracking.provenance import provenance
+from tuner.tracking.uris import first_line, mask_uri, resolve_tracking_uri, sqlite_file
 
 DEFAULT_EXPORT_DIR = Path("runs/exports")
 INDEX_FILE = "index.yaml"
-EXPORTED_TAG = "aligntune.exported"
-EXPORT_PATH_TAG = "aligntune.export_path"
 ARTIFACT_DIR = "export"
 
-#: Trial user attrs copied into the provenance when present (see tuner.study).
+#: Trial user attrs copied into the provenance when present (see tuner.optimize.objective).
 _TRIAL_METRICS = (
     "train_score", "heldout_score", "success_rate", "success_low", "success_high",
     "mean_time_s", "median_time_s", "mean_time_au", "median_time_au", "mean_steps",
@@ -45,10 +46,6 @@ _STUDY_ATTRS = (
     "aligntune_version",
 )
 _COMPLETE = optuna.trial.TrialState.COMPLETE
-
-
-class ExportError(AligntuneError, ValueError):
-    """A study, trial or output file that cannot be exported as asked."""
 
 
 @dataclass
@@ -106,18 +103,13 @@ class ExportIndex:
         return "\n".join(lines)
 
 
-# --- opening -------------------------------------------------------------------
 
 
 def _local_file(storage_url: str) -> Path | None:
     """The file behind a ``sqlite:///`` or ``journal:`` URL (None for servers)."""
     if storage_url.startswith("journal:"):
         return Path(storage_url[len("journal:"):])
-    if storage_url.startswith("sqlite:///") and ":memory:" not in storage_url:
-        import urllib.parse
-
-        return Path(urllib.parse.urlsplit(storage_url).path[1:])  # without ?query
-    return None
+    return sqlite_file(storage_url)
 
 
 def open_storage(storage_url: str) -> optuna.storages.BaseStorage:
@@ -126,7 +118,7 @@ def open_storage(storage_url: str) -> optuna.storages.BaseStorage:
     Raises:
         ExportError: a local storage file that does not exist.
     """
-    from tuner.study import open_storage as open_any
+    from tuner.optimize.storage import open_storage as open_any
 
     path = _local_file(storage_url)
     if path is not None and not path.is_file():
@@ -149,12 +141,6 @@ def load_study(storage: optuna.storages.BaseStorage, study_name: str, url: str) 
         ) from None
 
 
-def _pareto_pick(study: optuna.Study) -> optuna.trial.FrozenTrial:
-    """Multi-objective: the Pareto trial best on the first objective, then the next."""
-    signs = [1.0 if d == optuna.study.StudyDirection.MAXIMIZE else -1.0 for d in study.directions]
-    return max(study.best_trials, key=lambda t: tuple(s * v for s, v in zip(signs, t.values)))
-
-
 def pick_trial(study: optuna.Study, trial_number: int | None) -> optuna.trial.FrozenTrial:
     """The named trial (must be COMPLETE) or the best COMPLETE one.
 
@@ -169,7 +155,7 @@ def pick_trial(study: optuna.Study, trial_number: int | None) -> optuna.trial.Fr
                 f"study {study.study_name!r} has no COMPLETE trial ({len(trials)} trials); "
                 "expected at least one finished trial to export"
             )
-        return study.best_trial if len(study.directions) == 1 else _pareto_pick(study)
+        return best_trial(study)
     found = [t for t in trials if t.number == trial_number]
     if not found:
         raise ExportError(
@@ -183,7 +169,6 @@ def pick_trial(study: optuna.Study, trial_number: int | None) -> optuna.trial.Fr
     return found[0]
 
 
-# --- building the config -------------------------------------------------------------
 
 
 def _algorithm_and_regime(study: optuna.Study) -> tuple[str, str | None]:
@@ -243,15 +228,14 @@ def build_provenance(
     if "aligntune_version" in record:
         record["tuned_with_aligntune_version"] = record.pop("aligntune_version")
     record.update(
-        aligntune_version=here.get("aligntune.version", "unknown"),
-        git_commit=here.get("aligntune.git_commit", "unknown"),
-        git_dirty=here.get("aligntune.git_dirty", "unknown"),
+        aligntune_version=here.get(T.VERSION, "unknown"),
+        git_commit=here.get(T.GIT_COMMIT, "unknown"),
+        git_dirty=here.get(T.GIT_DIRTY, "unknown"),
         created_utc=_utc_now(),
     )
     return record
 
 
-# --- writing -----------------------------------------------------------------------
 
 
 def _safe_name(study_name: str) -> str:
@@ -278,12 +262,12 @@ def _tracking_uri(explicit: str | None, study: optuna.Study) -> str:
 
 def log_export(run_id: str, path: Path, tracking_uri: str) -> None:
     """Log ``path`` as an artifact on MLflow run ``run_id`` and tag the run exported."""
-    from tuner.tracking import open_client
+    from tuner.tracking.tracker import open_client
 
     client = open_client(tracking_uri)  # checked: fails fast instead of MLflow's long retries
     client.log_artifact(run_id, str(path), artifact_path=ARTIFACT_DIR)
-    client.set_tag(run_id, EXPORTED_TAG, "true")
-    client.set_tag(run_id, EXPORT_PATH_TAG, str(path.resolve()))
+    client.set_tag(run_id, T.EXPORTED, "true")
+    client.set_tag(run_id, T.EXPORT_PATH, str(path.resolve()))
 
 
 def _log_to_mlflow(result: ExportResult, study: optuna.Study, tracking_uri: str | None) -> None:
@@ -294,10 +278,9 @@ def _log_to_mlflow(result: ExportResult, study: optuna.Study, tracking_uri: str 
     try:
         log_export(result.mlflow_run_id, result.path, uri)
     except Exception as exc:  # noqa: BLE001 - the file is written; MLflow is secondary
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         result.notes.append(
             f"could not log to MLflow run {result.mlflow_run_id} at {mask_uri(uri)}: "
-            f"{mask_uri(first)} (pass --tracking-uri)"
+            f"{first_line(exc)} (pass --tracking-uri)"
         )
         return
     result.artifact_logged = True

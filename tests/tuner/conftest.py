@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from tuner.scans import bundled_scans_dir
+from tuner.sim.scans import bundled_scans_dir
 
 
 @pytest.fixture(scope="module")

@@ -14,19 +14,14 @@ import yaml
 
 from algorithms.config import load_config, read_config
 from algorithms.errors import AligntuneError
-from tuner.cli_export import add_parser
-from tuner.evaluate import EvaluationSettings, run_one
-from tuner.export import (
-    EXPORT_PATH_TAG,
-    EXPORTED_TAG,
-    INDEX_FILE,
-    ExportError,
-    export_all,
-    export_trial,
-)
-from tuner.regimes import SECONDS_PER_AU
-from tuner.scans import bundled_scans_dir
-from tuner.surfaces import get_scenario
+from tuner.cli.export import add_parser
+from tuner.eval.evaluate import EvaluationSettings, run_one
+from tuner.errors import ExportError
+from tuner.export import INDEX_FILE, export_all, export_trial
+from tuner.tracking import tags as T
+from tuner.eval.regimes import SECONDS_PER_AU
+from tuner.sim.scans import bundled_scans_dir
+from tuner.sim.scenarios import get_scenario
 
 SCENARIOS = ("scan_01_x060_y060", "scan_02_x000_y060", "scan_03_x120_y120")
 STUDY = "fix_grad-HS-H"
@@ -103,7 +98,7 @@ def tuned(tmp_path_factory: pytest.TempPathFactory) -> Tuned:
 
 def _plain_study(storage: str, name: str, n: int = 1, run_id: bool = False) -> None:
     """A study of ``n`` hand-made COMPLETE trials (suggested params only, no run id)."""
-    from tuner.study import open_storage
+    from tuner.optimize.storage import open_storage
 
     study = optuna.create_study(study_name=name, storage=open_storage(storage),
                                 direction="maximize")
@@ -163,8 +158,8 @@ def test_export_logs_the_artifact_and_tags_the_run(tuned: Tuned, tmp_path: Path)
     artifacts = [a.path for a in tuned.client.list_artifacts(run_id, "export")]
     assert artifacts == ["export/t1.yaml"]
     tags = tuned.client.get_run(run_id).data.tags
-    assert tags[EXPORTED_TAG] == "true"
-    assert tags[EXPORT_PATH_TAG] == str((tmp_path / "t1.yaml").resolve())
+    assert tags[T.EXPORTED] == "true"
+    assert tags[T.EXPORT_PATH] == str((tmp_path / "t1.yaml").resolve())
 
 
 def test_existing_file_is_kept_unless_forced(tuned: Tuned, tmp_path: Path) -> None:

@@ -7,6 +7,7 @@ import math
 import sys
 from typing import Any
 
+
 def add_parser(subparsers: Any) -> None:
     """Register the ``compare`` subcommand on an ``add_subparsers()`` object."""
     p = subparsers.add_parser(
@@ -21,13 +22,13 @@ def add_parser(subparsers: Any) -> None:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    """Print :func:`tuner.tracking.compare_runs`; exit 0 (an empty store says so on stderr).
+    """Print :func:`tuner.tracking.compare.compare_runs`; exit 0 (an empty store says so on stderr).
 
     Raises:
         TrackingError: the store is unreachable or malformed (the CLI exits 2).
     """
-    from tuner.compare import compare_runs
-    from tuner.uris import mask_uri, resolve_tracking_uri
+    from tuner.tracking.compare import compare_runs
+    from tuner.tracking.uris import mask_uri, resolve_tracking_uri
 
     uri = resolve_tracking_uri(args.tracking_uri)
     table = compare_runs(uri)

@@ -1,35 +1,25 @@
 """``aligntune export`` (tuned trial -> config file) and ``aligntune align`` (config -> run).
 
-:func:`add_parser` registers both subcommands on the main parser's subparsers;
-bad values raise :class:`~algorithms.errors.AligntuneError` subclasses, which
-the main entry point prints as one line with exit status 2.
+:func:`add_parser` registers both subcommands; bad values raise
+:class:`~tuner.errors.CliError` (and the other ``AligntuneError`` subclasses),
+which :func:`tuner.cli.main.main` prints as one line with exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
 
-from algorithms.errors import AligntuneError
+from algorithms.config import plain
+from tuner.cli.args import DEFAULT_STORAGE, non_negative_int
+from tuner.errors import CliError
 
-from tuner.cli_tune import DEFAULT_STORAGE
 DEFAULT_REGIME = "HS-H"
 #: Window offsets (V) used with ``--scan`` when ``--window`` is not given: the centre.
 CENTRE_WINDOW_V = (60, 60)
-
-
-class ExportCliError(AligntuneError, ValueError):
-    """A bad ``export`` / ``align`` command-line value."""
-
-
-def _non_negative_int(text: str) -> int:
-    from tuner.cli import int_at_least
-
-    return int_at_least(0)(text)
 
 
 def _window(text: str) -> tuple[int, int]:
@@ -43,19 +33,18 @@ def _window(text: str) -> tuple[int, int]:
     return x, y
 
 
-# --- export ----------------------------------------------------------------------
 
 
 def cmd_export(args: argparse.Namespace) -> int:
     """``aligntune export``: one study (best or ``--trial``) or ``--all``."""
     from tuner.export import DEFAULT_EXPORT_DIR, export_all, export_trial
-    from tuner.tracking import check_tracking_uri
+    from tuner.tracking.uris import check_tracking_uri
 
     if args.tracking_uri is not None:  # asked for by name: unreachable is an error, not a note
         check_tracking_uri(args.tracking_uri)
     if args.all:
         if args.study_name or args.trial is not None:
-            raise ExportCliError(
+            raise CliError(
                 "--all exports every study's best trial; expected no --study-name or --trial"
             )
         index = export_all(args.storage, args.out or DEFAULT_EXPORT_DIR, args.force,
@@ -63,26 +52,26 @@ def cmd_export(args: argparse.Namespace) -> int:
         print(index.summary())
         return 0
     if not args.study_name:
-        raise ExportCliError("expected --study-name NAME (or --all)")
+        raise CliError("expected --study-name NAME (or --all)")
     result = export_trial(args.storage, args.study_name, args.trial, args.out, args.force,
                           args.tracking_uri)
     print(result.summary())
     return 0
 
 
-# --- align -----------------------------------------------------------------------
 
 
 def _scan_scenario(scan_path: Path, window: tuple[int, int] | None) -> Any:
-    from tuner.scans import read_scan
-    from tuner.surfaces import cached_surface, make_scenario, window_offsets_v
+    from tuner.sim.scans import read_scan
+    from tuner.sim.scenarios import make_scenario, window_offsets_v
+    from tuner.sim.surfaces import cached_surface
 
     offset_x, offset_y = window or CENTRE_WINDOW_V
     surface = cached_surface(read_scan(scan_path))
     try:
         return make_scenario(surface, offset_x, offset_y)
     except ValueError as exc:
-        raise ExportCliError(
+        raise CliError(
             f"--window {offset_x},{offset_y}: {exc}; expected offsets such as "
             f"{', '.join(f'{v},{v}' for v in window_offsets_v())}"
         ) from None
@@ -92,23 +81,15 @@ def load_stage_scenario(args: argparse.Namespace) -> Any:
     """The scenario named by ``--scenario`` or cut from ``--scan``."""
     if args.scan is not None:
         if args.scans is not None:
-            raise ExportCliError(
+            raise CliError(
                 "--scans picks the suite for --scenario; expected it without --scan"
             )
         return _scan_scenario(args.scan, args.window)
     if args.window is not None:
-        raise ExportCliError("--window cuts a window of --scan; expected it with --scan CSV")
-    from tuner.surfaces import get_scenario
+        raise CliError("--window cuts a window of --scan; expected it with --scan CSV")
+    from tuner.sim.scenarios import get_scenario
 
     return get_scenario(args.scenario, args.scans)
-
-
-def _finite(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if hasattr(value, "item"):  # numpy scalars
-        return _finite(value.item())
-    return value
 
 
 def align_summary(config_path: Path, row: dict[str, Any], regime: str) -> dict[str, Any]:
@@ -119,7 +100,7 @@ def align_summary(config_path: Path, row: dict[str, Any], regime: str) -> dict[s
         "steps", "time_s", "time_au", "motion_s", "compute_s", "error",
     )
     summary = {"config": str(config_path), "regime": regime}
-    summary.update({key: _finite(row[key]) for key in keys})
+    summary.update({key: plain(row[key], finite=True) for key in keys})
     summary["error"] = summary["error"] or None
     return summary
 
@@ -127,11 +108,11 @@ def align_summary(config_path: Path, row: dict[str, Any], regime: str) -> dict[s
 def cmd_align(args: argparse.Namespace) -> int:
     """``aligntune align``: run an exported config on a scenario, print JSON."""
     from algorithms.config import read_config
-    from tuner.evaluate import EvaluationSettings, run_one
-    from tuner.regimes import get_regime
+    from tuner.eval.evaluate import EvaluationSettings, run_one
+    from tuner.eval.regimes import get_regime
 
     if args.plot is not None and args.plot.suffix.lower() != ".png":
-        raise ExportCliError(f"--plot {str(args.plot)!r}: expected a .png file name")
+        raise CliError(f"--plot {str(args.plot)!r}: expected a .png file name")
     config = read_config(args.config)
     regime = get_regime(args.regime or config.regime or DEFAULT_REGIME).name
     aligner = config.make_aligner()
@@ -139,7 +120,7 @@ def cmd_align(args: argparse.Namespace) -> int:
     outcome = run_one(aligner, scenario, args.seed, EvaluationSettings(regimes=(regime,)))
     summary = align_summary(args.config, outcome.rows[0], regime)
     if args.plot is not None:
-        from tuner.plots import plot_search_paths
+        from tuner.report.plots import plot_search_paths
 
         moves = [tuple(m) for m in outcome.path["moves"]]
         plot_search_paths(
@@ -152,7 +133,6 @@ def cmd_align(args: argparse.Namespace) -> int:
     return 0
 
 
-# --- parser ----------------------------------------------------------------------
 
 
 def _add_export(sub: argparse._SubParsersAction) -> None:
@@ -161,7 +141,7 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--all", action="store_true", help="export every study, plus index.yaml")
     p.add_argument("--storage", default=DEFAULT_STORAGE,
                    help=f"Optuna storage URL or journal:PATH (default {DEFAULT_STORAGE})")
-    p.add_argument("--trial", type=_non_negative_int, help="trial number (default: best)")
+    p.add_argument("--trial", type=non_negative_int, help="trial number (default: best)")
     p.add_argument("--out", type=Path,
                    help="file (default runs/exports/<study>.yaml); folder with --all")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
@@ -178,7 +158,7 @@ def _add_align(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scans", type=Path, help="scan CSV folder for --scenario (default bundled)")
     p.add_argument("--window", type=_window, help="window offsets X,Y in volts for --scan")
     p.add_argument("--regime", help=f"timing regime (default: the config's, else {DEFAULT_REGIME})")
-    p.add_argument("--seed", type=_non_negative_int, default=0, help="run seed (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="run seed (default 0)")
     p.add_argument("--plot", type=Path, help="write the search path over the window to PNG")
     p.set_defaults(func=cmd_align)
 

@@ -8,7 +8,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-DEFAULT_STORAGE = "sqlite:///runs/optuna.db"
+from tuner.cli.args import DEFAULT_STORAGE, comma_list, positive_int
+from tuner.errors import StudyError
+from tuner.tracking.uris import mask_uri, sqlite_file
 
 
 def _holdout(text: str) -> int | tuple[str, ...]:
@@ -17,7 +19,7 @@ def _holdout(text: str) -> int | tuple[str, ...]:
     return tuple(name.strip() for name in text.split(",") if name.strip())
 
 
-def _add_common(p: argparse.ArgumentParser, positive_int: Any, comma_list: Any) -> None:
+def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=positive_int, required=True,
                    help="new trials to run in this invocation (over all workers)")
     p.add_argument("--storage", default=DEFAULT_STORAGE,
@@ -43,24 +45,24 @@ def _add_common(p: argparse.ArgumentParser, positive_int: Any, comma_list: Any) 
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def add_parser(sub: argparse._SubParsersAction, positive_int: Any, comma_list: Any) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``tune`` and ``tune-all``."""
     p = sub.add_parser("tune", help="tune one aligner for one regime with Optuna")
     p.add_argument("--algorithm", required=True, help="aligner name, e.g. fix_grad")
     p.add_argument("--regime", required=True, help="HS-H, HS-NH, LS-H or LS-NH")
     p.add_argument("--study-name", help="default <algorithm>-<regime>; an existing study resumes")
-    _add_common(p, positive_int, comma_list)
+    _add_common(p)
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("tune-all", help="tune every aligner x regime")
     p.add_argument("--algorithms", type=comma_list, help="comma-separated (default: all)")
     p.add_argument("--regimes", type=comma_list, help="comma-separated (default: all)")
-    _add_common(p, positive_int, comma_list)
+    _add_common(p)
     p.set_defaults(func=cmd_tune_all)
 
 
 def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | None):
-    from tuner.study import StudyConfig
+    from tuner.optimize.config import StudyConfig
 
     return StudyConfig(
         algorithm=algorithm, regime=regime, storage=args.storage, study_name=name,
@@ -78,41 +80,37 @@ def _check_storage(url: str) -> None:
     only parsed: opening it would create it. Anything else is opened, so an
     unreachable server fails here, before any study or run exists.
     """
-    from tuner.study import StudyError, open_storage
-    from tuner.tracking import mask_uri
+    from tuner.optimize.storage import open_storage
 
     if url.startswith("journal:"):
         if not url[len("journal:"):].strip():
             raise StudyError(f"storage {url!r} names no file; expected journal:PATH")
         return
-    if url.startswith("sqlite:///") and ":memory:" not in url:
-        import urllib.parse
+    path = sqlite_file(url)
+    if path is not None and not path.is_file():
+        import sqlalchemy
 
-        path = Path(urllib.parse.urlsplit(url).path[1:])
-        if not path.is_file():
-            import sqlalchemy
-
-            try:
-                sqlalchemy.engine.make_url(url)
-            except Exception as exc:  # noqa: BLE001 - one line for the user
-                raise StudyError(f"cannot parse storage {mask_uri(url)!r}: {exc}") from None
-            if path.exists():
-                raise StudyError(
-                    f"storage {mask_uri(url)!r} points at {str(path)!r}, which is not a file; "
-                    "expected sqlite:///PATH of a database file"
-                )
-            folder = next(p for p in path.absolute().parents if p.exists())
-            if not folder.is_dir():
-                raise StudyError(
-                    f"storage {mask_uri(url)!r}: {str(folder)!r} is a file, so the database "
-                    "cannot be created under it; expected sqlite:///PATH in a folder"
-                )
-            return
+        try:
+            sqlalchemy.engine.make_url(url)
+        except Exception as exc:  # noqa: BLE001 - one line for the user
+            raise StudyError(f"cannot parse storage {mask_uri(url)!r}: {exc}") from None
+        if path.exists():
+            raise StudyError(
+                f"storage {mask_uri(url)!r} points at {str(path)!r}, which is not a file; "
+                "expected sqlite:///PATH of a database file"
+            )
+        folder = next(p for p in path.absolute().parents if p.exists())
+        if not folder.is_dir():
+            raise StudyError(
+                f"storage {mask_uri(url)!r}: {str(folder)!r} is a file, so the database "
+                "cannot be created under it; expected sqlite:///PATH in a folder"
+            )
+        return
     open_storage(url)
 
 
 def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
-    """Check every value :func:`tuner.tuning.run_study` will use, writing nothing.
+    """Check every value :func:`tuner.optimize.run.run_study` will use, writing nothing.
 
     Cheap checks first (names, sampler x objectives), then the tracking and
     storage URIs (unreachable servers fail in seconds), then the scans and the
@@ -122,8 +120,9 @@ def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
     Raises:
         AligntuneError: the first bad value, named in one line.
     """
-    from tuner.study import load_scenarios, make_pruner, make_sampler, split_scenarios
-    from tuner.tracking import check_tracking_uri, resolve_tracking_uri
+    from tuner.optimize.config import load_scenarios, split_scenarios
+    from tuner.optimize.samplers import make_pruner, make_sampler
+    from tuner.tracking.uris import check_tracking_uri, resolve_tracking_uri
 
     config.validate()
     multi = len(config.objectives) > 1
@@ -141,7 +140,7 @@ def _run(args: argparse.Namespace, config: Any) -> None:
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)  # the bar and the report say it all
 
-    from tuner.tuning import run_study
+    from tuner.optimize.run import run_study
 
     preflight(config, args.tracking_uri, not args.no_tracking)
     with tqdm(total=args.trials, desc=config.name, unit="trial", disable=args.quiet,
@@ -168,7 +167,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def cmd_tune_all(args: argparse.Namespace) -> int:
     from algorithms import REGISTRY
-    from tuner.regimes import REGIMES, get_regime
+    from tuner.eval.regimes import REGIMES, get_regime
 
     algorithms = args.algorithms or list(REGISTRY)
     regimes = args.regimes or list(REGIMES)
@@ -194,7 +193,7 @@ def report(outcome: Any) -> str:
     """Trial counts and the paper-default vs tuned table of a study."""
     import optuna
 
-    from tuner.tuning import best_trial, paper_default_trial
+    from tuner.optimize.study import best_trial, paper_default_trial
 
     study = outcome.study
     states = optuna.trial.TrialState
@@ -209,6 +208,10 @@ def report(outcome: Any) -> str:
         lines.append("Pareto front (success rate, median time s):")
         for trial in study.best_trials:
             lines.append(f"  trial {trial.number}: {trial.values[0]:.3f}, {trial.values[1]:.3f}")
+        best = best_trial(study)
+        if best is not None:
+            lines.append(f"best (highest success rate, then shortest time; what export "
+                         f"picks): trial {best.number}")
         return "\n".join(lines)
     rows = [("paper default", paper_default_trial(study)), ("tuned (best)", best_trial(study))]
     lines.append("| | trial | train score | held-out score | success | median time (s) | steps |")

@@ -22,9 +22,9 @@ import pandas as pd
 from algorithms.base import REGISTRY, Aligner, make_aligner
 from algorithms.errors import AligntuneError, StageFaultError
 from algorithms.stage import Trace
-from tuner.probe_card import MeterNoise, SimulatedStage
-from tuner.regimes import ComputeMode, Regime, get_regime, time_trace
-from tuner.surfaces import Scenario
+from tuner.sim.probe_card import MeterNoise, SimulatedStage
+from tuner.eval.regimes import ComputeMode, Regime, get_regime, time_trace
+from tuner.sim.scenarios import Scenario
 
 #: Success threshold: final true power >= 95 % of the window's maximum (paper 3.5).
 SUCCESS_RATIO = 0.95
@@ -60,7 +60,7 @@ class EvaluationSettings:
 
     Attributes:
         regimes: regime names to time each trace under.
-        compute: compute-time mode of :func:`tuner.regimes.time_trace`.
+        compute: compute-time mode of :func:`tuner.eval.regimes.time_trace`.
         compute_s_per_move: seconds per decision in the ``"fixed"`` mode.
         noise: meter noise of the simulated stage (None: noiseless).
     """

@@ -1,6 +1,6 @@
 """Data profiles (paper Eq. 6), the tuner's score, bootstrap intervals and the summary table.
 
-The paper-layout markdown tables live in :mod:`tuner.tables`.
+The paper-layout markdown tables live in :mod:`tuner.report.tables`.
 
 The input everywhere is the benchmark's results frame: one row per aligner x regime
 x scenario x seed with the columns of the design contract (``algorithm, regime,
@@ -41,29 +41,16 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from tuner.regimes import REGIMES
+from algorithms.base import REGISTRY
+from tuner.eval.regimes import REGIMES
 
 ProfileBy = Literal["steps", "time_s", "time_au"]
 
-#: The paper's algorithm order (Tables 2-5) and display names.
-PAPER_ORDER: tuple[str, ...] = (
-    "ref_coarse",
-    "ref_coarse_fine",
-    "cross",
-    "local_bo",
-    "global_bo",
-    "var_grad",
-    "fix_grad",
-)
-DISPLAY_NAMES: dict[str, str] = {
-    "ref_coarse": "Ref-Coarse",
-    "ref_coarse_fine": "Ref-Coarse+Fine",
-    "cross": "Cross Scan",
-    "local_bo": "Local BO",
-    "global_bo": "Global BO",
-    "var_grad": "Var-Grad",
-    "fix_grad": "Fix-Grad",
-}
+#: The paper's seven aligners in the order of its Tables 2-5 (declared on the classes).
+PAPER_ORDER: tuple[str, ...] = tuple(sorted(
+    (name for name, cls in REGISTRY.items() if cls.paper_order is not None),
+    key=lambda name: REGISTRY[name].paper_order,
+))
 #: Regime column order of the paper's tables.
 REGIME_ORDER: tuple[str, ...] = tuple(REGIMES)
 
@@ -81,8 +68,8 @@ _REQUIRED = ("algorithm", "regime", "scenario_id", "seed", "success")
 
 
 def display_name(algorithm: str) -> str:
-    """The paper's name of an aligner (the registry name for any other)."""
-    return DISPLAY_NAMES.get(algorithm, algorithm)
+    """The aligner's :attr:`~algorithms.base.Aligner.display_name` (any other name as is)."""
+    return REGISTRY[algorithm].display_name if algorithm in REGISTRY else algorithm
 
 
 def order_algorithms(names: Iterable[str]) -> list[str]:
@@ -433,6 +420,3 @@ def summary_table(
         key=lambda col: col.map(rank_a if col.name == "algorithm" else rank_r),
     )
     return summary.reset_index(drop=True)
-
-
-# ----------------------------------------------------------------------------- paper tables

@@ -24,17 +24,15 @@ from typing import Any
 import optuna
 import pandas as pd
 
-from tuner.study import (
-    Objective,
-    Split,
-    StudyConfig,
-    StudyError,
-    create_or_load,
-    load_scenarios,
-    resumed_split,
-    split_scenarios,
-)
-
+from tuner.errors import StudyError, TrackingError
+from tuner.optimize.config import Split, StudyConfig, load_scenarios, split_scenarios
+from tuner.optimize.objective import Objective
+from tuner.optimize.optuna_rdb import rdb_backend
+from tuner.optimize.samplers import make_pruner, make_sampler, process_seed
+from tuner.optimize.storage import open_storage
+from tuner.optimize.study import best_trial, create_or_load, paper_default_trial, resumed_split
+from tuner.tracking import tags as T
+from tuner.tracking.uris import check_tracking_uri, mask_uri, resolve_tracking_uri
 
 
 @dataclass
@@ -73,8 +71,7 @@ def run_study(
         KeyboardInterrupt: after marking the running trial failed and closing
             the parent run; the same command resumes.
     """
-    from tuner.study import open_storage
-    from tuner.tracking import Tracker, check_tracking_uri, mask_uri, resolve_tracking_uri
+    from tuner.tracking.tracker import Tracker
 
     if n_trials < 1 or n_workers < 1:
         raise StudyError(f"trials={n_trials}, workers={n_workers}; expected integers >= 1")
@@ -95,12 +92,12 @@ def run_study(
         parent_run_id = tracker.start_parent_run(
             run_name=f"tune-{datetime.now(timezone.utc).strftime('%Y%m%d-%H%M%S')}",
             tags={
-                "aligntune.kind": "study",
-                "aligntune.algorithm": config.algorithm,
-                "aligntune.regime": config.regime,
-                "aligntune.study": config.name,
-                "aligntune.sampler": config.sampler,
-                "aligntune.storage": mask_uri(config.storage),
+                T.KIND: "study",
+                T.ALGORITHM: config.algorithm,
+                T.REGIME: config.regime,
+                T.STUDY: config.name,
+                T.SAMPLER: config.sampler,
+                T.STORAGE: mask_uri(config.storage),
             },
             params={
                 "n_trials": n_trials, "n_workers": n_workers, "sampler": config.sampler,
@@ -137,8 +134,6 @@ def run_study(
 
 def _close_abandoned_parent_runs(tracker: Any) -> None:
     """End the parent runs of this study's dead invocations; a tracking error only warns."""
-    from tuner.tracking import TrackingError
-
     try:
         tracker.close_abandoned_parent_runs()
     except TrackingError as exc:
@@ -154,8 +149,8 @@ def record_stale_trials(study: optuna.Study, objective: Objective) -> None:
     worker's trial gets its failed MLflow run too. Journal storages have no
     heartbeat and are left alone.
     """
-    backend = getattr(study._storage, "_backend", study._storage)  # under Optuna's cache
-    if isinstance(backend, optuna.storages.RDBStorage):
+    backend = rdb_backend(study)
+    if backend is not None:
         backend.heartbeat_stale_trial_callback = objective.log_stale
 
 
@@ -170,7 +165,6 @@ def _counting_callback(done: Any, slot: int, progress: Callable[[int, int], None
     return callback
 
 
-# --- worker processes -------------------------------------------------------------
 
 
 def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
@@ -186,8 +180,7 @@ def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
 
     import torch
 
-    from tuner.study import make_pruner, make_sampler, open_storage, process_seed
-    from tuner.tracking import Tracker
+    from tuner.tracking.tracker import Tracker
 
     torch.set_num_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
@@ -261,25 +254,6 @@ def _exit_text(code: int | None) -> str:
     return f"exit {code}"
 
 
-# --- the parent run's summary --------------------------------------------------------
-
-
-def paper_default_trial(study: optuna.Study) -> optuna.trial.FrozenTrial | None:
-    """The enqueued paper-default trial, if it completed."""
-    for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
-        if trial.user_attrs.get("paper_default"):
-            return trial
-    return None
-
-
-def best_trial(study: optuna.Study) -> optuna.trial.FrozenTrial | None:
-    """The best complete trial (single objective), or None."""
-    if len(study.directions) > 1:
-        return None
-    try:
-        return study.best_trial
-    except ValueError:
-        return None
 
 
 def _close_parent(tracker: Any, run_id: str, study: optuna.Study, split: Split,
@@ -294,8 +268,8 @@ def _close_parent(tracker: Any, run_id: str, study: optuna.Study, split: Split,
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         if best is not None:
-            tags["aligntune.best_trial"] = str(best.number)
-            tags["aligntune.best_run_id"] = str(best.user_attrs.get("mlflow_run_id", ""))
+            tags[T.BEST_TRIAL] = str(best.number)
+            tags[T.BEST_RUN_ID] = str(best.user_attrs.get("mlflow_run_id", ""))
             for key in ("train_score", "heldout_score", "success_rate", "median_time_s",
                         "mean_steps"):
                 value = best.user_attrs.get(key)
@@ -311,7 +285,7 @@ def _close_parent(tracker: Any, run_id: str, study: optuna.Study, split: Split,
 
 def _profile_artifacts(tracker: Any, best: optuna.trial.FrozenTrial,
                        default: optuna.trial.FrozenTrial | None, folder: Path) -> list[Path]:
-    from tuner.plots import plot_data_profiles
+    from tuner.report.plots import plot_data_profiles
 
     frames = []
     for trial, label in ((best, f"tuned (trial {best.number})"), (default, "paper default")):

@@ -1,9 +1,10 @@
-"""Optuna storages, samplers and pruners by name, for studies and their workers.
+"""Optuna storages by URL, with a heartbeat no RUNNING trial can escape.
 
 :func:`open_storage` turns a URL into a storage: SQLite, PostgreSQL and MySQL
-become an ``RDBStorage`` with a heartbeat (a trial whose worker died is marked
+become a :class:`HeartbeatRDBStorage` (a trial whose worker died is marked
 failed when the study is next run), ``journal:PATH`` a journal file. Errors are
-one line with the URL masked.
+one line with the URL masked. Optuna's private RDB pieces are reached only
+through :mod:`tuner.optimize.optuna_rdb`.
 """
 
 from __future__ import annotations
@@ -15,22 +16,14 @@ from collections.abc import Sequence
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
-import numpy as np
 import optuna
 
-from algorithms.errors import AligntuneError
-from tuner.uris import _driver_uri as driver_uri
-
-SAMPLERS = ("tpe", "gp", "cmaes", "random", "nsga2")
-PRUNERS = ("median", "halving", "none")
-
+from tuner.errors import StudyError
+from tuner.optimize.optuna_rdb import HookedRDBStorage, trial_id
+from tuner.tracking.uris import driver_uri, first_line, mask_uri, sqlite_file
 
 HEARTBEAT_ENV = "ALIGNTUNE_HEARTBEAT_S"
 DEFAULT_HEARTBEAT_S = 30
-
-
-class StudyError(AligntuneError, ValueError):
-    """A study that cannot be created, opened or run as asked."""
 
 
 def default_heartbeat_s() -> int:
@@ -51,11 +44,6 @@ def default_heartbeat_s() -> int:
     return value
 
 
-def _check_choice(what: str, value: str, choices: Sequence[str]) -> None:
-    if value not in choices:
-        raise StudyError(f"unknown {what} {value!r}; expected one of {', '.join(choices)}")
-
-
 def open_storage(url: str, heartbeat_s: int | None = None) -> optuna.storages.BaseStorage:
     """The Optuna storage behind ``url`` (RDB URL or ``journal:PATH``).
 
@@ -67,8 +55,6 @@ def open_storage(url: str, heartbeat_s: int | None = None) -> optuna.storages.Ba
     Raises:
         StudyError: a malformed or unreachable storage (the URL is masked).
     """
-    from tuner.tracking import mask_uri
-
     if url.startswith("journal:"):
         from optuna.storages.journal import JournalFileBackend
 
@@ -81,16 +67,14 @@ def open_storage(url: str, heartbeat_s: int | None = None) -> optuna.storages.Ba
             f"storage URL {mask_uri(url)!r} is not supported; expected sqlite:///PATH, "
             "postgresql://..., mysql://... or journal:PATH"
         )
-    if scheme == "sqlite" and url.startswith("sqlite:///"):
-        Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
+    database = sqlite_file(url)
+    if database is not None:
+        database.parent.mkdir(parents=True, exist_ok=True)
     heartbeat_s = default_heartbeat_s() if heartbeat_s is None else heartbeat_s
     try:
         return _rdb_storage(driver_uri(url), heartbeat_s, pre_ping=scheme != "sqlite")
     except Exception as exc:  # sqlalchemy raises many kinds; one line for the user
-        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise StudyError(
-            f"cannot open storage {mask_uri(url)!r}: {mask_uri(reason)}"
-        ) from None
+        raise StudyError(f"cannot open storage {mask_uri(url)!r}: {first_line(exc)}") from None
 
 
 def _rdb_storage(url: str, heartbeat_s: int, pre_ping: bool,
@@ -153,7 +137,7 @@ def _serialise_sqlite(engine: object) -> None:
         connection.exec_driver_sql("BEGIN IMMEDIATE")
 
 
-class HeartbeatRDBStorage(optuna.storages.RDBStorage):
+class HeartbeatRDBStorage(HookedRDBStorage):
     """An ``RDBStorage`` on which no RUNNING trial can escape the heartbeat.
 
     On SQLite its transactions are serialised (:func:`_serialise_sqlite`), so
@@ -185,13 +169,9 @@ class HeartbeatRDBStorage(optuna.storages.RDBStorage):
         if self.engine.dialect.name == "sqlite":
             _serialise_sqlite(self.engine)
 
-    def _create_new_trial(self, study_id: int,
-                          template_trial: optuna.trial.FrozenTrial | None = None
-                          ) -> optuna.trial.FrozenTrial:
-        # Optuna's cache (the storage a Study holds) calls this, not create_new_trial.
-        trial = super()._create_new_trial(study_id, template_trial)
+    def on_trial_created(self, trial: optuna.trial.FrozenTrial) -> optuna.trial.FrozenTrial:
         if trial.state == optuna.trial.TrialState.RUNNING:
-            self.record_heartbeat(trial._trial_id)
+            self.record_heartbeat(trial_id(trial))
         return trial
 
     def set_trial_state_values(self, trial_id: int, state: optuna.trial.TrialState,
@@ -201,61 +181,9 @@ class HeartbeatRDBStorage(optuna.storages.RDBStorage):
             self.record_heartbeat(trial_id)
         return changed
 
-    def _get_stale_trial_ids(self, study_id: int) -> list[int]:
-        stale = super()._get_stale_trial_ids(study_id)
-        return stale + [t for t in self._unbeaten_trial_ids(study_id) if t not in stale]
-
-    def _unbeaten_trial_ids(self, study_id: int) -> list[int]:
-        """RUNNING trials with no heartbeat row, started more than the grace period ago."""
-        from optuna.storages._rdb import models
-        from optuna.storages._rdb.storage import _create_scoped_session
-
+    def stale_trial_ids(self, study_id: int, optuna_stale: Sequence[int]) -> list[int]:
+        stale = list(optuna_stale)
         grace_s = self.grace_period or 2 * (self.heartbeat_interval or 0)
         oldest = datetime.now(timezone.utc).replace(tzinfo=None) - timedelta(seconds=grace_s)
-        with _create_scoped_session(self.scoped_session, True) as session:
-            rows = (session.query(models.TrialModel.trial_id)
-                    .outerjoin(models.TrialHeartbeatModel)
-                    .filter(models.TrialModel.study_id == study_id,
-                            models.TrialModel.state == optuna.trial.TrialState.RUNNING,
-                            models.TrialHeartbeatModel.trial_heartbeat_id.is_(None),
-                            models.TrialModel._datetime_start_utc < oldest)
-                    .all())
-        return [row[0] for row in rows]
-
-
-def process_seed(seed: int, salt: int = 0) -> int:
-    """A sampler seed for a process joining an existing study.
-
-    Only the process that creates a study seeds its sampler with ``seed``
-    itself (a fresh study is reproducible). Resumes, concurrent invocations and
-    worker processes mix in their pid and the clock, so two of them with the
-    same ``--seed`` do not propose the same parameters.
-    """
-    entropy = [seed, salt, os.getpid(), time.time_ns()]
-    return int(np.random.SeedSequence(entropy).generate_state(1)[0])
-
-
-def make_sampler(name: str, seed: int, multi_objective: bool) -> optuna.samplers.BaseSampler:
-    """The Optuna sampler called ``name``, seeded."""
-    _check_choice("sampler", name, SAMPLERS)
-    if name == "tpe":
-        return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
-    if name == "gp":
-        return optuna.samplers.GPSampler(seed=seed)
-    if name == "cmaes":
-        if multi_objective:
-            raise StudyError("sampler 'cmaes' is single-objective; expected tpe, gp, random or nsga2")
-        return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
-    if name == "nsga2":
-        return optuna.samplers.NSGAIISampler(seed=seed)
-    return optuna.samplers.RandomSampler(seed=seed)
-
-
-def make_pruner(name: str) -> optuna.pruners.BasePruner:
-    """The pruner called ``name``: the median rule waits for 5 complete trials."""
-    _check_choice("pruner", name, PRUNERS)
-    if name == "median":
-        return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=0)
-    if name == "halving":
-        return optuna.pruners.SuccessiveHalvingPruner()
-    return optuna.pruners.NopPruner()
+        unbeaten = self.running_trial_ids_without_heartbeat(study_id, oldest)
+        return stale + [t for t in unbeaten if t not in stale]

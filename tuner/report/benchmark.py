@@ -22,9 +22,9 @@ from typing import Any
 
 import pandas as pd
 
-from tuner.evaluate import Evaluation, EvaluationSettings, evaluate
-from tuner.io import atomic_write_text
-from tuner.surfaces import Scenario
+from tuner.eval.evaluate import Evaluation, EvaluationSettings, evaluate
+from algorithms.files import atomic_write_text
+from tuner.sim.scenarios import Scenario
 
 #: Scenario whose search paths are drawn (paper Figure 8 uses a window centred
 #: on the peak); the first dataset's centre window.
@@ -61,7 +61,7 @@ def run_benchmark(
     """Run the benchmark and write every output file into ``out_dir``."""
     from tqdm import tqdm
 
-    from tuner.evaluate import make_tasks
+    from tuner.eval.evaluate import make_tasks
 
     n_runs = len(make_tasks(configs, len(scenarios), seeds))
     started = time.perf_counter()
@@ -82,9 +82,9 @@ def write_outputs(
     save_paths: bool,
 ) -> list[Path]:
     """Write results, summary tables and figures; return the files written."""
-    from tuner.plots import plot_data_profiles, plot_search_paths
-    from tuner.profiles import summary_table
-    from tuner.tables import paper_tables_markdown
+    from tuner.report.plots import plot_data_profiles, plot_search_paths
+    from tuner.eval.profiles import summary_table
+    from tuner.report.tables import paper_tables_markdown
 
     out_dir.mkdir(parents=True, exist_ok=True)
     results = evaluation.results

@@ -21,7 +21,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from algorithms.files import atomic_write
-from tuner.profiles import (
+from tuner.eval.profiles import (
     PAPER_ORDER,
     ProfileBy,
     display_name,

@@ -8,7 +8,7 @@ from typing import Any
 
 import pandas as pd
 
-from tuner.profiles import REGIME_ORDER, display_name, order_algorithms, order_regimes
+from tuner.eval.profiles import REGIME_ORDER, display_name, order_algorithms, order_regimes
 
 #: Which summary column each table of ``paper_tables.json`` reports.
 PAPER_TABLE_METRICS: dict[str, str] = {

@@ -20,7 +20,7 @@ import numpy as np
 
 from algorithms.errors import StageLimitError
 from algorithms.stage import RESOLUTION_V, STAGE_MAX_V, STAGE_MIN_V
-from tuner.surfaces import Scenario
+from tuner.sim.scenarios import Scenario
 
 #: Targets this far outside the travel range (V) are accepted and clamped.
 BOUNDS_TOLERANCE_V = 1e-9

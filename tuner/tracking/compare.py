@@ -5,19 +5,9 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
-from tuner.tracking import (
-    ALGORITHM_TAG,
-    DIRECTION_TAG,
-    KIND_TAG,
-    PAPER_DEFAULT_TAG,
-    PARENT_TAG,
-    REGIME_TAG,
-    STATE_TAG,
-    STUDY_TAG,
-    _make_client,
-    _wrapped,
-)
-from tuner.uris import _sqlite_path, check_tracking_uri, resolve_tracking_uri
+from tuner.tracking import tags as T
+from tuner.tracking.tracker import open_client, tracking_errors
+from tuner.tracking.uris import check_tracking_uri, resolve_tracking_uri, sqlite_path
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -47,16 +37,16 @@ def compare_runs(tracking_uri: str | None) -> pd.DataFrame:
 
     uri = resolve_tracking_uri(tracking_uri)
     check_tracking_uri(uri)  # a missing folder or an unreachable server is an error
-    path = _sqlite_path(uri)
+    path = sqlite_path(uri)
     if path is not None and not path.exists():  # a store never written to: nothing to compare
         return pd.DataFrame(columns=COMPARE_COLUMNS)
-    client = _make_client(uri)
-    with _wrapped(uri):
+    client = open_client(uri)
+    with tracking_errors(uri):
         trials = _search_all(
-            client, f"tags.`{KIND_TAG}` = 'trial' and tags.`{STATE_TAG}` = 'COMPLETE'"
+            client, f"tags.`{T.KIND}` = 'trial' and tags.`{T.STATE}` = 'COMPLETE'"
         )
-        parents = {r.info.run_id: r for r in _search_all(client, f"tags.`{KIND_TAG}` = 'study'")}
-    rows = [_trial_row(run, parents.get(run.data.tags.get(PARENT_TAG, ""))) for run in trials]
+        parents = {r.info.run_id: r for r in _search_all(client, f"tags.`{T.KIND}` = 'study'")}
+    rows = [_trial_row(run, parents.get(run.data.tags.get(T.PARENT, ""))) for run in trials]
     frame = pd.DataFrame(rows)
     if frame.empty:
         return pd.DataFrame(columns=COMPARE_COLUMNS)
@@ -87,14 +77,14 @@ def _trial_row(run: Run, parent: Run | None) -> dict[str, Any]:
     def tag(key: str, default: str) -> str:
         return tags.get(key) or parent_tags.get(key) or default
 
-    parent_id = tags.get(PARENT_TAG, "")
-    study = tag(STUDY_TAG, parent.info.run_name if parent and parent.info.run_name else parent_id)
+    parent_id = tags.get(T.PARENT, "")
+    study = tag(T.STUDY, parent.info.run_name if parent and parent.info.run_name else parent_id)
     return {
-        "algorithm": tag(ALGORITHM_TAG, "unknown"),
-        "regime": tag(REGIME_TAG, "unknown"),
+        "algorithm": tag(T.ALGORITHM, "unknown"),
+        "regime": tag(T.REGIME, "unknown"),
         "study": study,
-        "minimize": tag(DIRECTION_TAG, "maximize").lower() == "minimize",
-        "paper_default": tags.get(PAPER_DEFAULT_TAG, "").lower() == "true",
+        "minimize": tag(T.DIRECTION, "maximize").lower() == "minimize",
+        "paper_default": tags.get(T.PAPER_DEFAULT, "").lower() == "true",
         "run_id": run.info.run_id,
         **{m: run.data.metrics.get(m, math.nan) for m in _COMPARED_METRICS},
     }
@@ -115,7 +105,7 @@ def _compare_group(group: pd.DataFrame) -> dict[str, Any]:
 
 
 def _ordered(frame: pd.DataFrame) -> pd.DataFrame:
-    from tuner.profiles import order_algorithms, order_regimes
+    from tuner.eval.profiles import order_algorithms, order_regimes
 
     rank_a = {n: i for i, n in enumerate(order_algorithms(frame["algorithm"]))}
     rank_r = {n: i for i, n in enumerate(order_regimes(frame["regime"]))}

@@ -1,4 +1,4 @@
-"""MLflow logging of studies, trials and benchmarks, and the tuned-vs-default comparison.
+"""MLflow logging of studies, trials and benchmarks through one :class:`Tracker`.
 
 Everything goes through :class:`mlflow.MlflowClient` (no global ``mlflow.start_run``
 state), because trials are logged from several worker processes at once.
@@ -13,7 +13,7 @@ Layout in MLflow:
 * the trial with ``aligntune.paper_default=true`` is the paper-default baseline;
 * one run per ``aligntune benchmark`` in experiment ``benchmark``.
 
-Tags read by :func:`compare_runs` on a trial (falling back to its parent run):
+Tags read by :func:`tuner.tracking.compare.compare_runs` on a trial (falling back to its parent run):
 ``aligntune.algorithm``, ``aligntune.regime``, ``aligntune.study`` and
 ``aligntune.direction`` (``maximize``, the default, or ``minimize``).
 """
@@ -25,46 +25,30 @@ import math
 import os
 import re
 import socket
-import subprocess
 import tempfile
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from algorithms.errors import AligntuneError
-from tuner.uris import (  # noqa: F401  (re-exported: the URI helpers used to live here)
-    HEALTH_TIMEOUT_S,
-    TrackingError,
-    _default_uri,
-    _driver_uri,
-    _first_line,
-    _is_server,
-    _sqlite_path,
+from tuner.errors import TrackingError
+from tuner.tracking import tags as T
+from tuner.tracking.provenance import process_identity, provenance
+from tuner.tracking.uris import (
     check_tracking_uri,
-    default_tracking_uri,
+    default_uri,
+    driver_uri,
+    first_line,
+    is_server,
     mask_uri,
     resolve_tracking_uri,
+    sqlite_path,
 )
 
 if TYPE_CHECKING:
     import pandas as pd
     from mlflow import MlflowClient
-
-#: Tag keys (stable: other tools filter on them).
-KIND_TAG = "aligntune.kind"
-STATE_TAG = "aligntune.state"
-TRIAL_TAG = "aligntune.trial_number"
-ALGORITHM_TAG = "aligntune.algorithm"
-REGIME_TAG = "aligntune.regime"
-STUDY_TAG = "aligntune.study"
-DIRECTION_TAG = "aligntune.direction"
-PAPER_DEFAULT_TAG = "aligntune.paper_default"
-PARENT_TAG = "mlflow.parentRunId"
-HOST_TAG = "aligntune.host"
-PROCESS_TAG = "aligntune.process"
-FAILURE_TAG = "aligntune.failure"
 
 BENCHMARK_EXPERIMENT = "benchmark"
 RESULTS_ARTIFACT = "results.csv"
@@ -76,72 +60,16 @@ RUN_STATUSES = ("FINISHED", "FAILED", "KILLED")
 
 def _artifact_location(uri: str, experiment_name: str) -> str | None:
     """Local artifact folder for a database store (None: the server decides)."""
-    if _is_server(uri) or uri.startswith("databricks"):
+    if is_server(uri) or uri.startswith("databricks"):
         return None
-    path = _sqlite_path(uri)
+    path = sqlite_path(uri)
     root = path.resolve().parent if path is not None else Path("runs").resolve()
     slug = re.sub(r"[^A-Za-z0-9._-]+", "_", experiment_name).strip("_") or "experiment"
     return (root / "mlartifacts" / slug).as_uri()
 
 
-# ----------------------------------------------------------------------------- provenance
 
 
-def provenance() -> dict[str, str]:
-    """Package version, git commit and dirty flag of the aligntune source tree.
-
-    Returns:
-        ``{"aligntune.version", "aligntune.git_commit", "aligntune.git_dirty"}``;
-        ``"unknown"`` where a value cannot be found (not a checkout, no git).
-    """
-    try:
-        version = metadata.version("aligntune")
-    except metadata.PackageNotFoundError:
-        version = "unknown"
-    commit = _git("rev-parse", "HEAD")
-    dirty = _git("status", "--porcelain", "--untracked-files=no") if commit else None
-    return {
-        "aligntune.version": version,
-        "aligntune.git_commit": commit or "unknown",
-        "aligntune.git_dirty": "unknown" if dirty is None else str(bool(dirty)).lower(),
-    }
-
-
-def _git(*args: str) -> str | None:
-    """Output of ``git <args>`` in the source folder, None on any failure."""
-    try:
-        done = subprocess.run(
-            ["git", *args],
-            cwd=Path(__file__).resolve().parent,
-            capture_output=True,
-            text=True,
-            timeout=2.0,
-            check=True,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return done.stdout.strip()
-
-
-# ----------------------------------------------------------------------------- entities
-
-
-def process_identity(pid: int | None = None) -> str | None:
-    """``<boot id>:<pid namespace>:<pid>:<start time>`` of a process, None if unknown.
-
-    Linux only (read from ``/proc``); None elsewhere, or when ``pid`` (default:
-    this process) does not exist. Two processes with the same identity are
-    the same process: a recycled pid has another start time.
-    """
-    pid = os.getpid() if pid is None else pid
-    try:
-        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
-        namespace = os.readlink("/proc/self/ns/pid").replace(":", "")
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return None
-    start_ticks = stat.rsplit(")", 1)[1].split()[19]  # field 22, after the command name
-    return f"{boot}:{namespace}:{pid}:{start_ticks}"
 
 
 def _now_ms() -> int:
@@ -189,7 +117,6 @@ def _check_status(status: str) -> str:
     return status
 
 
-# ----------------------------------------------------------------------------- tracker
 
 
 class Tracker:
@@ -225,7 +152,7 @@ class Tracker:
     def client(self) -> MlflowClient:
         """This process's client (checks the URI on first use)."""
         if self._client_obj is None or self._client_pid != os.getpid():
-            self._client_obj = _make_client(self.tracking_uri)
+            self._client_obj = open_client(self.tracking_uri)
             self._client_pid = os.getpid()
             self._experiment_id = None
         return self._client_obj
@@ -235,7 +162,7 @@ class Tracker:
         """The experiment's id; created if missing, race-safe across processes."""
         if self._experiment_id is None or self._client_pid != os.getpid():
             client = self.client
-            with _wrapped(self.tracking_uri):
+            with tracking_errors(self.tracking_uri):
                 self._experiment_id = _get_or_create_experiment(
                     client, self.experiment_name, self.tracking_uri
                 )
@@ -243,8 +170,8 @@ class Tracker:
 
     def start_parent_run(self, run_name: str, tags: dict, params: dict) -> str:
         """Create the study's parent run (provenance, host and process tags added); return its id."""
-        all_tags = {KIND_TAG: "study", HOST_TAG: socket.gethostname(),
-                    PROCESS_TAG: process_identity() or "", **provenance(), **tags}
+        all_tags = {T.KIND: "study", T.HOST: socket.gethostname(),
+                    T.PROCESS: process_identity() or "", **provenance(), **tags}
         return self._create_run(run_name, all_tags, params, {})
 
     def close_abandoned_parent_runs(self) -> list[str]:
@@ -263,18 +190,18 @@ class Tracker:
         if here is None:
             return []
         host, boot, namespace = socket.gethostname(), *here.split(":")[:2]
-        query = f"tags.`{KIND_TAG}` = 'study' and attributes.status = 'RUNNING'"
+        query = f"tags.`{T.KIND}` = 'study' and attributes.status = 'RUNNING'"
         closed = []
-        with _wrapped(self.tracking_uri):
+        with tracking_errors(self.tracking_uri):
             for run in self.client.search_runs([self.experiment_id], query, max_results=1000):
                 tags = run.data.tags
-                parts = tags.get(PROCESS_TAG, "").split(":")
-                if tags.get(HOST_TAG) != host or len(parts) != 4 or parts[:2] != [boot, namespace]:
+                parts = tags.get(T.PROCESS, "").split(":")
+                if tags.get(T.HOST) != host or len(parts) != 4 or parts[:2] != [boot, namespace]:
                     continue
                 pid = parts[2]
-                if not pid.isdigit() or process_identity(int(pid)) == tags[PROCESS_TAG]:
+                if not pid.isdigit() or process_identity(int(pid)) == tags[T.PROCESS]:
                     continue  # malformed, or still running
-                self.client.set_tag(run.info.run_id, FAILURE_TAG,
+                self.client.set_tag(run.info.run_id, T.FAILURE,
                                     f"its invocation (pid {pid} on {host}) ended without closing it")
                 self.client.set_terminated(run.info.run_id, "KILLED")
                 closed.append(run.info.run_id)
@@ -308,13 +235,13 @@ class Tracker:
             )
         all_tags = {
             **tags,
-            PARENT_TAG: parent_run_id,
-            KIND_TAG: "trial",
-            STATE_TAG: state,
-            TRIAL_TAG: trial_number,
+            T.PARENT: parent_run_id,
+            T.KIND: "trial",
+            T.STATE: state,
+            T.TRIAL: trial_number,
         }
         run_id = self._create_run(f"trial-{trial_number}", all_tags, params, metrics)
-        with _wrapped(self.tracking_uri):
+        with tracking_errors(self.tracking_uri):
             if results is not None:
                 self._log_frame(run_id, results, RESULTS_ARTIFACT)
             self.client.set_terminated(run_id, TRIAL_STATUS[state])
@@ -342,7 +269,7 @@ class Tracker:
         self._log_batch(run_id, {}, metrics, tags)
         for folder, path in pairs:
             self.log_artifact(run_id, Path(path), folder or None)
-        with _wrapped(self.tracking_uri):
+        with tracking_errors(self.tracking_uri):
             self.client.set_terminated(run_id, status)
 
     def log_artifact(self, run_id: str, path: Path, artifact_path: str | None = None) -> None:
@@ -350,7 +277,7 @@ class Tracker:
         path = Path(path)
         if not path.exists():
             raise TrackingError(f"artifact {str(path)!r} does not exist; expected a file or folder")
-        with _wrapped(self.tracking_uri):
+        with tracking_errors(self.tracking_uri):
             if path.is_dir():
                 self.client.log_artifacts(run_id, str(path), artifact_path)
             else:
@@ -368,7 +295,7 @@ class Tracker:
             except (MlflowException, OSError) as exc:
                 raise TrackingError(
                     f"run {run_id!r} in {mask_uri(self.tracking_uri)} has no readable "
-                    f"{RESULTS_ARTIFACT} ({_first_line(exc)}); expected a trial run"
+                    f"{RESULTS_ARTIFACT} ({first_line(exc)}); expected a trial run"
                 ) from None
             return pd.read_csv(local)
 
@@ -376,7 +303,7 @@ class Tracker:
 
     def _create_run(self, name: str, tags: dict, params: dict, metrics: dict) -> str:
         experiment_id = self.experiment_id
-        with _wrapped(self.tracking_uri):
+        with tracking_errors(self.tracking_uri):
             run = self.client.create_run(experiment_id, run_name=name)
         self._log_batch(run.info.run_id, params, metrics, tags)
         return run.info.run_id
@@ -385,7 +312,7 @@ class Tracker:
         from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAMS_TAGS_PER_BATCH
 
         client = self.client
-        with _wrapped(self.tracking_uri):
+        with tracking_errors(self.tracking_uri):
             for chunk in _chunks(_params(params), MAX_PARAMS_TAGS_PER_BATCH):
                 client.log_batch(run_id, params=chunk)
             for chunk in _chunks(_tags(tags), MAX_PARAMS_TAGS_PER_BATCH):
@@ -418,22 +345,19 @@ def _no_progress_bar() -> Iterator[None]:
 def open_client(uri: str) -> MlflowClient:
     """A checked :class:`~mlflow.MlflowClient` for ``uri`` (see :func:`check_tracking_uri`).
 
+    A SQLite store is opened (and migrated) under a file lock.
+
     Raises:
         TrackingError: the store is unreachable or malformed (URI masked).
     """
-    return _make_client(uri)
-
-
-def _make_client(uri: str) -> MlflowClient:
-    """A checked client; a SQLite store is opened (and migrated) under a file lock."""
     from mlflow import MlflowClient
 
     check_tracking_uri(uri)
-    path = _sqlite_path(uri)
-    if path is not None and uri == _default_uri():
+    path = sqlite_path(uri)
+    if path is not None and uri == default_uri():
         path.parent.mkdir(parents=True, exist_ok=True)  # the default runs/ folder, on first use
-    with _wrapped(uri), _file_lock(path.with_name(path.name + ".lock") if path else None):
-        client = MlflowClient(tracking_uri=_driver_uri(uri))
+    with tracking_errors(uri), _file_lock(path.with_name(path.name + ".lock") if path else None):
+        client = MlflowClient(tracking_uri=driver_uri(uri))
         if path is not None:  # first use creates the tables: two processes must not race
             client.search_experiments(max_results=1)
         return client
@@ -474,7 +398,7 @@ def _get_or_create_experiment(client: MlflowClient, name: str, uri: str) -> str:
     return experiment.experiment_id
 
 
-class _wrapped:
+class tracking_errors:
     """Context manager turning MLflow / database failures into one-line TrackingErrors."""
 
     def __init__(self, uri: str) -> None:
@@ -492,13 +416,12 @@ class _wrapped:
             ("sqlalchemy", "alembic", "requests", "urllib3")
         ):
             raise TrackingError(
-                f"MLflow tracking store {mask_uri(self.uri)} failed: {_first_line(exc)}; "
+                f"MLflow tracking store {mask_uri(self.uri)} failed: {first_line(exc)}; "
                 "expected a reachable server or a writable sqlite:/// database"
             ) from None
         return False
 
 
-# ----------------------------------------------------------------------------- benchmark
 
 
 def log_benchmark_run(
@@ -515,7 +438,7 @@ def log_benchmark_run(
     """
     tracker = Tracker(tracking_uri, BENCHMARK_EXPERIMENT)
     metrics = _summary_metrics(summary)
-    all_tags = {KIND_TAG: "benchmark", **provenance(), **tags}
+    all_tags = {T.KIND: "benchmark", **provenance(), **tags}
     run_id = tracker._create_run(Path(out_dir).name, all_tags, params, metrics)
     tracker.finish_parent_run(run_id, {}, {}, [Path(out_dir)])
     return run_id
@@ -535,4 +458,3 @@ def _summary_metrics(summary: pd.DataFrame) -> dict[str, float]:
     }
 
 
-# ----------------------------------------------------------------------------- compare

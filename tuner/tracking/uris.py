@@ -13,7 +13,7 @@ import urllib.parse
 import urllib.request
 from pathlib import Path
 
-from algorithms.errors import AligntuneError
+from tuner.errors import TrackingError
 
 HEALTH_TIMEOUT_S = 2.0
 _SCHEMES = ("http", "https", "sqlite", "postgresql", "mysql", "mssql", "file", "databricks")
@@ -31,14 +31,7 @@ _DATABASES = ("postgresql", "mysql", "mssql")
 _TIMEOUT_DRIVERS = ("", "psycopg2", "psycopg", "pymysql", "mysqldb")
 
 
-class TrackingError(AligntuneError):
-    """The MLflow store is unreachable or malformed, or a logged value is invalid."""
-
-
-# ----------------------------------------------------------------------------- URIs
-
-
-def _default_uri() -> str:
+def default_uri() -> str:
     """The default tracking URI, without creating its folder."""
     return f"sqlite:///{Path('runs').resolve() / 'mlflow.db'}"
 
@@ -46,7 +39,7 @@ def _default_uri() -> str:
 def default_tracking_uri() -> str:
     """``sqlite:///<abs path of ./runs/mlflow.db>``; creates ``runs/``."""
     Path("runs").resolve().mkdir(parents=True, exist_ok=True)
-    return _default_uri()
+    return default_uri()
 
 
 def resolve_tracking_uri(uri: str | None) -> str:
@@ -55,7 +48,7 @@ def resolve_tracking_uri(uri: str | None) -> str:
     Nothing is created: the default ``runs/`` folder is made when a client first
     opens the store, so a command that fails on bad input leaves no folder behind.
     """
-    return uri or os.environ.get("MLFLOW_TRACKING_URI") or _default_uri()
+    return uri or os.environ.get("MLFLOW_TRACKING_URI") or default_uri()
 
 
 def mask_uri(uri: str) -> str:
@@ -75,20 +68,33 @@ def mask_uri(uri: str) -> str:
     return _SECRET_PAIR.sub(r"\1***", _USERINFO.sub(userinfo, uri))
 
 
-def _sqlite_path(uri: str) -> Path | None:
-    """The database file of a ``sqlite:///`` URI (None for other URIs or ``:memory:``)."""
-    if not uri.startswith("sqlite:"):
+def sqlite_file(url: str) -> Path | None:
+    """The database file of a ``sqlite:///PATH`` URL, without its ``?query``.
+
+    None for any other URL, and for an in-memory database (``sqlite://``,
+    ``sqlite:///:memory:``). Relative paths stay relative (to the working folder).
+    """
+    if not url.startswith("sqlite:///"):
         return None
-    if not uri.startswith("sqlite:///"):
+    path = urllib.parse.urlsplit(url).path[1:]
+    return None if path in ("", ":memory:") else Path(path)
+
+
+def sqlite_path(uri: str) -> Path | None:
+    """:func:`sqlite_file` of a tracking URI; a ``sqlite:`` URI without ``///`` is an error.
+
+    Raises:
+        TrackingError: ``sqlite:`` not followed by ``///``.
+    """
+    if uri.startswith("sqlite:") and not uri.startswith("sqlite:///"):
         raise TrackingError(
             f"malformed SQLite tracking URI {mask_uri(uri)!r}; "
             "expected sqlite:///<relative path> or sqlite:////<absolute path>"
         )
-    path = urllib.parse.urlsplit(uri).path[1:]
-    return None if path in ("", ":memory:") else Path(path)
+    return sqlite_file(uri)
 
 
-def _is_server(uri: str) -> bool:
+def is_server(uri: str) -> bool:
     return uri.startswith(("http://", "https://"))
 
 
@@ -107,14 +113,14 @@ def check_tracking_uri(uri: str) -> None:
             f"unsupported tracking URI {mask_uri(uri)!r}; expected one of "
             "http(s)://host:port, sqlite:///path.db, postgresql://, mysql://, mssql://, file:"
         )
-    if _is_server(uri):
+    if is_server(uri):
         _probe_health(uri)
         return
     if scheme in _DATABASES:
         _probe_database(uri)
         return
-    path = _sqlite_path(uri)
-    if path is not None and not path.resolve().parent.is_dir() and uri != _default_uri():
+    path = sqlite_path(uri)
+    if path is not None and not path.resolve().parent.is_dir() and uri != default_uri():
         raise TrackingError(
             f"SQLite tracking URI {mask_uri(uri)!r} points into missing folder "
             f"{str(path.resolve().parent)!r}; expected an existing folder"
@@ -144,7 +150,7 @@ def _probe_health(uri: str) -> None:
         )
 
 
-def _driver_uri(uri: str) -> str:
+def driver_uri(uri: str) -> str:
     """``postgresql://`` -> ``postgresql+psycopg2://`` when only psycopg2 is installed.
 
     SQLAlchemy 2.1 maps a bare ``postgresql://`` to psycopg 3, but the project
@@ -170,7 +176,7 @@ def _probe_database(uri: str) -> None:
 
     expected = "expected a reachable database server or a sqlite:/// URI"
     try:
-        url = sqlalchemy.engine.make_url(_driver_uri(uri))
+        url = sqlalchemy.engine.make_url(driver_uri(uri))
         driver = url.drivername.partition("+")[2]
         connect_args = {"connect_timeout": max(1, int(HEALTH_TIMEOUT_S))} if (
             url.get_backend_name() in ("postgresql", "mysql") and driver in _TIMEOUT_DRIVERS
@@ -183,11 +189,14 @@ def _probe_database(uri: str) -> None:
             engine.dispose()
     except Exception as exc:  # noqa: BLE001 - drivers raise many kinds; one line for the user
         raise TrackingError(
-            f"cannot reach MLflow tracking database {mask_uri(uri)}: {_first_line(exc)}; {expected}"
+            f"cannot reach MLflow tracking database {mask_uri(uri)}: {first_line(exc)}; {expected}"
         ) from None
 
 
-def _first_line(exc: BaseException) -> str:
-    """The first line of an exception's message, masked."""
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (its type name when empty), masked.
+
+    The one way a library's (often multi-line) error becomes part of an aligntune message.
+    """
     text = str(getattr(exc, "message", None) or exc).strip()
     return mask_uri(text.splitlines()[0] if text else type(exc).__name__)

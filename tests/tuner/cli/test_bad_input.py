@@ -24,8 +24,8 @@ import pytest
 
 from algorithms import make_aligner
 from algorithms.config import dump_config
-from tuner.cli import main
-from tuner.scans import bundled_scans_dir
+from tuner.cli.main import main
+from tuner.sim.scans import bundled_scans_dir
 
 SECRET = "hunter2"
 PG_DOWN = f"postgresql+psycopg2://u:{SECRET}@127.0.0.1:1/x"

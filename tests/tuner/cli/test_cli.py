@@ -8,8 +8,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from tuner.cli import main
-from tuner.scans import bundled_scans_dir
+from tuner.cli.main import main
+from tuner.sim.scans import bundled_scans_dir
 
 
 def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import pytest
 
-from tuner.benchmark import paper_tables
-from tuner.evaluate import EvaluationSettings, evaluate
-from tuner.surfaces import build_suite
+from tuner.report.benchmark import paper_tables
+from tuner.eval.evaluate import EvaluationSettings, evaluate
+from tuner.sim.scenarios import build_suite
 
 GEOMETRIC = ("ref_coarse", "ref_coarse_fine", "cross")
 

@@ -8,15 +8,9 @@ import pytest
 
 from algorithms.base import Aligner, AlignerParams
 from algorithms.stage import sample
-from tuner.evaluate import (
-    RESULT_COLUMNS,
-    EvaluationSettings,
-    evaluate,
-    make_tasks,
-    run_one,
-)
-from tuner.probe_card import SimulatedStage
-from tuner.surfaces import Scenario, build_suite
+from tuner.eval.evaluate import RESULT_COLUMNS, EvaluationSettings, evaluate, make_tasks, run_one
+from tuner.sim.probe_card import SimulatedStage
+from tuner.sim.scenarios import Scenario, build_suite
 
 
 @pytest.fixture(scope="module")

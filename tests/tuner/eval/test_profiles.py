@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tuner.profiles import (
+from tuner.eval.profiles import (
     DEFAULT_SCORE_BOUNDS_AU,
     data_profile,
     order_algorithms,

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from algorithms.stage import Trace
-from tuner.regimes import (
+from tuner.eval.regimes import (
     REGIMES,
     SECONDS_PER_AU,
     Regime,

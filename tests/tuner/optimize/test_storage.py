@@ -8,7 +8,7 @@ from pathlib import Path
 import optuna
 import pytest
 
-from tuner.storage import open_storage
+from tuner.optimize.storage import open_storage
 
 State = optuna.trial.TrialState
 # ask() outside optimize() is how these tests stand in for a worker; Optuna warns of it.
@@ -81,7 +81,7 @@ def test_finished_trials_are_never_stale(tmp_path: Path) -> None:
 ASKER = """
 import json, pathlib, sys, time, warnings
 import optuna
-from tuner.storage import open_storage
+from tuner.optimize.storage import open_storage
 warnings.simplefilter("ignore")
 optuna.logging.set_verbosity(optuna.logging.ERROR)
 url, folder, index, rounds = sys.argv[1], pathlib.Path(sys.argv[2]), sys.argv[3], int(sys.argv[4])

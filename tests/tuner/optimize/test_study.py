@@ -15,11 +15,13 @@ from mlflow import MlflowClient
 
 from algorithms import REGISTRY
 from search_spaces import paper_default_params
-from tuner import study as study_module
-from tuner.cli import main
-from tuner.study import StudyConfig, StudyError, split_scenarios
-from tuner.surfaces import build_suite
-from tuner.tuning import run_study
+from tuner.optimize import objective as objective_module
+from tuner.optimize import study as study_module
+from tuner.cli.main import main
+from tuner.errors import StudyError
+from tuner.optimize.config import StudyConfig, split_scenarios
+from tuner.sim.scenarios import build_suite
+from tuner.optimize.run import run_study
 
 State = optuna.trial.TrialState
 
@@ -114,8 +116,8 @@ def test_every_sampler_runs_a_study(tmp_path: Path, scans: Path, sampler: str) -
 
 
 def test_heartbeat_flag_reaches_the_study_config(capsys: pytest.CaptureFixture[str]) -> None:
-    from tuner.cli import build_parser
-    from tuner.cli_tune import _config
+    from tuner.cli.main import build_parser
+    from tuner.cli.tune import _config
 
     args = build_parser().parse_args(["tune", "--algorithm", "cross", "--regime", "HS-H",
                                       "--trials", "1", "--heartbeat-s", "5"])
@@ -235,5 +237,5 @@ def test_a_trial_whose_worker_died_is_failed_on_resume_and_gets_a_failed_mlflow_
     (run,) = client.search_runs([experiment.experiment_id],
                                 f"tags.`aligntune.trial_number` = '{orphan}'")
     assert run.info.status == "FAILED"
-    assert run.data.tags["aligntune.failure"] == study_module.STALE_FAILURE
+    assert run.data.tags["aligntune.failure"] == objective_module.STALE_FAILURE
     assert run.data.tags["mlflow.parentRunId"] == outcome.parent_run_id

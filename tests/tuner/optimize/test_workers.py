@@ -26,11 +26,15 @@ import pytest
 from mlflow import MlflowClient
 
 from search_spaces import paper_default_params
-from tuner import study as study_module
-from tuner import tuning
-from tuner.study import StudyConfig, StudyError, create_or_load, open_storage, split_scenarios
-from tuner.surfaces import build_suite
-from tuner.tuning import run_study
+from tuner.optimize import objective as objective_module
+from tuner.optimize import study as study_module
+from tuner.optimize import run as tuning
+from tuner.errors import StudyError
+from tuner.optimize.config import StudyConfig, split_scenarios
+from tuner.optimize.storage import open_storage
+from tuner.optimize.study import create_or_load
+from tuner.sim.scenarios import build_suite
+from tuner.optimize.run import run_study
 
 State = optuna.trial.TrialState
 POSTGRES_URL = os.environ.get("ALIGNTUNE_TEST_POSTGRES",
@@ -280,7 +284,7 @@ def _assert_failed_run(tracking: str, study_name: str, number: int) -> None:
     (run,) = [r for r in trial_runs.values()
               if r.data.tags["aligntune.trial_number"] == str(number)]
     assert run.info.status == "FAILED" and run.data.tags["aligntune.state"] == "FAIL"
-    assert run.data.tags["aligntune.failure"] == study_module.STALE_FAILURE
+    assert run.data.tags["aligntune.failure"] == objective_module.STALE_FAILURE
 
 
 class _RecordingContext:

@@ -8,9 +8,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from tuner.cli import main
-from tuner.evaluate import RESULT_COLUMNS
-from tuner.scans import bundled_scans_dir
+from tuner.cli.main import main
+from tuner.eval.evaluate import RESULT_COLUMNS
+from tuner.sim.scans import bundled_scans_dir
 
 
 @pytest.fixture(scope="module")

@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 from test_profiles import _tiny
 
-from tuner.benchmark import paper_tables
-from tuner.profiles import summary_table
-from tuner.tables import paper_comparison, paper_tables_markdown
+from tuner.report.benchmark import paper_tables
+from tuner.eval.profiles import summary_table
+from tuner.report.tables import paper_comparison, paper_tables_markdown
 
 
 def test_paper_tables_markdown_layout() -> None:

@@ -9,8 +9,8 @@ import pytest
 
 from algorithms.errors import StageLimitError
 from algorithms.stage import RESOLUTION_V, Stage, TracingStage, best_of, sample
-from tuner.probe_card import MeterNoise, SimulatedStage
-from tuner.surfaces import Scenario
+from tuner.sim.probe_card import MeterNoise, SimulatedStage
+from tuner.sim.scenarios import Scenario
 
 
 def plane_scenario() -> Scenario:

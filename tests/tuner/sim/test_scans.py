@@ -8,21 +8,23 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from tuner.scans import (
-    BUNDLED_SPECS,
+from tuner.errors import ScanFormatError
+from tuner.sim.scans import (
     MIN_SCAN_POINTS,
     Scan,
-    ScanFormatError,
-    ScanSpec,
-    SecondaryLobe,
     bundled_scans_dir,
-    clean_power_w,
-    generate_scan,
     list_scan_files,
     read_scan,
     read_scans,
-    write_bundled_scans,
     write_scan,
+)
+from tuner.sim.synthetic import (
+    BUNDLED_SPECS,
+    ScanSpec,
+    SecondaryLobe,
+    clean_power_w,
+    generate_scan,
+    write_bundled_scans,
 )
 
 

@@ -11,20 +11,18 @@ from scipy.interpolate import RBFInterpolator
 
 import tuner.scans
 import tuner.surfaces as surfaces
-from tuner.scans import Scan
-from tuner.surfaces import (
+from tuner.sim.scans import Scan
+from tuner.errors import UnknownScenarioError
+from tuner.sim.scenarios import build_suite, get_scenario, windows
+from tuner.sim.surfaces import (
     CACHE_ENV_VAR,
     ReconstructionParams,
     Surface,
-    UnknownScenarioError,
-    build_suite,
     cache_key,
     cached_surface,
     default_cache_dir,
     fit_rbf,
-    get_scenario,
     reconstruct,
-    windows,
 )
 
 PEAK_W = 1e-3

@@ -28,12 +28,15 @@ from mlflow import MlflowClient
 
 from algorithms.errors import AligntuneError
 
-from tuner.cli import main, one_line
+from tuner.cli.args import one_line
+from tuner.cli.main import main
 from tuner.export import export_all, export_trial
-from tuner.scans import bundled_scans_dir
-from tuner.study import StudyConfig, open_storage
-from tuner.tracking import Tracker, check_tracking_uri, mask_uri
-from tuner.tuning import run_study
+from tuner.sim.scans import bundled_scans_dir
+from tuner.optimize.config import StudyConfig
+from tuner.optimize.storage import open_storage
+from tuner.tracking.tracker import Tracker
+from tuner.tracking.uris import check_tracking_uri, mask_uri
+from tuner.optimize.run import run_study
 
 SECRET = "hunter2"
 PG_HOST, PG_PORT = "127.0.0.1", 5432

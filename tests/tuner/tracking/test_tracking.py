@@ -14,11 +14,14 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from tuner import tracking
-from tuner.cli_compare import add_parser, cmd_compare, markdown_table
-from tuner.compare import COMPARE_COLUMNS, compare_runs
-from tuner.tracking import Tracker, log_benchmark_run
-from tuner.uris import TrackingError, mask_uri
+from tuner.tracking import provenance as tracking
+from tuner.tracking import tags as T
+from tuner.tracking import tracker as tracker_module
+from tuner.cli.compare import add_parser, cmd_compare, markdown_table
+from tuner.tracking.compare import COMPARE_COLUMNS, compare_runs
+from tuner.tracking.tracker import Tracker, log_benchmark_run
+from tuner.errors import TrackingError
+from tuner.tracking.uris import mask_uri, resolve_tracking_uri
 
 _REAL_GIT = tracking._git
 
@@ -45,11 +48,11 @@ def _study(
 ) -> tuple[Tracker, str, list[str]]:
     """A fake study: a parent run and one COMPLETE trial per objective."""
     tracker = Tracker(uri, name)
-    tags = {tracking.ALGORITHM_TAG: algorithm, tracking.REGIME_TAG: "HS-H"}
-    parent = tracker.start_parent_run(name, {**tags, tracking.STUDY_TAG: name}, {"n_trials": 3})
+    tags = {T.ALGORITHM: algorithm, T.REGIME: "HS-H"}
+    parent = tracker.start_parent_run(name, {**tags, T.STUDY: name}, {"n_trials": 3})
     run_ids = []
     for number, objective in enumerate(objectives):
-        extra = {tracking.PAPER_DEFAULT_TAG: "true"} if number == default_index else {}
+        extra = {T.PAPER_DEFAULT: "true"} if number == default_index else {}
         metrics = {
             "objective": objective,
             "success_rate": objective / 2,
@@ -88,15 +91,16 @@ def test_default_tracking_uri_is_absolute_sqlite(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    uri = tracking.default_tracking_uri()
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    uri = resolve_tracking_uri(None)
     assert uri == f"sqlite:///{tmp_path.resolve() / 'runs' / 'mlflow.db'}"
-    assert (tmp_path / "runs").is_dir()
+    assert not (tmp_path / "runs").exists()  # made on first use, not by resolving
 
 
 def test_artifact_location_beside_sqlite_db(tmp_path: Path) -> None:
-    location = tracking._artifact_location(f"sqlite:///{tmp_path / 'mlflow.db'}", "my study")
+    location = tracker_module._artifact_location(f"sqlite:///{tmp_path / 'mlflow.db'}", "my study")
     assert location == (tmp_path / "mlartifacts" / "my_study").as_uri()
-    assert tracking._artifact_location("http://h:5000", "x") is None
+    assert tracker_module._artifact_location("http://h:5000", "x") is None
 
 
 def test_unreachable_server_fails_fast_with_masked_uri() -> None:
@@ -199,7 +203,7 @@ def test_abandoned_parent_runs_on_this_host_are_closed_killed(store: str) -> Non
     assert pid == str(os.getpid())
 
     def parent(name: str, **tags: str) -> str:
-        return tracker.start_parent_run(name, {getattr(tracking, k): v for k, v in tags.items()}, {})
+        return tracker.start_parent_run(name, {getattr(T, k.removesuffix('_TAG')): v for k, v in tags.items()}, {})
 
     live = parent("live")  # this process
     gone = parent("gone", PROCESS_TAG=f"{boot}:{namespace}:{dead_pid}:{start}")
@@ -217,7 +221,7 @@ def test_abandoned_parent_runs_on_this_host_are_closed_killed(store: str) -> Non
               for run_id in (live, gone, recycled, container, rebooted, remote, garbled, done)}
     assert status == {live: "RUNNING", gone: "KILLED", recycled: "KILLED", container: "RUNNING",
                       rebooted: "RUNNING", remote: "RUNNING", garbled: "RUNNING", done: "FINISHED"}
-    assert f"pid {dead_pid}" in tracker.client.get_run(gone).data.tags[tracking.FAILURE_TAG]
+    assert f"pid {dead_pid}" in tracker.client.get_run(gone).data.tags[T.FAILURE]
     assert tracker.close_abandoned_parent_runs() == []
 
 

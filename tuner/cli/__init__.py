@@ -1,0 +1,1 @@
+"""The ``aligntune`` command line: one module per command group (:mod:`tuner.cli.main` is the entry)."""

@@ -1,0 +1,69 @@
+"""What every ``aligntune`` command shares: the one-line-error parser and argument types.
+
+Every error the user can cause prints one line on stderr naming the bad value
+and what was expected, and exits with status :data:`EXIT_USAGE` (no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from typing import NoReturn
+
+from tuner.tracking.uris import mask_uri
+
+EXIT_USAGE = 2
+DEFAULT_STORAGE = "sqlite:///runs/optuna.db"
+
+
+def one_line(text: str) -> str:
+    """``text`` on one line (line breaks become ``"; "``), passwords masked.
+
+    The last guard of the CLI contract: whatever an error message holds (a
+    library's multi-line text, a URL with a password), the user sees one line
+    without secrets.
+    """
+    lines = [line.strip() for line in str(text).splitlines() if line.strip()]
+    return mask_uri("; ".join(lines))
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse that reports errors on one line."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"aligntune: error: {one_line(message)} (see '{self.prog} --help')\n")
+
+
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= ``minimum``, or one clear line."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"got {value}; expected an integer >= {minimum}")
+        return value
+
+    return parse
+
+
+positive_int = int_at_least(1)
+non_negative_int = int_at_least(0)
+
+
+def non_negative_float(text: str) -> float:
+    """An argparse type: a number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value >= 0.0:
+        raise argparse.ArgumentTypeError(f"got {value}; expected a number >= 0")
+    return value
+
+
+def comma_list(text: str) -> list[str]:
+    """An argparse type: ``a, b,c`` -> ``["a", "b", "c"]`` (empty items dropped)."""
+    return [item.strip() for item in text.split(",") if item.strip()]

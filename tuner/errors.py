@@ -1,0 +1,39 @@
+"""Every exception the tuning harness raises on purpose, under one root.
+
+:class:`TunerError` derives from :class:`algorithms.errors.AligntuneError`, so
+the CLI (and any caller) catches one type and prints one line. Each message
+names the bad value and what was expected. The controller-side errors
+(``ConfigError``, ``StageLimitError``, ...) live in :mod:`algorithms.errors`.
+"""
+
+from __future__ import annotations
+
+from algorithms.errors import AligntuneError
+
+
+class TunerError(AligntuneError):
+    """Root of the tuning harness's errors."""
+
+
+class ScanFormatError(TunerError, ValueError):
+    """A scan file that cannot be used; the message names file, line and value."""
+
+
+class UnknownScenarioError(TunerError, LookupError):
+    """A scenario id that is not in the suite."""
+
+
+class StudyError(TunerError, ValueError):
+    """A study that cannot be created, opened or run as asked."""
+
+
+class TrackingError(TunerError):
+    """The MLflow store is unreachable or malformed, or a logged value is invalid."""
+
+
+class ExportError(TunerError, ValueError):
+    """A study, trial or output file that cannot be exported as asked."""
+
+
+class CliError(TunerError, ValueError):
+    """A bad command-line value (or combination of values)."""

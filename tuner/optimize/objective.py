@@ -1,0 +1,190 @@
+"""The trial function: suggest parameters, run the training scenarios, report, score.
+
+Each trial suggests parameters (the aligner family's module in
+:mod:`search_spaces`), runs the aligner on the *training* scenarios and returns
+the data-profile score of :mod:`tuner.eval.profiles`; the held-out scenarios are
+scored too and recorded beside it, never optimised. Intermediate scores are
+reported every ``report_every`` scenarios, on a fixed shuffled order, so the
+pruner can stop a hopeless trial early. Every trial is logged as an MLflow run
+nested under the invocation's parent run (:mod:`tuner.tracking.tracker`).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import optuna
+import pandas as pd
+
+from algorithms import make_aligner
+from algorithms.config import plain
+from tuner.eval.evaluate import EvaluationSettings, run_one
+from tuner.eval.profiles import score_runs, solved, success_interval
+from tuner.eval.regimes import get_regime
+from tuner.optimize.config import Split, StudyConfig, training_order
+from tuner.tracking import tags as T
+
+
+#: ``aligntune.failure`` tag of a trial the heartbeat failed (its worker died mid-trial).
+STALE_FAILURE = "its worker stopped beating (killed or lost) mid-trial; failed by the heartbeat"
+
+
+def trial_metrics(rows: pd.DataFrame, bounds_au: tuple[float, float]) -> dict[str, float]:
+    """Score and summary metrics of one trial's runs under one regime."""
+    done = solved(rows)
+    low, high = success_interval(done) if len(rows) else (math.nan, math.nan)
+    ok = rows[rows["error"] == ""]
+    return {
+        "score": score_runs(rows["time_au"].to_numpy(float), done, *bounds_au),
+        "success_rate": float(done.mean()) if len(rows) else math.nan,
+        "success_low": low,
+        "success_high": high,
+        "mean_time_s": float(ok["time_s"].mean()),
+        "median_time_s": float(ok["time_s"].median()),
+        "mean_time_au": float(ok["time_au"].mean()),
+        "median_time_au": float(ok["time_au"].median()),
+        "mean_steps": float(ok["steps"].mean()),
+        "mean_accuracy": float(ok["accuracy"].mean()),
+        "n_errors": int((rows["error"] != "").sum()),
+    }
+
+
+@dataclass
+class Objective:
+    """The trial function: suggest, run on training scenarios, report, score.
+
+    Attributes:
+        config: the study's settings.
+        split: training and held-out scenarios.
+        tracker: MLflow logger (None: no tracking).
+        parent_run_id: the invocation's MLflow parent run.
+    """
+
+    config: StudyConfig
+    split: Split
+    tracker: Any = None
+    parent_run_id: str | None = None
+
+    def __post_init__(self) -> None:
+        self._settings = EvaluationSettings(regimes=(self.config.regime,), compute=self.config.compute)
+        self._regimes = [get_regime(self.config.regime)]
+        self._train = training_order(self.split.train, self.config.seed)
+        self._provenance: dict[str, str] = {}
+        if self.tracker is not None:
+            from tuner.tracking.provenance import provenance
+
+            self._provenance = provenance()  # git runs once per worker, not per trial
+
+    def __call__(self, trial: optuna.Trial) -> float | tuple[float, float]:
+        from search_spaces import suggest
+
+        params = suggest(self.config.algorithm, trial)
+        aligner = make_aligner(self.config.algorithm, params.model_dump())
+        trial.set_user_attr("aligner_params", params.model_dump(mode="json"))
+        if "paper_default" not in trial.user_attrs:  # trial 0 is enqueued with it set
+            trial.set_user_attr("paper_default", False)
+        state = "FAIL"
+        done: list[dict[str, Any]] = []  # filled as scenarios finish: a pruned trial keeps them
+        try:
+            rows = self._run_training(trial, aligner, done)
+            metrics = trial_metrics(rows, self.config.bounds_au)
+            metrics.update(self._heldout_metrics(aligner))
+            for key, value in metrics.items():
+                trial.set_user_attr("train_score" if key == "score" else key, plain(value, finite=True))
+            state = "COMPLETE"
+            return self._objective_values(metrics)
+        except optuna.TrialPruned:
+            state = "PRUNED"
+            raise
+        finally:
+            self._log(trial, pd.DataFrame(done), state, params.model_dump(mode="json"))
+
+    def _run_training(self, trial: optuna.Trial, aligner: Any,
+                      rows: list[dict[str, Any]]) -> pd.DataFrame:
+        """Run the training scenarios in order, appending to ``rows``; report and prune."""
+        seeds = range(self.config.seeds) if aligner.stochastic else range(1)
+        single = len(self.config.objectives) == 1
+        for index, scenario in enumerate(self._train, start=1):
+            for seed in seeds:
+                rows += run_one(aligner, scenario, seed, self._settings, self._regimes).rows
+            if single and index % self.config.report_every == 0 and index < len(self._train):
+                partial = pd.DataFrame(rows)
+                trial.report(score_runs(partial["time_au"].to_numpy(float), solved(partial),
+                                        *self.config.bounds_au), step=index)
+                if trial.should_prune():
+                    raise optuna.TrialPruned(f"pruned after {index} scenarios")
+        return pd.DataFrame(rows)
+
+    def _heldout_metrics(self, aligner: Any) -> dict[str, float]:
+        if not self.split.heldout:
+            return {"heldout_score": None, "heldout_success_rate": None,
+                    "heldout_median_time_s": None}
+        seeds = range(self.config.seeds) if aligner.stochastic else range(1)
+        rows = [
+            row
+            for scenario in self.split.heldout
+            for seed in seeds
+            for row in run_one(aligner, scenario, seed, self._settings, self._regimes).rows
+        ]
+        metrics = trial_metrics(pd.DataFrame(rows), self.config.bounds_au)
+        return {
+            "heldout_score": metrics["score"],
+            "heldout_success_rate": metrics["success_rate"],
+            "heldout_median_time_s": metrics["median_time_s"],
+        }
+
+    def _objective_values(self, metrics: dict[str, float]) -> float | tuple[float, float]:
+        if tuple(self.config.objectives) == ("score",):
+            return metrics["score"]
+        return metrics["success_rate"], metrics["median_time_s"]
+
+    def _log(self, trial: optuna.Trial, rows: pd.DataFrame, state: str,
+             params: dict[str, Any]) -> None:
+        if self.tracker is None or self.parent_run_id is None:
+            return
+        metrics = {
+            key: value for key, value in trial.user_attrs.items()
+            if isinstance(value, (int, float)) and not isinstance(value, bool)
+        }
+        if "train_score" in metrics:
+            metrics["objective"] = metrics["train_score"]
+        run_id = self.tracker.log_trial_run(
+            self.parent_run_id, trial.number, params, metrics, self._tags(trial, state), state,
+            results=rows if len(rows) else None,
+        )
+        trial.set_user_attr("mlflow_run_id", run_id)
+
+    def log_stale(self, study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        """Record a trial whose worker died (failed by the heartbeat) as a failed MLflow run.
+
+        Optuna calls this, as the storage's ``heartbeat_stale_trial_callback``,
+        in the one process that failed the trial; the run goes under that
+        process's parent run, tagged ``aligntune.failure``.
+        """
+        if self.tracker is None or self.parent_run_id is None:
+            return
+        from tuner.errors import TrackingError
+
+        tags = {**self._tags(trial, "FAIL"), T.FAILURE: STALE_FAILURE}
+        params = trial.user_attrs.get("aligner_params", trial.params)
+        try:
+            self.tracker.log_trial_run(self.parent_run_id, trial.number, params, {}, tags, "FAIL")
+        except TrackingError as exc:  # the trial is FAIL already; do not stop the study for it
+            warnings.warn(f"trial {trial.number} failed by the heartbeat has no MLflow run: {exc}",
+                          stacklevel=2)
+
+    def _tags(self, trial: optuna.Trial | optuna.trial.FrozenTrial, state: str) -> dict[str, str]:
+        return {
+            T.KIND: "trial",
+            T.TRIAL: str(trial.number),
+            T.PAPER_DEFAULT: str(bool(trial.user_attrs.get("paper_default"))).lower(),
+            T.ALGORITHM: self.config.algorithm,
+            T.REGIME: self.config.regime,
+            T.STUDY: self.config.name,
+            T.SAMPLER: self.config.sampler,
+            T.STATE: state,
+            **self._provenance,
+        }

@@ -1,0 +1,39 @@
+"""MLflow tag keys and the names of values aligntune records (stable: other tools filter on them).
+
+Import as ``from tuner.tracking import tags as T`` and write ``T.KIND``; no
+module spells a key as a string of its own.
+"""
+
+from __future__ import annotations
+
+#: What a run is: ``study`` (a parent run), ``trial`` or ``benchmark``.
+KIND = "aligntune.kind"
+#: Optuna state of a trial run: ``COMPLETE``, ``PRUNED`` or ``FAIL``.
+STATE = "aligntune.state"
+TRIAL = "aligntune.trial_number"
+ALGORITHM = "aligntune.algorithm"
+REGIME = "aligntune.regime"
+STUDY = "aligntune.study"
+SAMPLER = "aligntune.sampler"
+STORAGE = "aligntune.storage"
+#: ``maximize`` (the default) or ``minimize``: how ``compare`` ranks a study's objective.
+DIRECTION = "aligntune.direction"
+PAPER_DEFAULT = "aligntune.paper_default"
+PARENT = "mlflow.parentRunId"
+HOST = "aligntune.host"
+#: Identity of the process that started a parent run (:func:`provenance.process_identity`).
+PROCESS = "aligntune.process"
+#: Why a run failed or was closed by someone else (a stale trial, an abandoned invocation).
+FAILURE = "aligntune.failure"
+#: Set on a parent run when it closes.
+BEST_TRIAL = "aligntune.best_trial"
+BEST_RUN_ID = "aligntune.best_run_id"
+#: Set on a trial run by ``aligntune export``.
+EXPORTED = "aligntune.exported"
+EXPORT_PATH = "aligntune.export_path"
+#: A benchmark run's output folder.
+OUT_DIR = "aligntune.out_dir"
+#: Provenance (:func:`tuner.tracking.provenance.provenance`).
+VERSION = "aligntune.version"
+GIT_COMMIT = "aligntune.git_commit"
+GIT_DIRTY = "aligntune.git_dirty"
