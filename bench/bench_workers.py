@@ -2,7 +2,7 @@
 
 Each row is a fresh Local BO study (three bundled scans, one held out,
 ``compute=fixed``) that runs ``--trials`` trials through
-:func:`tuner.tuning.run_study` with ``n_workers=k``. Every trial runs the
+:func:`tuner.optimize.run.run_study` with ``n_workers=k``. Every trial runs the
 paper-default parameters (enqueued), so all rows do the same work and only
 the parallelism differs. Torch runs on one thread in every process (workers
 already do), so k workers use at most k cores; on a machine with c cores the

@@ -8,10 +8,10 @@ database or run, no output folder, no half-written file. The surface cache
 content-addressed cache, not an output.
 
 Cases already covered end to end elsewhere are not repeated here (see
-``docs/bad_input.md``): ``tests/tuner/test_cli.py::test_bad_arguments_are_one_line_and_exit_2``,
+``docs/bad_input.md``): ``tests/tuner/cli/test_cli.py::test_bad_arguments_are_one_line_and_exit_2``,
 ``test_malformed_csv_is_one_line_and_exit_2``, ``test_empty_scans_folder_is_refused``,
 ``test_benchmark_config_that_fails_validation`` and
-``tests/tuner/test_study.py::test_bad_tune_arguments_are_one_line_exit_2``.
+``tests/tuner/optimize/test_study.py::test_bad_tune_arguments_are_one_line_exit_2``.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Ref-Coarse, Ref-Coarse+Fine and Cross take no compute time to speak of, so their
 alignment time depends only on their paths (set by the bundled scans) and the
 timing constants. If the bundled scans or the constants change, rerun
-``bench/calibrate_regimes.py`` and update :mod:`tuner.regimes`.
+``bench/calibrate_regimes.py`` and update :mod:`tuner.eval.regimes`.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Tests of tuner.profiles: Eq. 6 data profiles, the score, intervals and tables."""
+"""Tests of tuner.eval.profiles: Eq. 6 data profiles, the score, intervals and tables."""
 
 from __future__ import annotations
 

@@ -360,7 +360,7 @@ def test_processes_opening_an_empty_database_at_once_all_succeed(postgres: str) 
     schema = f"race_{uuid.uuid4().hex[:12]}"
     url = f"{postgres}?options=-csearch_path%3D{schema}"
     _sql(postgres, f"CREATE SCHEMA {schema}")
-    code = f"from tuner.study import open_storage; open_storage({url!r})"
+    code = f"from tuner.optimize.storage import open_storage; open_storage({url!r})"
     try:
         procs = [subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
                  for _ in range(4)]

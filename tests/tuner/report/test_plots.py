@@ -1,4 +1,4 @@
-"""Tests of tuner.plots: the figures write readable PNGs without leaking pyplot state."""
+"""Tests of tuner.report.plots: the figures write readable PNGs without leaking pyplot state."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Tests of tuner.tables: the paper-layout markdown and the cell-by-cell comparison."""
+"""Tests of tuner.report.tables: the paper-layout markdown and the cell-by-cell comparison."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Tests of tuner.probe_card.SimulatedStage."""
+"""Tests of tuner.sim.probe_card.SimulatedStage."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Tests of tuner.scans: reading, validation, writing and the synthetic generator."""
+"""Tests of tuner.sim.scans (reading, validation, writing) and tuner.sim.synthetic (the generator)."""
 
 from __future__ import annotations
 
@@ -277,7 +277,7 @@ def test_bundled_files_exist_parse_and_match_the_generator(tmp_path: Path) -> No
     fresh = write_bundled_scans(tmp_path)
     assert [p.name for p in fresh] == [p.name for p in shipped]
     for new, old in zip(fresh, shipped):
-        assert new.read_bytes() == old.read_bytes(), f"{old.name} is stale: run python -m tuner.scans"
+        assert new.read_bytes() == old.read_bytes(), f"{old.name} is stale: run python -m tuner.sim.synthetic"
 
 
 def test_ripple_modulates_power_by_its_depth() -> None:

@@ -1,4 +1,4 @@
-"""Tests of tuner.surfaces: reconstruction, windows, cache and the suite."""
+"""Tests of tuner.sim.surfaces and tuner.sim.scenarios: reconstruction, windows, cache, the suite."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.interpolate import RBFInterpolator
 
-import tuner.scans
-import tuner.surfaces as surfaces
+import tuner.sim.scenarios as scenarios
+import tuner.sim.surfaces as surfaces
 from tuner.sim.scans import Scan
 from tuner.errors import UnknownScenarioError
 from tuner.sim.scenarios import build_suite, get_scenario, windows
@@ -60,9 +60,9 @@ def edge_surfaces(edge_scan) -> dict[str, Surface]:
 
 @pytest.fixture(autouse=True)
 def _fresh_memo():
-    surfaces.clear_suite_memo()
+    scenarios.clear_suite_memo()
     yield
-    surfaces.clear_suite_memo()
+    scenarios.clear_suite_memo()
 
 
 # --- the kernel ----------------------------------------------------------------
@@ -244,12 +244,9 @@ def test_second_build_hits_the_cache_and_corrupt_files_are_rebuilt(monkeypatch, 
         assert data["grid_w"].shape == (241, 241)
 
 
-# --- the suite ------------------------------------------------------------------------
-
-
 @pytest.fixture
 def fake_reader(monkeypatch, tmp_path):
-    """Stand-in CSV reader so the suite logic is tested independently of tuner.scans."""
+    """Stand-in CSV reader so the suite logic is tested independently of tuner.sim.scans."""
     scans = {
         "alpha": gaussian_scan("alpha", step_v=8.0),
         "beta": gaussian_scan("beta", 32, 88, step_v=8.0),
@@ -267,9 +264,9 @@ def fake_reader(monkeypatch, tmp_path):
         reads.append(Path(path).stem)
         return scans[Path(path).stem]
 
-    monkeypatch.setattr(tuner.scans, "list_scan_files", list_scan_files, raising=False)
-    monkeypatch.setattr(tuner.scans, "read_scan", read_scan, raising=False)
-    monkeypatch.setattr(tuner.scans, "bundled_scans_dir", lambda: folder, raising=False)
+    monkeypatch.setattr(scenarios, "list_scan_files", list_scan_files, raising=False)
+    monkeypatch.setattr(scenarios, "read_scan", read_scan, raising=False)
+    monkeypatch.setattr(scenarios, "bundled_scans_dir", lambda: folder, raising=False)
     return folder, reads
 
 

@@ -3,7 +3,7 @@
 Places a URI is recorded: the parent run's ``aligntune.storage`` tag, the study's
 ``tracking_uri`` user attr, the exported config's provenance (``storage``,
 ``tracking_uri``) and ``index.yaml``, error messages and the terminal. Each must
-hold :func:`tuner.tracking.mask_uri` of the URI.
+hold :func:`tuner.tracking.uris.mask_uri` of the URI.
 
 SQLite has no password, but SQLAlchemy, Optuna and MLflow all accept a query
 string on a SQLite URL (``sqlite:////tmp/x.db?password=hunter2``), so a real study
