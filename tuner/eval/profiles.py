@@ -69,7 +69,7 @@ _REQUIRED = ("algorithm", "regime", "scenario_id", "seed", "success")
 
 def display_name(algorithm: str) -> str:
     """The aligner's :attr:`~algorithms.base.Aligner.display_name` (any other name as is)."""
-    return REGISTRY[algorithm].display_name if algorithm in REGISTRY else algorithm
+    return REGISTRY[algorithm].display_name if algorithm in set(REGISTRY) else algorithm
 
 
 def order_algorithms(names: Iterable[str]) -> list[str]:
@@ -299,6 +299,7 @@ def _score_frame(
 def profile_score(
     results: pd.DataFrame,
     bounds_au: Mapping[str, tuple[float, float]] | None = None,
+    strict: bool = True,
 ) -> pd.DataFrame:
     """The score of every ``(regime, algorithm)``.
 
@@ -310,12 +311,14 @@ def profile_score(
     Returns:
         Frame with columns ``regime, algorithm, n_problems, low_au, high_au, score``.
 
+        strict: False leaves out the regimes without bounds instead of raising.
+
     Raises:
-        ValueError: a bound with ``low <= 0`` or ``high <= low``, or a regime of
-            ``results`` without bounds.
+        ValueError: a bound with ``low <= 0`` or ``high <= low``, or (``strict``) a
+            regime of ``results`` without bounds.
     """
     _check_columns(results, ("time_au",))
-    return _score_frame(results, _resolve_bounds(bounds_au), strict=True)
+    return _score_frame(results, _resolve_bounds(bounds_au), strict)
 
 
 # ----------------------------------------------------------------------------- intervals
@@ -409,7 +412,7 @@ def summary_table(
         for (algorithm, regime), group in results.groupby(["algorithm", "regime"])
     ]
     summary = pd.DataFrame(rows)
-    scores = _score_frame(results, _resolve_bounds(bounds_au), strict=False)
+    scores = profile_score(results, bounds_au, strict=False)
     summary = summary.merge(
         scores[["algorithm", "regime", "score"]], on=["algorithm", "regime"], how="left"
     )

@@ -1,5 +1,8 @@
 """Figures: data profiles (paper Figures 9-10) and search paths (paper Figure 8).
 
+The curves drawn are :func:`tuner.eval.profiles.data_profile`'s, so a figure and
+the numbers beside it never disagree.
+
 Figures are built on :class:`matplotlib.figure.Figure` directly (Agg canvas), never
 through ``pyplot``, so no global figure state leaks; PNGs are written atomically
 (a temporary file in the target folder, then :func:`os.replace`).
@@ -24,11 +27,11 @@ from algorithms.files import atomic_write
 from tuner.eval.profiles import (
     PAPER_ORDER,
     ProfileBy,
+    data_profile,
     display_name,
     order_algorithms,
     order_regimes,
     problem_counts,
-    solved_budgets,
 )
 
 #: Panel order of the paper's Figure 10: (a) LS-H, (b) HS-H, (c) LS-NH, (d) HS-NH.
@@ -72,33 +75,28 @@ def _panel_regimes(results: pd.DataFrame) -> list[str]:
     return ordered + [r for r in order_regimes(present) if r not in ordered]
 
 
-def _step_curve(
-    values: np.ndarray, n_problems: int, x_min: float, x_max: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Exact step function of Eq. 6 from the sorted solved budgets."""
-    x = np.concatenate([[x_min], values, [x_max]])
-    y = np.concatenate([[0.0], np.arange(1, len(values) + 1), [len(values)]]) / n_problems
-    return x, y
-
-
 def _profile_panel(
     ax: Axes,
-    budgets: Mapping[tuple[str, str], np.ndarray],
+    profile: pd.DataFrame,
     algorithms: Sequence[str],
     regime: str,
     n_problems: int,
     by: str,
     bounds_au: tuple[float, float] | None,
 ) -> None:
-    values = [budgets.get((regime, a), np.zeros(0)) for a in algorithms]
-    finite = np.concatenate(values + [np.zeros(0)])
-    positive = finite[finite > 0]
+    """One regime's curves: the exact step functions of :func:`data_profile`."""
+    panel = profile[profile["regime"] == regime]
+    budgets = panel["budget"].to_numpy(float)
+    positive = budgets[budgets > 0]
     low = positive.min() / 1.5 if positive.size else 1.0
     high = positive.max() * 1.5 if positive.size else 10.0
     if bounds_au is not None:
         low, high = min(low, bounds_au[0] / 1.5), max(high, bounds_au[1] * 1.5)
-    for algorithm, algo_budgets in zip(algorithms, values):
-        x, y = _step_curve(np.maximum(algo_budgets, low), n_problems, low, high)
+    for algorithm in algorithms:
+        curve = panel[panel["algorithm"] == algorithm]
+        fraction = curve["fraction"].to_numpy(float)
+        x = np.concatenate([[low], np.maximum(curve["budget"].to_numpy(float), low), [high]])
+        y = np.concatenate([[0.0], fraction, fraction[-1:] if fraction.size else [0.0]])
         ax.step(
             x, y, where="post", color=algorithm_colour(algorithm),
             label=display_name(algorithm), linewidth=1.6,
@@ -140,7 +138,7 @@ def plot_data_profiles(
     regimes = _panel_regimes(results)
     if not regimes:
         raise ValueError("results frame holds no rows to plot")
-    budgets = solved_budgets(results, by)
+    profile = data_profile(results, by)
     n_problems = problem_counts(results)
     algorithms = order_algorithms(results["algorithm"])
     cols = 2 if len(regimes) > 1 else 1
@@ -149,7 +147,7 @@ def plot_data_profiles(
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
     for ax, regime in zip(axes, regimes):
         bounds = bounds_au.get(regime) if bounds_au is not None and by == "time_au" else None
-        _profile_panel(ax, budgets, algorithms, regime, int(n_problems[regime]), by, bounds)
+        _profile_panel(ax, profile, algorithms, regime, int(n_problems[regime]), by, bounds)
     for ax in axes[len(regimes):]:
         ax.set_visible(False)
     handles, labels = axes[0].get_legend_handles_labels()

@@ -1,4 +1,4 @@
-"""The paper's Tables 2-5 in markdown, and our figures beside the paper's, cell by cell."""
+"""The paper's Tables 2-5 in markdown, our figures beside the paper's."""
 
 from __future__ import annotations
 
@@ -10,13 +10,6 @@ import pandas as pd
 
 from tuner.eval.profiles import REGIME_ORDER, display_name, order_algorithms, order_regimes
 
-#: Which summary column each table of ``paper_tables.json`` reports.
-PAPER_TABLE_METRICS: dict[str, str] = {
-    "table2_steps": "mean_steps",
-    "table3_time_au": "mean_time_au",
-    "table4_accuracy_pct": "mean_accuracy_pct",
-    "table5_success_pct": "success_pct",
-}
 #: Markdown sections: title, summary column, number format, paper table (or None).
 _SECTIONS: tuple[tuple[str, str, str, str | None], ...] = (
     ("Table 2. Average number of measurement steps", "mean_steps", "{:.1f}", "table2_steps"),
@@ -28,40 +21,6 @@ _SECTIONS: tuple[tuple[str, str, str, str | None], ...] = (
      "table5_success_pct"),
     ("Score (log-time area under the data profile, 0-1)", "score", "{:.3f}", None),
 )
-
-
-def paper_comparison(summary: pd.DataFrame, paper: Mapping[str, Any]) -> pd.DataFrame:
-    """Our figures next to the paper's Tables 2-5, cell by cell.
-
-    Args:
-        summary: output of :func:`summary_table`.
-        paper: the dict of ``paper_tables.json`` (keys ``regimes``,
-            ``table2_steps`` ... ``table5_success_pct``).
-
-    Returns:
-        Frame ``algorithm, regime, metric, ours, paper, diff, rel_diff`` over every
-        cell of the paper's tables; ``ours`` is NaN where our summary lacks it.
-        ``diff = ours - paper``, ``rel_diff = diff / paper``.
-    """
-    regimes = list(paper.get("regimes", REGIME_ORDER))
-    cells = [
-        {"algorithm": algorithm, "regime": regime, "metric": metric, "paper": float(value)}
-        for table, metric in PAPER_TABLE_METRICS.items()
-        for algorithm, values in paper.get(table, {}).items()
-        for regime, value in zip(regimes, values)
-    ]
-    ours = summary.melt(
-        id_vars=["algorithm", "regime"],
-        value_vars=list(PAPER_TABLE_METRICS.values()),
-        var_name="metric",
-        value_name="ours",
-    )
-    frame = pd.DataFrame(cells, columns=["algorithm", "regime", "metric", "paper"])
-    frame = frame.merge(ours, on=["algorithm", "regime", "metric"], how="left")
-    frame["ours"] = frame["ours"].astype(float)
-    frame["diff"] = frame["ours"] - frame["paper"]
-    frame["rel_diff"] = frame["diff"] / frame["paper"].where(frame["paper"] != 0)
-    return frame[["algorithm", "regime", "metric", "ours", "paper", "diff", "rel_diff"]]
 
 
 def _markdown_grid(header: list[str], body: list[list[str]]) -> str:

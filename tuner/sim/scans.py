@@ -202,9 +202,3 @@ def list_scan_files(directory: str | Path) -> list[Path]:
     if not files:
         raise ScanFormatError(f"scan folder {folder} holds no *.csv file; expected scan CSVs")
     return files
-
-
-def read_scans(directory: str | Path) -> list[Scan]:
-    """Read every scan CSV of ``directory`` (sorted by file name)."""
-    return [read_scan(path) for path in list_scan_files(directory)]
-

@@ -36,12 +36,6 @@ def default_uri() -> str:
     return f"sqlite:///{Path('runs').resolve() / 'mlflow.db'}"
 
 
-def default_tracking_uri() -> str:
-    """``sqlite:///<abs path of ./runs/mlflow.db>``; creates ``runs/``."""
-    Path("runs").resolve().mkdir(parents=True, exist_ok=True)
-    return default_uri()
-
-
 def resolve_tracking_uri(uri: str | None) -> str:
     """``uri``, else ``$MLFLOW_TRACKING_URI``, else the default ``sqlite:///<cwd>/runs/mlflow.db``.
 

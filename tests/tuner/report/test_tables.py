@@ -1,13 +1,12 @@
-"""Tests of tuner.report.tables: the paper-layout markdown and the cell-by-cell comparison."""
+"""Tests of tuner.report.tables: the paper-layout markdown beside the paper's figures."""
 
 from __future__ import annotations
 
-import pytest
 from test_profiles import _tiny
 
 from tuner.report.benchmark import paper_tables
 from tuner.eval.profiles import summary_table
-from tuner.report.tables import paper_comparison, paper_tables_markdown
+from tuner.report.tables import paper_tables_markdown
 
 
 def test_paper_tables_markdown_layout() -> None:
@@ -20,19 +19,9 @@ def test_paper_tables_markdown_layout() -> None:
     assert "50.0 [" in text  # success with its interval
 
 
-def test_paper_cells_and_comparison() -> None:
+def test_paper_cells() -> None:
     paper = paper_tables()
     summary = summary_table(_tiny())
     text = paper_tables_markdown(summary, paper)
     assert "| Cross Scan | 20.0 (75.6) | - (75.6) |" in text
     assert "Ref-Coarse+Fine" in text
-    comparison = paper_comparison(summary, paper)
-    assert list(comparison.columns) == [
-        "algorithm", "regime", "metric", "ours", "paper", "diff", "rel_diff"]
-    assert len(comparison) == 4 * 7 * 4
-    row = comparison[(comparison["algorithm"] == "cross") & (comparison["regime"] == "HS-H")
-                     & (comparison["metric"] == "mean_steps")].iloc[0]
-    assert row["ours"] == 20.0 and row["paper"] == 75.6
-    assert row["diff"] == pytest.approx(-55.6)
-    assert row["rel_diff"] == pytest.approx(-55.6 / 75.6)
-    assert comparison.loc[comparison["algorithm"] == "local_bo", "ours"].isna().all()

@@ -15,7 +15,6 @@ from tuner.sim.scans import (
     bundled_scans_dir,
     list_scan_files,
     read_scan,
-    read_scans,
     write_scan,
 )
 from tuner.sim.synthetic import (
@@ -161,7 +160,7 @@ def test_list_and_read_folder(tmp_path: Path) -> None:
         write_csv(tmp_path, ["x,y,power", *grid_rows()], name=name)
     (tmp_path / "notes.txt").write_text("not a scan")
     assert [p.name for p in list_scan_files(tmp_path)] == ["a.csv", "b.csv"]
-    assert [s.name for s in read_scans(tmp_path)] == ["a", "b"]
+    assert [read_scan(p).name for p in list_scan_files(tmp_path)] == ["a", "b"]
 
 
 def test_list_scan_files_rejects_bad_folders(tmp_path: Path) -> None:
@@ -272,7 +271,7 @@ def test_bundled_specs_are_named_in_order() -> None:
 def test_bundled_files_exist_parse_and_match_the_generator(tmp_path: Path) -> None:
     shipped = list_scan_files(bundled_scans_dir())
     assert [p.name for p in shipped] == [f"scan_{i:02d}.csv" for i in range(1, 9)]
-    scans = read_scans(bundled_scans_dir())
+    scans = [read_scan(p) for p in shipped]
     assert all(s.power_w.size == 961 for s in scans)
     fresh = write_bundled_scans(tmp_path)
     assert [p.name for p in fresh] == [p.name for p in shipped]
