@@ -84,9 +84,11 @@ def check_optuna_shape() -> list[str]:
     try:
         from optuna.storages._cached_storage import _CachedStorage
         from optuna.storages._rdb import models
-        from optuna.storages._rdb.storage import _create_scoped_session  # noqa: F401
+        from optuna.storages._rdb import storage as rdb_module
     except ImportError as exc:
         return [*problems, f"optuna.storages private module moved: {exc}"]
+    if not callable(getattr(rdb_module, "_create_scoped_session", None)):
+        problems.append("optuna.storages._rdb.storage._create_scoped_session is gone")
     if "_create_new_trial" not in inspect.getsource(_CachedStorage):
         problems.append("_CachedStorage no longer creates trials through _create_new_trial")
     for model, column in (("TrialModel", "_datetime_start_utc"), ("TrialModel", "trial_id"),

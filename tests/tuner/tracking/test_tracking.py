@@ -160,7 +160,7 @@ def test_tracker_is_picklable_without_client(store: str) -> None:
 
 
 def test_parent_and_nested_trial_runs(store: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(tracking, "provenance", lambda: {"aligntune.git_commit": "abc"})
+    monkeypatch.setattr(tracker_module, "provenance", lambda: {"aligntune.git_commit": "abc"})
     tracker = Tracker(store, "nested")
     parent = tracker.start_parent_run("study-n", {"aligntune.study": "study-n"}, {"trials": 3})
     results = pd.DataFrame({"scenario_id": ["a", "b"], "success": [True, False]})

@@ -1,0 +1,1 @@
+"""Optuna studies: configuration, the objective, creation and resume, workers, storage, samplers."""

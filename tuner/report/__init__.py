@@ -1,0 +1,1 @@
+"""What a benchmark writes: markdown tables, figures and the output folder."""

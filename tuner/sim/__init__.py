@@ -1,0 +1,1 @@
+"""The simulated card: scans, ground-truth surfaces, scenarios and the simulated stage."""

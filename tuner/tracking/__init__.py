@@ -1,0 +1,1 @@
+"""MLflow: tracking URIs, tag keys, provenance, the tracker and the tuned-vs-default comparison."""
