@@ -49,35 +49,30 @@ trace exactly and the global torch RNG is left untouched.
 from __future__ import annotations
 
 import math
-import threading
 import warnings
-from collections.abc import Iterator
-from contextlib import contextmanager
-from functools import lru_cache
 from typing import Literal
 
 import numpy as np
 import torch
-from botorch.acquisition.analytic import (
-    ExpectedImprovement,
-    LogExpectedImprovement,
-    _ei_helper,
-    _log_ei_helper,
-)
+from botorch.acquisition.analytic import ExpectedImprovement, LogExpectedImprovement
 from botorch.exceptions.errors import ModelFittingError
 from botorch.exceptions.warnings import InputDataWarning, NumericsWarning
 from botorch.fit import fit_gpytorch_mll
 from botorch.models import SingleTaskGP
 from botorch.models.transforms.outcome import Standardize
 from botorch.optim import optimize_acqf
-from botorch.optim.utils import timeout as botorch_timeout
-from gpytorch import settings as gpytorch_settings
 from gpytorch.mlls import ExactMarginalLogLikelihood
 from pydantic import Field
 from scipy.stats import qmc
-from threadpoolctl import ThreadpoolController
 
+from algorithms import gp
 from algorithms.base import Aligner, AlignerParams, register
+from algorithms.botorch_compat import (
+    cached_threadpool_limits,
+    ei_helper,
+    lean_fitting,
+    log_ei_helper,
+)
 from algorithms.cross import CrossSeedParams, seed_cross_scan
 from algorithms.stage import Observation, Stage, best_of, clip_v, sample
 
@@ -132,6 +127,11 @@ class BayesianLoopParams(AlignerParams):
     fit_maxiter: int = Field(
         4, ge=1, description="L-BFGS-B iteration cap of each warm-started GP fit."
     )
+    gp_backend: Literal["closed_form", "botorch"] = Field(
+        "closed_form",
+        description="How hyperparameters are fitted and the grid posterior computed: BoTorch's "
+        "objective and L-BFGS-B in closed form (fast), or fit_gpytorch_mll every time.",
+    )
     refit_every: int = Field(
         1,
         ge=1,
@@ -162,6 +162,16 @@ class GlobalBOParams(BayesianLoopParams):
 class Surrogate:
     """The GP + acquisition of one BO run, warm-started from one fit to the next.
 
+    With ``gp_backend="closed_form"`` (default) the hyperparameters are fitted
+    by :mod:`algorithms.gp` (BoTorch's objective and L-BFGS-B in closed form)
+    and the grid posterior is computed there too; any fit that would make
+    BoTorch retry or fail (a search that neither converges nor reaches its cap,
+    a covariance not positive definite) is redone by ``fit_gpytorch_mll``
+    itself, so BoTorch's retry policy decides those. ``"botorch"`` fits every
+    time with ``fit_gpytorch_mll`` (the reference path). Either way
+    :attr:`model` is the BoTorch ``SingleTaskGP`` with the fitted
+    hyperparameters.
+
     Args:
         box: the search box in volts; the model works on its unit square.
         params: the loop hyperparameters.
@@ -169,31 +179,59 @@ class Surrogate:
 
     def __init__(self, box: Box, params: BayesianLoopParams) -> None:
         self.params = params
-        self._low_v = torch.tensor([box[0][0], box[1][0]], dtype=DTYPE)
-        self._span_v = torch.tensor([box[0][1] - box[0][0], box[1][1] - box[1][0]], dtype=DTYPE)
+        self._low_v = np.array([box[0][0], box[1][0]])
+        self._span_v = np.array([box[0][1] - box[0][0], box[1][1] - box[1][0]])
         self._axes_v = _candidate_axes_v(box, params.candidate_step_v)
-        grid_v = torch.cartesian_prod(*(torch.as_tensor(a, dtype=DTYPE) for a in self._axes_v))
-        self._grid = (grid_v - self._low_v) / self._span_v
-        self._hyperparameters: dict[str, torch.Tensor] | None = None
+        self._axes = [(a - lo) / sp for a, lo, sp in zip(self._axes_v, self._low_v, self._span_v)]
+        self._raw: np.ndarray | None = None
         self._fits = 0
-        self.model: SingleTaskGP | None = None
+        #: Hyperparameter optimisations run so far (first fit included).
+        self.fit_count = 0
+        self._model: SingleTaskGP | None = None
+        self._data: tuple[np.ndarray, np.ndarray] | None = None
+        self.posterior: gp.Posterior | None = None
 
     def suggest(self, observations: list[Observation]) -> tuple[float, float]:
-        """Fit the GP to ``observations`` and return the EI-maximising point (V)."""
-        train_x, train_y = self._training_data(observations)
-        self.model = self._fit(train_x, train_y)
-        best_f = train_y.max()
+        """Fit the GP to ``observations`` and return the EI-maximising point (V).
+
+        BLAS runs on one thread meanwhile (as BoTorch's own fits do): the
+        matrices are tiny, and on a busy machine threaded BLAS made each
+        closed-form fit 10-100x slower.
+        """
+        with cached_threadpool_limits(1, "blas"):
+            return self._suggest(observations)
+
+    def _suggest(self, observations: list[Observation]) -> tuple[float, float]:
+        best_f = self.fit(observations)
         if self.params.candidate_strategy == "grid":
             values = self.grid_acquisition(best_f)
             if self.params.skip_measured:
-                measured = self._nearest_grid_index(observations)
-                if len(measured) < len(values):
-                    values[measured] = -math.inf
-            unit = self._grid[int(torch.argmax(values))]
+                self.mask_measured(values, observations)
+            unit = self.grid_unit(int(torch.argmax(values)))
         else:
-            unit = self._optimize_acqf(best_f)
+            unit = self._optimize_acqf(best_f).numpy()
+        return self.to_volts(unit)
+
+    def to_volts(self, unit: np.ndarray) -> tuple[float, float]:
+        """A point of the unit square in volts of the box."""
         x_v, y_v = (self._low_v + unit * self._span_v).tolist()
         return x_v, y_v
+
+    def grid_unit(self, index: int) -> np.ndarray:
+        """Grid point ``index`` (x-major flat order) in the unit square."""
+        ny = len(self._axes[1])
+        return np.array([self._axes[0][index // ny], self._axes[1][index % ny]])
+
+    def grid_v(self) -> np.ndarray:
+        """``(n, 2)`` candidate grid in volts, x-major flat order."""
+        x_v, y_v = np.meshgrid(*self._axes_v, indexing="ij")
+        return np.column_stack([x_v.reshape(-1), y_v.reshape(-1)])
+
+    def mask_measured(self, values: torch.Tensor, observations: list[Observation]) -> None:
+        """Set the value of the grid point nearest each observation to -inf (unless all are)."""
+        measured = self._nearest_grid_index(observations)
+        if len(measured) < len(values):
+            values[measured] = -math.inf
 
     def _nearest_grid_index(self, observations: list[Observation]) -> torch.Tensor:
         """Flat grid index of the candidate nearest each observation."""
@@ -204,42 +242,75 @@ class Surrogate:
         iy = np.abs(ys[:, None] - y_axis[None, :]).argmin(axis=1)
         return torch.as_tensor(np.unique(ix * len(y_axis) + iy))
 
-    def _training_data(
-        self, observations: list[Observation]
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        data = torch.tensor(observations, dtype=DTYPE)
+    def _training_data(self, observations: list[Observation]) -> tuple[np.ndarray, np.ndarray]:
+        data = np.array(observations, dtype=float)
         train_x = (data[:, :2] - self._low_v) / self._span_v
-        power_w = data[:, 2:]
+        power_w = data[:, 2]
         if self.params.outcome_transform == "log":
             floor_w = self.params.log_floor_rel * float(power_w.max()) or math.ulp(0.0)
-            power_w = torch.log(power_w + floor_w)
+            power_w = np.log(power_w + floor_w)
         return train_x, power_w
 
-    def _fit(self, train_x: torch.Tensor, train_y: torch.Tensor) -> SingleTaskGP:
-        with lean_fitting():
-            return self._fit_model(train_x, train_y)
-
-    def _fit_model(self, train_x: torch.Tensor, train_y: torch.Tensor) -> SingleTaskGP:
-        with warnings.catch_warnings():
-            # constant power (no light anywhere yet) is legitimate; Standardize copes
-            warnings.simplefilter("ignore", InputDataWarning)
-            model = SingleTaskGP(train_x, train_y, outcome_transform=Standardize(m=1))
-        optimizer_kwargs = {}
-        if self._hyperparameters is not None:
-            model.load_state_dict(self._hyperparameters, strict=False)
-            optimizer_kwargs = {"options": {"maxiter": self.params.fit_maxiter}}
+    def fit(self, observations: list[Observation]) -> torch.Tensor:
+        """Fit the GP to ``observations``; return ``best_f`` (model outcome units)."""
+        train_x, train_y = self._training_data(observations)
+        self._data = (train_x, train_y)
+        self._model = None
+        if self._raw is not None:
             self._fits += 1
-            if self._fits % self.params.refit_every:
-                return model.eval()  # same hyperparameters, new data: exact posterior
+            refit = self._fits % self.params.refit_every == 0
+        else:
+            refit = True
+        y_std, mean_y, std_y = gp.standardize(train_y)
+        if refit:
+            self.fit_count += 1
+            self._raw = self._fit_raw(train_x, y_std)
+        self.posterior = gp.Posterior(train_x, y_std, gp.Hyper(self._raw), mean_y, std_y)
+        return torch.tensor(train_y.max(), dtype=DTYPE)
+
+    def _fit_raw(self, train_x: np.ndarray, y_std: np.ndarray) -> np.ndarray:
+        spec = gp.model_spec()
+        first = self._raw is None
+        if self.params.gp_backend == "closed_form":
+            start = np.array(spec.initial_raw) if first else self._raw
+            try:
+                return gp.fit(train_x, y_std, start, None if first else self.params.fit_maxiter, spec)
+            except gp.GPFitError:
+                pass  # BoTorch decides: its retries from the priors, or the warm start kept
+        with lean_fitting():
+            model = self._botorch_fit(first)
+        return gp.Hyper.from_state_dict(dict(model.named_parameters()), spec).raw
+
+    def _botorch_fit(self, first: bool) -> SingleTaskGP:
+        model = self._new_model(None if first else self._raw)
+        optimizer_kwargs = {} if first else {"options": {"maxiter": self.params.fit_maxiter}}
         mll = ExactMarginalLogLikelihood(model.likelihood, model)
         try:
             fit_gpytorch_mll(mll, optimizer_kwargs=optimizer_kwargs)
         except ModelFittingError:
             model.eval()  # keep the warm-started (or prior) hyperparameters
-        self._hyperparameters = {
-            name: value.detach().clone() for name, value in model.named_parameters()
-        }
         return model
+
+    def _new_model(self, raw: np.ndarray | None) -> SingleTaskGP:
+        train_x, train_y = self._data
+        with warnings.catch_warnings():
+            # constant power (no light anywhere yet) is legitimate; Standardize copes
+            warnings.simplefilter("ignore", InputDataWarning)
+            model = SingleTaskGP(
+                torch.from_numpy(train_x),
+                torch.from_numpy(train_y).unsqueeze(-1),
+                outcome_transform=Standardize(m=1),
+            )
+        if raw is not None:
+            model.load_state_dict(gp.Hyper(raw).state_dict(), strict=False)
+        return model
+
+    @property
+    def model(self) -> SingleTaskGP:
+        """The BoTorch ``SingleTaskGP`` of the last fit (built on first use), in eval mode."""
+        if self._model is None:
+            self._model = self._new_model(self._raw).eval()
+        return self._model
 
     @torch.no_grad()
     def grid_mean_variance(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -252,32 +323,26 @@ class Surrogate:
             Mean and variance of the latent function, each ``n x 1``, after the
             model's outcome untransform (so in power, or log-power, units).
         """
-        model = self.model
-        train_x = model.train_inputs[0]
-        prior = model.likelihood(model.forward(train_x))
-        chol = torch.linalg.cholesky(prior.covariance_matrix)
-        alpha = torch.cholesky_solve((model.train_targets - prior.mean).unsqueeze(-1), chol)
-        cross = model.covar_module(points, train_x).to_dense()
-        mean = model.mean_module(points).unsqueeze(-1) + cross @ alpha
-        v = torch.linalg.solve_triangular(chol, cross.T, upper=False)
-        prior_var = model.covar_module(points, diag=True)
-        var = (prior_var - v.square().sum(0)).clamp_min(1e-12).unsqueeze(-1)
-        return model.outcome_transform.untransform(mean, var)
+        mean, var = self.posterior.at(np.asarray(points, dtype=float))
+        return torch.from_numpy(mean).unsqueeze(-1), torch.from_numpy(var).unsqueeze(-1)
 
-    @torch.no_grad()
+    def grid_ei(self, best_f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Standardized improvement ``u`` and ``sigma`` on every grid candidate."""
+        mean, var = self.posterior.on_grid(*self._axes)
+        sigma = torch.from_numpy(np.sqrt(var))
+        return (torch.from_numpy(mean) - best_f) / sigma, sigma
+
     def grid_acquisition(self, best_f: torch.Tensor) -> torch.Tensor:
         """EI (or LogEI) on every grid candidate, one value each (model outcome units)."""
-        mean, var = self.grid_mean_variance(self._grid)
-        sigma = var.sqrt().squeeze(-1)
-        u = (mean.squeeze(-1) - best_f) / sigma
+        u, sigma = self.grid_ei(best_f)
         if self.params.acquisition == "logei":
-            return _log_ei_helper(u) + sigma.log()
-        return sigma * _ei_helper(u)
+            return log_ei_helper(u) + sigma.log()
+        return sigma * ei_helper(u)
 
     @property
     def grid(self) -> torch.Tensor:
         """Candidate grid, ``n x 2`` in the unit square of the box."""
-        return self._grid
+        return torch.cartesian_prod(*(torch.as_tensor(a, dtype=DTYPE) for a in self._axes))
 
     def _optimize_acqf(self, best_f: torch.Tensor) -> torch.Tensor:
         acqf_class = (
@@ -295,83 +360,6 @@ class Surrogate:
             raw_samples=self.params.acqf_raw_samples,
         )
         return candidate.detach().squeeze(0)
-
-
-@lru_cache(maxsize=1)
-def _threadpool_controller() -> ThreadpoolController:
-    """One controller of the process's thread pools (BLAS, OpenMP), found once."""
-    return ThreadpoolController()
-
-
-def _cached_threadpool_limits(limits: int | None = None, user_api: str | None = None) -> object:
-    """``threadpoolctl.threadpool_limits`` on the controller found once."""
-    return _threadpool_controller().limit(limits=limits, user_api=user_api)
-
-
-class _LeanFitting:
-    """Process-wide switch behind :func:`lean_fitting`, counted so threads may overlap.
-
-    The first fit to enter turns the settings on, the last to leave restores
-    them, under a lock: two threads fitting at once can neither restore too
-    early nor leave the settings on for good.
-    """
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._depth = 0
-        self._restore: list = []
-
-    def enter(self) -> None:
-        with self._lock:
-            if self._depth == 0:
-                validate = torch.distributions.Distribution._validate_args
-                limits = botorch_timeout.threadpool_limits
-                debug = gpytorch_settings.debug(False)
-                torch.distributions.Distribution.set_default_validate_args(False)
-                botorch_timeout.threadpool_limits = _cached_threadpool_limits
-                debug.__enter__()
-                self._restore = [
-                    lambda: debug.__exit__(None, None, None),
-                    lambda: setattr(botorch_timeout, "threadpool_limits", limits),
-                    lambda: torch.distributions.Distribution.set_default_validate_args(validate),
-                ]
-            self._depth += 1
-
-    def exit(self) -> None:
-        with self._lock:
-            self._depth -= 1
-            if self._depth == 0:
-                for undo in self._restore:
-                    undo()
-                self._restore = []
-
-
-_LEAN = _LeanFitting()
-
-
-@contextmanager
-def lean_fitting() -> Iterator[None]:
-    """Cut per-fit overheads of the BoTorch / GPyTorch stack; the numbers are unchanged.
-
-    * ``torch.distributions`` argument validation is off for the distributions
-      made inside (the GP's priors and each marginal-likelihood evaluation's
-      normal): our inputs are finite by construction (the stage checks them),
-      and the checks cost about 15 % of a warm-started fit.
-    * BoTorch wraps each L-BFGS-B call in ``threadpool_limits(1, "blas")``,
-      which scans the process's loaded libraries every time (~1.5 ms a fit);
-      inside, it uses one controller found once. The limit itself is applied
-      as before (a BLAS library loaded after the first fit would not be seen).
-    * GPyTorch's ``settings.debug`` shape checks (on inputs we build) are off.
-
-    These are process-wide settings: while any thread is inside, other
-    threads' BoTorch / GPyTorch code runs with them too. All are restored when
-    the last one leaves. The trace is identical with or without (tested).
-    """
-    _LEAN.enter()
-    try:
-        yield
-    finally:
-        _LEAN.exit()
 
 
 def _candidate_axes_v(box: Box, step_v: float) -> list[np.ndarray]:
