@@ -167,9 +167,9 @@ class Hyper:
         """Inverse of :meth:`state_dict`."""
         raw = np.array(
             [
-                float(state["likelihood.noise_covar.raw_noise"].reshape(-1)[0]),
-                float(state["mean_module.raw_constant"]),
-                *state["covar_module.raw_lengthscale"].reshape(-1).tolist(),
+                float(state["likelihood.noise_covar.raw_noise"].detach().reshape(-1)[0]),
+                float(state["mean_module.raw_constant"].detach()),
+                *state["covar_module.raw_lengthscale"].detach().reshape(-1).tolist(),
             ]
         )
         return cls(raw, spec)

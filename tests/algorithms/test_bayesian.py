@@ -144,13 +144,16 @@ def test_options_run_and_find_the_peak(options, gaussian_stage_factory) -> None:
     assert stage.accuracy() >= 0.95
 
 
-def _fitted_surrogate(acquisition: str) -> tuple[Surrogate, list[Observation]]:
+def _fitted_surrogate(
+    acquisition: str, gp_backend: str = "closed_form"
+) -> tuple[Surrogate, list[Observation]]:
     rng = np.random.default_rng(0)
     points = rng.uniform(0.0, 120.0, size=(15, 2))
     observations = [Observation(x, y, float(np.exp(-((x - 50) ** 2 + (y - 70) ** 2) / 800)))
                     for x, y in points]
     surrogate = Surrogate(((0.0, 120.0), (0.0, 120.0)),
-                          GlobalBOParams(acquisition=acquisition, candidate_step_v=10.0))
+                          GlobalBOParams(acquisition=acquisition, candidate_step_v=10.0,
+                                         gp_backend=gp_backend))
     surrogate.suggest(observations)
     return surrogate, observations
 
@@ -196,7 +199,8 @@ def test_skip_measured_masks_the_observed_grid_points(skip_measured) -> None:
         assert (x_v, y_v) == pytest.approx(tuple(best.tolist()))
 
 
-def test_refit_every_skips_hyperparameter_fits_between_refits(monkeypatch) -> None:
+@pytest.mark.parametrize("backend", ["closed_form", "botorch"])
+def test_refit_every_skips_hyperparameter_fits_between_refits(backend, monkeypatch) -> None:
     import algorithms.bayesian as bayesian
 
     calls: list[int] = []
@@ -210,14 +214,22 @@ def test_refit_every_skips_hyperparameter_fits_between_refits(monkeypatch) -> No
     counts = {}
     for every in (1, 3):
         calls.clear()
-        params = bayesian.GlobalBOParams(refit_every=every, max_iterations=9, patience=9)
+        params = bayesian.GlobalBOParams(refit_every=every, max_iterations=9, patience=9,
+                                         gp_backend=backend)
         surrogate = bayesian.Surrogate(((0.0, 120.0), (0.0, 120.0)), params)
         observations = [bayesian.Observation(float(x), float(y), 1e-6 * (1 + x + y))
                         for x, y in [(10, 20), (60, 60), (100, 30), (30, 90), (80, 110)]]
+        raws = []
         for i in range(7):
             x_v, y_v = surrogate.suggest(observations)
             observations.append(bayesian.Observation(x_v, y_v, 1e-6 * (2 + i)))
-        counts[every] = len(calls)
+            raws.append(surrogate._raw.copy())
+        counts[every] = surrogate.fit_count
+        if backend == "botorch":
+            assert len(calls) == surrogate.fit_count
+        if every == 3:  # between refits the hyperparameters stay as they were
+            assert np.array_equal(raws[1], raws[0]) and np.array_equal(raws[2], raws[0])
+            assert not np.array_equal(raws[3], raws[2])
     # the first fit always runs; then every warm fit (1) or every third (3)
     assert counts[1] == 7
     assert counts[3] == 1 + 2
@@ -231,29 +243,36 @@ def test_lean_fitting_changes_no_number_and_restores_what_it_touched(
 
     import algorithms.bayesian as bayesian
 
+    from algorithms import botorch_compat
+
     validate = torch.distributions.Distribution._validate_args
-    limits = bayesian.botorch_timeout.threadpool_limits
-    lean = make_aligner(name).run(gaussian_stage_factory(40.0, 70.0), seed=3)
+    limits = botorch_compat.current_threadpool_limits()
+    params = {"gp_backend": "botorch"}  # the path that fits through BoTorch
+    lean = make_aligner(name, params).run(gaussian_stage_factory(40.0, 70.0), seed=3)
     assert torch.distributions.Distribution._validate_args == validate
-    assert bayesian.botorch_timeout.threadpool_limits is limits
+    assert botorch_compat.current_threadpool_limits() is limits
     monkeypatch.setattr(bayesian, "lean_fitting", contextlib.nullcontext)
-    plain = make_aligner(name).run(gaussian_stage_factory(40.0, 70.0), seed=3)
+    plain = make_aligner(name, params).run(gaussian_stage_factory(40.0, 70.0), seed=3)
     assert lean.moves_v == plain.moves_v and lean.powers_w == plain.powers_w
 
 
 def test_lean_fitting_still_limits_blas_threads_during_the_fit(monkeypatch) -> None:
-    import algorithms.bayesian as bayesian
+    from algorithms import botorch_compat
 
     seen: list[tuple] = []
-    real = bayesian._cached_threadpool_limits
+    real = botorch_compat.cached_threadpool_limits
 
     def recording(limits=None, user_api=None):
         seen.append((limits, user_api))
         return real(limits, user_api)
 
-    monkeypatch.setattr(bayesian, "_cached_threadpool_limits", recording)
-    surrogate, observations = _fitted_surrogate("ei")
-    surrogate.suggest(observations)
+    monkeypatch.setattr(botorch_compat, "cached_threadpool_limits", recording)
+    surrogate, observations = _fitted_surrogate("ei", gp_backend="botorch")
+    seen.clear()
+    surrogate.params = surrogate.params.model_copy(update={"refit_every": 1})
+    with botorch_compat.lean_fitting():
+        surrogate._data = surrogate._training_data(observations)
+        surrogate._botorch_fit(first=False)
     assert seen and set(seen) == {(1, "blas")}
 
 
@@ -262,10 +281,11 @@ def test_lean_fitting_overlapping_in_threads_restores_everything_at_the_end() ->
 
     import gpytorch
 
-    import algorithms.bayesian as bayesian
+    from algorithms import botorch_compat as bayesian
+    from algorithms.botorch_compat import current_threadpool_limits
 
     before = (torch.distributions.Distribution._validate_args,
-              bayesian.botorch_timeout.threadpool_limits, gpytorch.settings.debug.on())
+              current_threadpool_limits(), gpytorch.settings.debug.on())
     first_in, second_in, first_out = threading.Event(), threading.Event(), threading.Event()
     seen_inside: list[tuple] = []
 
@@ -281,7 +301,7 @@ def test_lean_fitting_overlapping_in_threads_restores_everything_at_the_end() ->
             second_in.set()
             first_out.wait(10)
             seen_inside.append((torch.distributions.Distribution._validate_args,
-                                bayesian.botorch_timeout.threadpool_limits,
+                                current_threadpool_limits(),
                                 gpytorch.settings.debug.on()))
 
     threads = [threading.Thread(target=f) for f in (first, second)]
@@ -290,7 +310,7 @@ def test_lean_fitting_overlapping_in_threads_restores_everything_at_the_end() ->
     for thread in threads:
         thread.join(10)
     assert first_out.is_set()
-    assert seen_inside == [(False, bayesian._cached_threadpool_limits, False)]
+    assert seen_inside == [(False, bayesian.lean_threadpool_limits, False)]
     after = (torch.distributions.Distribution._validate_args,
-             bayesian.botorch_timeout.threadpool_limits, gpytorch.settings.debug.on())
+             current_threadpool_limits(), gpytorch.settings.debug.on())
     assert after == before
