@@ -48,4 +48,4 @@ __all__ = [
 ]
 
 # Importing the aligner modules registers them, in the paper's order.
-from algorithms import bayesian, cross, gradient, raster  # noqa: E402,F401
+from algorithms import bayesian, cost_aware_bo, cross, gradient, raster  # noqa: E402,F401

@@ -212,6 +212,10 @@ class Surrogate:
             unit = self._optimize_acqf(best_f).numpy()
         return self.to_volts(unit)
 
+    def unit(self, points_v: np.ndarray) -> np.ndarray:
+        """Points in volts mapped to the unit square of the box."""
+        return (np.asarray(points_v, dtype=float) - self._low_v) / self._span_v
+
     def to_volts(self, unit: np.ndarray) -> tuple[float, float]:
         """A point of the unit square in volts of the box."""
         x_v, y_v = (self._low_v + unit * self._span_v).tolist()
