@@ -19,11 +19,12 @@ import optuna
 
 from algorithms import REGISTRY, AlignerParams
 from algorithms.bayesian import GlobalBO, LocalBO
+from algorithms.cost_aware_bo import CostAwareBO
 from algorithms.cross import Cross
 from algorithms.errors import ConfigError
 from algorithms.gradient import FixGrad, VarGrad
 from algorithms.raster import RefCoarse, RefCoarseFine
-from search_spaces import bayesian, cross, gradient, raster
+from search_spaces import bayesian, cost_aware_bo, cross, gradient, raster
 from search_spaces.cross import DERIVED_PARAMS, DerivedParam
 
 SearchSpace = Callable[[optuna.trial.BaseTrial], AlignerParams]
@@ -37,6 +38,7 @@ SEARCH_SPACES: dict[str, SearchSpace] = {
     GlobalBO.name: bayesian.suggest_global_bo,
     VarGrad.name: gradient.suggest_var_grad,
     FixGrad.name: gradient.suggest_fix_grad,
+    CostAwareBO.name: cost_aware_bo.suggest_cost_aware_bo,
 }
 
 
