@@ -1,12 +1,24 @@
-"""Benchmark: per-iteration BO compute of aligntune's Local / Global BO vs a plain BoTorch loop.
+"""Benchmark: per-decision BO compute of aligntune's BO aligners vs a plain BoTorch loop.
 
-One BO iteration = GP fit + acquisition (the work between two measurements).
-aligntune's surrogate warm-starts each fit and scores EI on a candidate grid;
-the baseline is the textbook loop: a fresh ``SingleTaskGP`` + default
-``fit_gpytorch_mll`` + ``optimize_acqf`` (10 restarts, 512 raw samples) every
-iteration. Both run the same initial design, stop rule and final move on the
-same problems, so steps and success are comparable too. Torch runs on ONE
-thread. Times are CPU seconds (``time.process_time``), as in the trace.
+One decision = GP fit + acquisition (the work between two measurements). Three
+loops run on the same problems, initial designs, stop rules and final moves:
+
+* ``fast``: the shipped defaults (``gp_backend="closed_form"``: BoTorch's fit
+  objective and posterior in closed form, :mod:`algorithms.gp`);
+* ``previous``: the previous defaults (``gp_backend="botorch"``: warm-started
+  ``fit_gpytorch_mll`` every decision), so steps and success sit beside them;
+* ``plain``: the textbook loop: a fresh ``SingleTaskGP`` + default
+  ``fit_gpytorch_mll`` + ``optimize_acqf`` (10 restarts, 512 raw samples) every
+  decision; for ``cost_aware_bo`` BoTorch's ``ExpectedImprovement`` on the same
+  grid (divided by the move costs), since the cost is scored per candidate.
+
+The problems: three noiseless Gaussian peaks and a subset of the default suite
+(every 9th scenario, 8 of them; ``--quick``: 2); success = final true power
+>= 95 % of the scenario's maximum. ``cost_aware_bo`` is regime-aware: it runs
+once per regime with ``motion=REGIMES[name].motion`` and its alignment time is
+``tuner.regimes.time_trace`` (a.u.), beside Local BO's under the same regime.
+Torch runs on ONE thread. Times are CPU seconds (``time.process_time``), as in
+the trace; on a shared machine compare the ratios of one run, not absolute times.
 
 Run: ``.venv/bin/python bench/bench_bo.py [--quick]``
 """
@@ -16,18 +28,22 @@ from __future__ import annotations
 import argparse
 import math
 import time
+import warnings
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 
 import numpy as np
 import torch
 from botorch.acquisition.analytic import ExpectedImprovement
+from botorch.exceptions.warnings import NumericsWarning
 from botorch.fit import fit_gpytorch_mll
 from botorch.models import SingleTaskGP
+from botorch.models.transforms.outcome import Standardize
 from botorch.optim import optimize_acqf
 from gpytorch.mlls import ExactMarginalLogLikelihood
 
 import algorithms.bayesian as bayesian
+import algorithms.cost_aware_bo as cost_aware_bo
 from algorithms import make_aligner
 from algorithms.stage import RESOLUTION_V, Observation
 
@@ -56,46 +72,66 @@ class GaussianSurface:
         return self.true_power_w(*self.position_v)
 
 
-class PlainSurrogate:
-    """The baseline: what a plain BoTorch loop does each iteration."""
+class PlainSurrogate(bayesian.Surrogate):
+    """The baseline: what a plain BoTorch loop does each decision."""
 
-    def __init__(self, box: bayesian.Box, params: bayesian.BayesianLoopParams) -> None:
-        self._low_v = torch.tensor([box[0][0], box[1][0]], dtype=torch.float64)
-        self._span_v = torch.tensor([box[0][1] - box[0][0], box[1][1] - box[1][0]],
-                                    dtype=torch.float64)
+    def fit(self, observations: list[Observation]) -> torch.Tensor:
+        train_x, train_y = self._training_data(observations)
+        self._data = (train_x, train_y)
+        self._model = SingleTaskGP(torch.from_numpy(train_x),
+                                   torch.from_numpy(train_y).unsqueeze(-1),
+                                   outcome_transform=Standardize(m=1))
+        fit_gpytorch_mll(ExactMarginalLogLikelihood(self._model.likelihood, self._model))
+        return torch.tensor(train_y.max(), dtype=torch.float64)
+
+    def grid_acquisition(self, best_f: torch.Tensor) -> torch.Tensor:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NumericsWarning)
+            acqf = ExpectedImprovement(self._model, best_f=best_f)
+        with torch.no_grad():
+            return acqf(self.grid.unsqueeze(-2))
 
     def suggest(self, observations: list[Observation]) -> tuple[float, float]:
-        data = torch.tensor(observations, dtype=torch.float64)
-        train_x = (data[:, :2] - self._low_v) / self._span_v
-        model = SingleTaskGP(train_x, data[:, 2:])
-        fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
-        acqf = ExpectedImprovement(model, best_f=data[:, 2].max())
+        best_f = self.fit(observations)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NumericsWarning)
+            acqf = ExpectedImprovement(self._model, best_f=best_f)
         bounds = torch.tensor([[0.0, 0.0], [1.0, 1.0]], dtype=torch.float64)
         candidate, _ = optimize_acqf(acqf, bounds, q=1, num_restarts=10, raw_samples=512)
-        return tuple((self._low_v + candidate.detach().squeeze(0) * self._span_v).tolist())
+        return self.to_volts(candidate.detach().squeeze(0).numpy())
 
 
 @contextmanager
-def timed_surrogate(cls: type, times_s: list[float]) -> Iterator[None]:
-    """Use ``cls`` as the BO surrogate and record each ``suggest`` call's CPU time."""
+def timed(surrogate: type, times_s: list[float]) -> Iterator[None]:
+    """Use ``surrogate`` as the BO surrogate; record each decision's CPU time."""
 
-    class Timed(cls):  # type: ignore[misc, valid-type]
+    class Timed(surrogate):  # type: ignore[misc, valid-type]
         def suggest(self, observations: list[Observation]) -> tuple[float, float]:
             start = time.process_time()
             point = super().suggest(observations)
             times_s.append(time.process_time() - start)
             return point
 
-    original = bayesian.Surrogate
-    bayesian.Surrogate = Timed
-    try:
+    real_choose = cost_aware_bo.CostAwareBO.choose
+
+    def choose(self, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
+        start = time.process_time()
+        point = real_choose(self, *args, **kwargs)
+        times_s.append(time.process_time() - start)
+        return point
+
+    with ExitStack() as stack:
+        for module in (bayesian, cost_aware_bo):
+            original = module.Surrogate
+            module.Surrogate = Timed
+            stack.callback(setattr, module, "Surrogate", original)
+        cost_aware_bo.CostAwareBO.choose = choose
+        stack.callback(setattr, cost_aware_bo.CostAwareBO, "choose", real_choose)
         yield
-    finally:
-        bayesian.Surrogate = original
 
 
 def problems(quick: bool) -> list[tuple[str, Callable[[], object]]]:
-    """(name, stage factory) pairs: Gaussian peaks, then real scenarios if available."""
+    """(name, stage factory) pairs: Gaussian peaks, then default-suite scenarios."""
     peaks_v = [(60.0, 60.0), (33.3, 81.7), (97.1, 18.4)]
     out: list[tuple[str, Callable[[], object]]] = [
         (f"gauss_{x:g}_{y:g}", lambda x=x, y=y: GaussianSurface(x, y)) for x, y in peaks_v
@@ -113,24 +149,40 @@ def problems(quick: bool) -> list[tuple[str, Callable[[], object]]]:
     return out
 
 
-def run(name: str, surrogate: type, cases: list, seeds: list[int]) -> dict[str, float]:
+def _max_power_w(stage: object) -> float:
+    max_w = getattr(stage, "max_power_w", None)
+    return max_w if isinstance(max_w, float) else stage.scenario.max_power_w
+
+
+def run(name: str, surrogate: type, cases: list, seeds: list[int], params: dict,
+        regime: object | None = None) -> dict[str, float]:
     """Run aligner ``name`` with ``surrogate`` over cases x seeds; summarise."""
+    from tuner.regimes import time_trace
+
     times_s: list[float] = []
-    steps, successes = [], []
-    with timed_surrogate(surrogate, times_s):
+    steps, successes, accuracy, time_au = [], [], [], []
+    motion = regime.motion if regime is not None else None
+    with timed(surrogate, times_s):
         for _, factory in cases:
             for seed in seeds:
                 stage = factory()
-                trace = make_aligner(name).run(stage, seed=seed)
-                power_w = stage.true_power_w(*trace.final_v)
-                max_w = getattr(stage, "max_power_w", None)
-                max_w = max_w if isinstance(max_w, float) else stage.scenario.max_power_w
+                trace = make_aligner(name, params, motion=motion).run(stage, seed=seed)
+                ratio = stage.true_power_w(*trace.final_v) / _max_power_w(stage)
                 steps.append(trace.steps)
-                successes.append(power_w >= 0.95 * max_w)
+                accuracy.append(ratio)
+                successes.append(ratio >= 0.95)
+                if regime is not None:
+                    time_au.append(time_trace(trace, regime).time_au)
     ms = np.asarray(times_s) * 1e3
     return {"median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)),
-            "iterations": len(ms), "steps": float(np.mean(steps)),
-            "success": float(np.mean(successes)), "runs": len(steps)}
+            "decisions": len(ms), "steps": float(np.mean(steps)),
+            "success": float(np.mean(successes)), "accuracy": float(np.mean(accuracy)),
+            "time_au": float(np.mean(time_au)) if time_au else math.nan, "runs": len(steps)}
+
+
+def _row(name: str, label: str, r: dict[str, float]) -> str:
+    return (f"{name:20} {label:9} {r['median_ms']:9.2f} {r['p90_ms']:8.2f} {r['decisions']:6d} "
+            f"{r['steps']:6.1f} {r['success']:8.1%} {r['accuracy']:9.2%} {r['time_au']:8.2f}")
 
 
 def main() -> None:
@@ -141,17 +193,31 @@ def main() -> None:
     seeds = [0, 1] if args.quick else [0, 1, 2]
     print(f"torch threads: {torch.get_num_threads()}; problems: {[c[0] for c in cases]}; "
           f"seeds: {seeds}")
-    header = (f"{'aligner':10} {'loop':9} {'median ms':>10} {'p90 ms':>8} {'iters':>6} "
-              f"{'steps':>6} {'success':>8}")
-    print(header)
+    print(f"{"aligner":20} {"loop":9} {'median ms':>9} {'p90 ms':>8} {'decis.':>6} "
+          f"{'steps':>6} {'success':>8} {'accuracy':>9} {'a.u.':>8}")
     for name in ("local_bo", "global_bo"):
-        ours = run(name, bayesian.Surrogate, cases, seeds)
-        plain = run(name, PlainSurrogate, cases, seeds[:1])
-        for label, r in (("aligntune", ours), ("plain", plain)):
-            print(f"{name:10} {label:9} {r['median_ms']:10.2f} {r['p90_ms']:8.2f} "
-                  f"{r['iterations']:6d} {r['steps']:6.1f} {r['success']:8.2%}")
-        print(f"{name:10} ratio plain/aligntune median: {plain['median_ms'] / ours['median_ms']:.1f}x"
-              f"  p90: {plain['p90_ms'] / ours['p90_ms']:.1f}x")
+        fast = run(name, bayesian.Surrogate, cases, seeds, {})
+        previous = run(name, bayesian.Surrogate, cases, seeds, {"gp_backend": "botorch"})
+        plain = run(name, PlainSurrogate, cases, seeds[:1], {})
+        for label, r in (("fast", fast), ("previous", previous), ("plain", plain)):
+            print(_row(name, label, r))
+        print(f"{name:20} ratio plain/fast median {plain['median_ms'] / fast['median_ms']:.1f}x "
+              f"p90 {plain['p90_ms'] / fast['p90_ms']:.1f}x; previous/fast median "
+              f"{previous['median_ms'] / fast['median_ms']:.1f}x")
+    from tuner.regimes import REGIMES
+
+    name = "cost_aware_bo"
+    for regime_name in ("HS-H", "HS-NH") if args.quick else tuple(REGIMES):
+        regime = REGIMES[regime_name]
+        fast = run(name, bayesian.Surrogate, cases, seeds, {}, regime)
+        local = run("local_bo", bayesian.Surrogate, cases, seeds, {}, regime)
+        plain = run(name, PlainSurrogate, cases, seeds[:1], {}, regime)
+        label = f"{name}@{regime_name}"
+        for loop, r in (("fast", fast), ("plain", plain)):
+            print(_row(label, loop, r))
+        print(_row(f"local@{regime_name}", "fast", local))
+        print(f"{label:20} ratio plain/fast median {plain['median_ms'] / fast['median_ms']:.1f}x "
+              f"p90 {plain['p90_ms'] / fast['p90_ms']:.1f}x")
 
 
 if __name__ == "__main__":
