@@ -193,7 +193,7 @@ def main() -> None:
     seeds = [0, 1] if args.quick else [0, 1, 2]
     print(f"torch threads: {torch.get_num_threads()}; problems: {[c[0] for c in cases]}; "
           f"seeds: {seeds}")
-    print(f"{"aligner":20} {"loop":9} {'median ms':>9} {'p90 ms':>8} {'decis.':>6} "
+    print(f"{'aligner':20} {'loop':9} {'median ms':>9} {'p90 ms':>8} {'decis.':>6} "
           f"{'steps':>6} {'success':>8} {'accuracy':>9} {'a.u.':>8}")
     for name in ("local_bo", "global_bo"):
         fast = run(name, bayesian.Surrogate, cases, seeds, {})
