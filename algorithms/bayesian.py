@@ -7,27 +7,37 @@ iterations without improvement of the best observed power, then move to the
 best OBSERVED point.
 
 The surrogate (:class:`Surrogate`) is built for speed without giving up the
-exact model:
+exact model (a decision takes 2-4 ms against 20-35 ms before and 90-170 ms for
+a plain BoTorch loop, ``bench/bench_bo.py``):
 
 * inputs are scaled to the unit square of the search box by hand (the box is
-  fixed, so a ``Normalize`` transform would only add work); outcomes go
-  through BoTorch's ``Standardize`` (after ``log(power + floor)`` with
-  ``outcome_transform="log"``: BoTorch's ``Log`` transform would make the
+  fixed, so a ``Normalize`` transform would only add work); outcomes are
+  standardized as BoTorch's ``Standardize`` does (after ``log(power + floor)``
+  with ``outcome_transform="log"``: BoTorch's ``Log`` transform would make the
   posterior non-Gaussian and analytic EI impossible);
 * each iteration's fit is warm-started from the previous iteration's fitted
-  hyperparameters (the new model loads them before ``fit_gpytorch_mll``) and
-  L-BFGS-B is capped at ``fit_maxiter`` iterations; the optimisation thus
-  continues across iterations instead of restarting from the priors. The first
-  fit (nothing to warm-start from) runs at BoTorch's defaults. BoTorch's
-  retry-on-failure policy is kept; if every attempt fails, the warm-started
-  hyperparameters are used as they are;
+  hyperparameters and L-BFGS-B is capped at ``fit_maxiter`` iterations; the
+  optimisation thus continues across iterations instead of restarting from the
+  priors. The first fit (nothing to warm-start from) runs at BoTorch's
+  defaults. With ``gp_backend="closed_form"`` (default) the fit is BoTorch's
+  (same MAP objective of the default ``SingleTaskGP``, same bounds, same SciPy
+  L-BFGS-B) with the objective and gradient in closed form
+  (:mod:`algorithms.gp`, equal to GPyTorch's to ~1e-15, tested); a fit BoTorch
+  would retry (a search neither converged nor capped, a covariance not
+  positive definite) is handed to ``fit_gpytorch_mll`` with its retry policy;
+  if every attempt fails, the warm-started hyperparameters are used as they
+  are. ``gp_backend="botorch"`` runs ``fit_gpytorch_mll`` every time (the
+  previous default; same traces on the tests, 99.5 % of the default suite's
+  runs identical, the rest differ by floating-point divergence of the chained
+  warm starts: success and accuracy unchanged). :attr:`Surrogate.model` is
+  always the BoTorch ``SingleTaskGP`` with the fitted hyperparameters;
 * with ``candidate_strategy="grid"`` (default) the acquisition is evaluated on a
-  dense grid over the box (``candidate_step_v``) in one tensor operation: the
-  exact GP posterior mean and variance (Rasmussen & Williams, Algorithm 2.1, on
-  the fitted model's own mean, kernel and likelihood), untransformed by the
-  model's ``Standardize``, then BoTorch's EI / LogEI formulae. It equals
-  BoTorch's ``ExpectedImprovement`` on the same points (tested) at a fraction
-  of the cost of the batched ``posterior`` call. ``"optimize_acqf"`` uses
+  dense grid over the box (``candidate_step_v``): the exact GP posterior mean
+  and variance in closed form (:class:`algorithms.gp.Posterior`, using the RBF
+  kernel's separability on the grid), untransformed, then BoTorch's EI / LogEI
+  formulae (:mod:`algorithms.botorch_compat`). It equals BoTorch's
+  ``ExpectedImprovement`` on the same points (tested) at a fraction of the cost
+  of the batched ``posterior`` call. ``"optimize_acqf"`` uses
   ``ExpectedImprovement`` / ``LogExpectedImprovement`` with ``optimize_acqf``.
 
 Already-measured points: with the grid strategy and ``skip_measured=True``

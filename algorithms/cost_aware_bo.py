@@ -108,6 +108,7 @@ class CostAwareBO(Aligner):
     """Cost-aware BO: GP/EI in a box around the cross-scan's best, EI per second of motion."""
 
     name = "cost_aware_bo"
+    display_name = "Cost-aware BO"
     Params = CostAwareBOParams
     stochastic = True
     expensive = True

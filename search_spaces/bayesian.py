@@ -5,8 +5,9 @@ Tuned: the initial design size, the stopping rule (``max_iterations``,
 outcome transform (with ``log_floor_rel`` only when it is ``"log"``), the GP
 fit budget ``fit_maxiter`` and the candidate grid spacing. Not tuned:
 ``candidate_strategy`` and the ``acqf_*`` settings (how EI is maximised, an
-implementation detail) and ``skip_measured`` (unmasked grids only lose
-reliability, see :mod:`algorithms.bayesian`).
+implementation detail), ``gp_backend`` (the same fit computed two ways) and
+``skip_measured`` (unmasked grids only lose reliability, see
+:mod:`algorithms.bayesian`).
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ def suggest_bo_loop(
     - ``min_improvement_rel`` 0-0.05 (paper 0): relative gain that counts.
     - ``acquisition`` ei / logei; ``outcome_transform`` standardize / log.
     - ``log_floor_rel`` 1e-4-0.1 (log; paper 1e-3), only with ``"log"``.
-    - ``fit_maxiter`` 1-16 (log int; default 4): L-BFGS-B cap per warm fit (each
-      L-BFGS iteration costs ~2-3 ms of the per-iteration compute; 16 is already 4x).
+    - ``fit_maxiter`` 1-16 (log int; default 4): L-BFGS-B cap per warm fit (with
+      the closed-form fit each L-BFGS iteration costs ~0.3-0.5 ms; 16 is already 4x).
     - ``refit_every`` 1-4 (default 1): hyperparameter fits every k iterations; on
       the default suite k = 2 cut Global BO's compute by 20 % and its success by
       about 4 points, so it is the tuner's call, not a default.
