@@ -288,7 +288,8 @@ class Surrogate:
         if self.params.gp_backend == "closed_form":
             start = np.array(spec.initial_raw) if first else self._raw
             try:
-                return gp.fit(train_x, y_std, start, None if first else self.params.fit_maxiter, spec)
+                maxiter = None if first else self.params.fit_maxiter
+                return gp.fit(train_x, y_std, start, maxiter, spec)
             except gp.GPFitError:
                 pass  # BoTorch decides: its retries from the priors, or the warm start kept
         with lean_fitting():

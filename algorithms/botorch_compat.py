@@ -69,7 +69,10 @@ def cached_threadpool_limits(limits: int | None = None, user_api: str | None = N
 
 
 def lean_threadpool_limits(limits: int | None = None, user_api: str | None = None) -> object:
-    """What :func:`patch_threadpool_limits` installs: :func:`cached_threadpool_limits`, looked up per call."""
+    """What :func:`patch_threadpool_limits` installs.
+
+    Calls :func:`cached_threadpool_limits`, looked up at each call.
+    """
     return cached_threadpool_limits(limits, user_api)
 
 

@@ -85,7 +85,9 @@ class CostAwareBOParams(CrossSeedParams, BayesianLoopParams):
         "0 disables (ei_per_second only).",
     )
     slew_v_per_s: float = Field(
-        HS_SLEW_V_PER_S, gt=0.0, description="Slew rate (V/s) assumed when no motion model is given."
+        HS_SLEW_V_PER_S,
+        gt=0.0,
+        description="Slew rate (V/s) assumed when no motion model is given.",
     )
     settle_s: float = Field(
         HS_SETTLE_S, ge=0.0, description="Settling time (s) assumed when no motion model is given."

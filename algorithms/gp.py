@@ -96,7 +96,8 @@ def model_spec() -> ModelSpec:
     from gpytorch.means import ConstantMean
     from gpytorch.priors import LogNormalPrior
 
-    model = SingleTaskGP(torch.rand(3, 2, dtype=torch.float64), torch.rand(3, 1, dtype=torch.float64))
+    x = torch.rand(3, 2, dtype=torch.float64)
+    model = SingleTaskGP(x, torch.rand(3, 1, dtype=torch.float64))
     kernel, noise = model.covar_module, model.likelihood.noise_covar
     shape_ok = (
         type(kernel) is RBFKernel
@@ -104,13 +105,15 @@ def model_spec() -> ModelSpec:
         and isinstance(kernel.lengthscale_prior, LogNormalPrior)
         and isinstance(noise.noise_prior, LogNormalPrior)
         and kernel.ard_num_dims == 2
+        # GPyTorch private: a constraint with no transform is enforced by the optimizer bounds
         and kernel.raw_lengthscale_constraint._transform is None
         and noise.raw_noise_constraint._transform is None
     )
     if not shape_ok:
         raise GPFitError(
             "BoTorch's default SingleTaskGP is no longer a constant mean + ARD RBF kernel "
-            f"with log-normal priors and untransformed bounded parameters (got {type(model.mean_module).__name__}, "
+            "with log-normal priors and untransformed bounded parameters "
+            f"(got {type(model.mean_module).__name__}, "
             f"{type(kernel).__name__}); algorithms/gp.py must follow it"
         )
     lengthscale_prior, noise_prior = kernel.lengthscale_prior, noise.noise_prior

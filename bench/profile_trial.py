@@ -46,7 +46,7 @@ def main() -> None:
     parser.add_argument("--algorithm", default="local_bo")
     parser.add_argument("--top", type=int, default=25)
     parser.add_argument("--no-profile", action="store_true",
-                        help="time three trials without cProfile (its overhead inflates Python code)")
+                        help="time three trials without cProfile (it inflates Python code)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     optuna.logging.set_verbosity(optuna.logging.WARNING)

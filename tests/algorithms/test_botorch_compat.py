@@ -37,3 +37,10 @@ def test_patch_threadpool_limits_restores_the_original() -> None:
     assert botorch_compat.current_threadpool_limits() is botorch_compat.lean_threadpool_limits
     restore()
     assert botorch_compat.current_threadpool_limits() is original
+
+
+def test_the_default_single_task_gp_is_the_model_algorithms_gp_computes() -> None:
+    from algorithms import gp
+
+    spec = gp.model_spec()  # raises GPFitError naming the change otherwise
+    assert spec.noise_floor > 0 and spec.lengthscale_floor > 0
