@@ -52,7 +52,10 @@ class CostAwareBOParams(CrossSeedParams, BayesianLoopParams):
     """Cost-aware BO: the seed cross-scan, then EI per second of motion in a box."""
 
     box_half_width_v: float = Field(
-        20.0, gt=0.0, description="Half width (V) of the search box around the seed's best."
+        30.0,
+        gt=0.0,
+        description="Half width (V) of the search box around the seed's best (Local BO: 20; "
+        "30 found more peaks on the default suite at no cost in time).",
     )
     n_initial: int = Field(
         1,

@@ -22,7 +22,7 @@ def suggest_cost_aware_bo(trial: optuna.trial.BaseTrial) -> CostAwareBO.Params:
     """Cost-aware BO search space.
 
     Seed as :func:`~search_spaces.cross.suggest_seed`; ``box_half_width_v`` 8-60 V
-    (log; default 20) as Local BO; ``n_initial`` 1-20 (default 1: the seed's
+    (log; default 30); ``n_initial`` 1-20 (default 1: the seed's
     points only, random points cost moves); the loop fields and
     ``candidate_step_v`` 0.5-4 V as Local BO's; ``cost_weighting`` one of
     ei_per_second / proximal / none; ``proximal_weight`` 0.05-1 (log; default
