@@ -16,7 +16,7 @@ The problems: three noiseless Gaussian peaks and a subset of the default suite
 (every 9th scenario, 8 of them; ``--quick``: 2); success = final true power
 >= 95 % of the scenario's maximum. ``cost_aware_bo`` is regime-aware: it runs
 once per regime with ``motion=REGIMES[name].motion`` and its alignment time is
-``tuner.regimes.time_trace`` (a.u.), beside Local BO's under the same regime.
+``tuner.eval.regimes.time_trace`` (a.u.), beside Local BO's under the same regime.
 Torch runs on ONE thread. Times are CPU seconds (``time.process_time``), as in
 the trace; on a shared machine compare the ratios of one run, not absolute times.
 
@@ -137,8 +137,8 @@ def problems(quick: bool) -> list[tuple[str, Callable[[], object]]]:
         (f"gauss_{x:g}_{y:g}", lambda x=x, y=y: GaussianSurface(x, y)) for x, y in peaks_v
     ]
     try:
-        from tuner.probe_card import SimulatedStage
-        from tuner.surfaces import build_suite
+        from tuner.sim.probe_card import SimulatedStage
+        from tuner.sim.scenarios import build_suite
 
         suite = build_suite()
     except Exception as error:  # noqa: BLE001 - the suite is optional here
@@ -157,7 +157,7 @@ def _max_power_w(stage: object) -> float:
 def run(name: str, surrogate: type, cases: list, seeds: list[int], params: dict,
         regime: object | None = None) -> dict[str, float]:
     """Run aligner ``name`` with ``surrogate`` over cases x seeds; summarise."""
-    from tuner.regimes import time_trace
+    from tuner.eval.regimes import time_trace
 
     times_s: list[float] = []
     steps, successes, accuracy, time_au = [], [], [], []
@@ -204,7 +204,7 @@ def main() -> None:
         print(f"{name:20} ratio plain/fast median {plain['median_ms'] / fast['median_ms']:.1f}x "
               f"p90 {plain['p90_ms'] / fast['p90_ms']:.1f}x; previous/fast median "
               f"{previous['median_ms'] / fast['median_ms']:.1f}x")
-    from tuner.regimes import REGIMES
+    from tuner.eval.regimes import REGIMES
 
     name = "cost_aware_bo"
     for regime_name in ("HS-H", "HS-NH") if args.quick else tuple(REGIMES):

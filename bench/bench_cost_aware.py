@@ -1,7 +1,7 @@
 """Benchmark: Cost-aware BO's options per regime on bench_bo's problems (alignment time in a.u.).
 
 For each regime (aligner built with ``motion=REGIMES[name].motion``) and each
-option set, the mean alignment time (``tuner.regimes.time_trace``, compute as
+option set, the mean alignment time (``tuner.eval.regimes.time_trace``, compute as
 measured), steps, success and accuracy over bench_bo's problems (three Gaussian
 peaks and a subset of the default suite) and seeds, beside Local BO. Times are
 CPU-measured compute plus modelled motion; on a shared machine compare within
@@ -37,7 +37,7 @@ OPTIONS: list[tuple[str, str, dict]] = [
 
 
 def main() -> None:
-    from tuner.regimes import REGIMES, time_trace
+    from tuner.eval.regimes import REGIMES, time_trace
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer problems, HS regimes only")
@@ -48,8 +48,8 @@ def main() -> None:
     seeds = [0, 1] if args.quick else [0, 1, 2]
     regimes = ("HS-H", "HS-NH") if args.quick or args.suite else tuple(REGIMES)
     if args.suite:
-        from tuner.probe_card import SimulatedStage
-        from tuner.surfaces import build_suite
+        from tuner.sim.probe_card import SimulatedStage
+        from tuner.sim.scenarios import build_suite
 
         cases = [(s.scenario_id, lambda s=s: SimulatedStage(s)) for s in build_suite()]
         seeds = [0]
