@@ -49,3 +49,6 @@ __all__ = [
 
 # Importing the aligner modules registers them, in the paper's order.
 from algorithms import bayesian, cross, gradient, raster  # noqa: E402,F401
+
+# Beyond the paper, registered after the paper's seven.
+from algorithms import peak_fit  # noqa: E402,F401

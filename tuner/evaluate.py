@@ -48,10 +48,15 @@ class RunTask:
 
 @dataclass
 class RunOutcome:
-    """What one run produced: its rows (one per regime) and its path."""
+    """What one run produced: its rows (one per regime) and its path.
+
+    A regime-aware aligner runs once per regime: ``path`` is the first
+    regime's, ``extra_paths`` the others' (each path then names its regime).
+    """
 
     rows: list[dict[str, Any]]
     path: dict[str, Any]
+    extra_paths: list[dict[str, Any]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -90,8 +95,36 @@ def run_one(
 
     An exception inside the aligner is caught: the rows carry its text in
     ``error`` and count as failures, so one bad scenario never stops a study.
+    A regime-aware aligner (``regime_aware``) is rebuilt with each regime's
+    motion model and run once per regime; a regime-blind one runs once and
+    its trace is timed under every regime.
     """
     regimes = regimes or [get_regime(name) for name in settings.regimes]
+    if not aligner.regime_aware:
+        return _run_scored(aligner, scenario, seed, settings, regimes)
+    outcomes = [
+        _run_scored(
+            type(aligner)(aligner.params, motion=regime.motion), scenario, seed, settings, [regime]
+        )
+        for regime in regimes
+    ]
+    for outcome, regime in zip(outcomes, regimes):
+        outcome.path["regime"] = regime.name
+    return RunOutcome(
+        rows=[row for outcome in outcomes for row in outcome.rows],
+        path=outcomes[0].path,
+        extra_paths=[outcome.path for outcome in outcomes[1:]],
+    )
+
+
+def _run_scored(
+    aligner: Aligner,
+    scenario: Scenario,
+    seed: int,
+    settings: EvaluationSettings,
+    regimes: Sequence[Regime],
+) -> RunOutcome:
+    """One run of ``aligner`` (as built), its trace timed under each of ``regimes``."""
     stage = SimulatedStage(scenario, noise=settings.noise, seed=seed)
     error = ""
     try:
@@ -249,6 +282,7 @@ def evaluate(
     for outcome in iter_outcomes(tasks, scenarios, settings, jobs):
         rows += outcome.rows
         paths.append(outcome.path)
+        paths += outcome.extra_paths
         if progress is not None:
             progress(1)
     results = pd.DataFrame(rows, columns=RESULT_COLUMNS)

@@ -1,0 +1,419 @@
+"""Peak-Fit: first light, a log-quadratic (rotated 2-D Gaussian) fit, trust-region moves.
+
+Beyond the paper. Near its peak the coupling is close to a Gaussian, so log
+power is close to a quadratic with six unknowns; a model found from a dozen
+points replaces most of a hill climb's measurements.
+
+1. **First light.** For wide modes (``mode_diameter_v >= cross_min_mode_v``,
+   grating couplers) the 7-point cross-scan seed (13 measurements). For narrow
+   modes (edge couplers), or when the seed saw nothing above its floor, a
+   square grid of spacing ``grid_spacing_per_mode * mode_diameter_v`` visited
+   from the centre outwards (ring by ring; row by row, forward, when the motion
+   model has hysteresis), stopping at the first reading that exceeds
+   ``first_light_ratio`` times the floor (the median of the readings so far).
+2. **Fit.** Weighted linear least squares of log power on
+   ``1, u, v, u^2, uv, v^2`` (coordinates centred on the best point, scaled
+   by the mode diameter), weight = power / best power, points below
+   ``keep_fraction`` of the best dropped (far tails are not Gaussian).
+3. **Trust region.** The model's maximum over the travel range and a disc of
+   radius ``trust_radius`` around the best point; measure there; the radius
+   grows after an improving step, shrinks after a failed one; refit.
+4. **Stop** when the predicted gain is below ``gain_tol`` and the step below
+   ``step_tol_v``, or the budget is spent.
+5. **Fallback.** When the fit is ill-conditioned (too few points, rank
+   deficient, Hessian not negative definite, tiny curvature, condition number
+   too large) one compass iteration (Fix-Grad's four neighbours, step halved
+   on failure) is taken instead; its points feed the next fit.
+
+The run ends with a move to the best measured point. Batches (seed lines, the
+stencil, the compass neighbours, the grid) are ordered by
+:func:`~algorithms.planning.plan_order` under ``self.motion`` (regime aware);
+without a motion model the card is assumed compensated.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from algorithms.base import Aligner, register
+from algorithms.cross import CrossSeedParams, seed_cross_scan
+from algorithms.planning import plan_order
+from algorithms.raster import in_bounds
+from algorithms.stage import Observation, Stage, best_of, clip_v, sample
+
+#: Smallest power (W) used as a floor estimate (a noiseless dark stage reads 0 W).
+_MIN_FLOOR_W = 1e-15
+#: Points closer than this (V) on both axes count as already measured.
+_SAME_V = 0.05
+
+
+class PeakFitParams(CrossSeedParams):
+    """Peak-Fit hyperparameters (beyond the paper; defaults sized for grating couplers)."""
+
+    mode_diameter_v: float = Field(
+        96.0, gt=0.0, le=240.0,
+        description="Expected mode-field diameter (V) of the coupler (12 um x 8 V/um for GCs).",
+    )
+    cross_min_mode_v: float = Field(
+        80.0, gt=0.0,
+        description="Modes at least this wide (V) are found with the cross-scan seed.",
+    )
+    narrow_mode_diameter_v: float = Field(
+        24.0, gt=0.0, le=240.0,
+        description="Mode diameter (V) the fallback grid is sized for when the seed sees no light.",
+    )
+    grid_spacing_per_mode: float = Field(
+        0.6, gt=0.05, le=2.0,
+        description="First-light grid spacing as a fraction of the mode diameter.",
+    )
+    first_light_ratio: float = Field(
+        20.0, gt=1.0,
+        description="A reading this many times the floor estimate is first light.",
+    )
+    stencil_per_mode: float = Field(
+        0.15, gt=0.0, le=1.0,
+        description="Half-size of the diagonal stencil after first light, per mode diameter.",
+    )
+    stencil: Literal["square", "chain"] = Field(
+        "chain",
+        description=(
+            "Stencil after first light: the four diagonal corners, or three corners "
+            "forming a chain (x and y non-decreasing: one reset in H regimes)."
+        ),
+    )
+    keep_fraction: float = Field(
+        0.05, gt=0.0, lt=1.0,
+        description="Points below this fraction of the best power are left out of the fit.",
+    )
+    trust_radius_per_mode: float = Field(
+        0.25, gt=0.0, le=2.0,
+        description="Initial trust radius as a fraction of the mode diameter.",
+    )
+    trust_grow: float = Field(2.0, ge=1.0, le=10.0, description="Trust radius factor on success.")
+    trust_shrink: float = Field(
+        0.4, gt=0.0, lt=1.0, description="Trust radius factor after a failed step."
+    )
+    gain_tol: float = Field(
+        0.01, gt=0.0,
+        description="Stop when the predicted relative power gain is below this value.",
+    )
+    step_tol_v: float = Field(
+        1.0, gt=0.0, description="Stop when the predicted step (V) is below this value."
+    )
+    max_hessian_cond: float = Field(
+        200.0, gt=1.0, description="Largest curvature ratio of a fit still trusted."
+    )
+    max_sigma_per_mode: float = Field(
+        4.0, gt=0.0,
+        description="Largest fitted Gaussian width (per mode diameter) still trusted.",
+    )
+    compass_min_step_v: float = Field(
+        1.0, gt=0.0, description="Fallback compass steps stop below this size (V)."
+    )
+    polish_mismatch: float = Field(
+        0.05, ge=0.0,
+        description="Polish with the compass when the model missed its last point by more.",
+    )
+    polish_step_v: float = Field(
+        4.0, gt=0.0, description="First compass step (V) of the final polish."
+    )
+    max_fit_steps: int = Field(
+        24, ge=1, le=1000, description="Cap on measurements after first light."
+    )
+
+    @model_validator(mode="after")
+    def _consistent(self) -> PeakFitParams:
+        if self.narrow_mode_diameter_v > self.cross_min_mode_v:
+            raise ValueError(
+                f"`narrow_mode_diameter_v <= cross_min_mode_v` must hold, got "
+                f"(narrow_mode_diameter_v={self.narrow_mode_diameter_v}, "
+                f"cross_min_mode_v={self.cross_min_mode_v})"
+            )
+        return self
+
+    def uses_cross_seed(self) -> bool:
+        """Whether first light starts with the cross-scan seed (wide modes)."""
+        return self.mode_diameter_v >= self.cross_min_mode_v
+
+
+def grid_points_v(spacing_v: float, bounds_v: tuple[float, float]) -> list[tuple[float, float]]:
+    """A square grid of about ``spacing_v`` (V) over the window, half a cell in from the edges."""
+    low, high = bounds_v
+    n = max(1, math.ceil((high - low) / spacing_v - 1e-9))
+    pitch = (high - low) / n
+    axis = [low + (i + 0.5) * pitch for i in range(n)]
+    return [(x, y) for y in axis for x in axis]
+
+
+def centre_out(points: list[tuple[float, float]], bounds_v: tuple[float, float]):
+    """``points`` sorted by distance from the window centre (then angle): a square spiral."""
+    c = 0.5 * (bounds_v[0] + bounds_v[1])
+    return sorted(points, key=lambda p: (round(max(abs(p[0] - c), abs(p[1] - c)), 6),
+                                         math.atan2(p[1] - c, p[0] - c)))
+
+
+@dataclass(frozen=True)
+class QuadraticFit:
+    """log P ~ c + g.d + d.H.d / 2 in scaled offsets ``d = (p - centre) / scale_v``."""
+
+    centre_v: tuple[float, float]
+    scale_v: float
+    c: float
+    g: np.ndarray
+    h: np.ndarray
+
+    def log_power(self, point_v: np.ndarray) -> float:
+        d = (np.asarray(point_v, dtype=float) - self.centre_v) / self.scale_v
+        return float(self.c + self.g @ d + 0.5 * d @ self.h @ d)
+
+    def peak_v(self) -> np.ndarray:
+        """The unconstrained maximum (V)."""
+        return np.asarray(self.centre_v) + self.scale_v * np.linalg.solve(self.h, -self.g)
+
+
+def fit_log_quadratic(
+    observations: list[Observation], keep_fraction: float, scale_v: float,
+    floor_w: float = 0.0,
+) -> QuadraticFit | None:
+    """Weighted least squares of log power on a full quadratic (a rotated Gaussian).
+
+    Args:
+        observations: measured points.
+        keep_fraction: points below this fraction of the best power are dropped.
+        scale_v: coordinate scale (V) for conditioning.
+        floor_w: points at or below this power are dropped too.
+
+    Returns:
+        The fit, or ``None`` when fewer than six usable points or a rank-deficient
+        design (then the cross term is dropped if five columns are well posed).
+    """
+    data = np.asarray(observations, dtype=float)
+    best = data[np.argmax(data[:, 2])]
+    keep = (data[:, 2] >= keep_fraction * best[2]) & (data[:, 2] > floor_w)
+    data = data[keep]
+    if len(data) < 5:
+        return None
+    centre = best[:2]
+    u = (data[:, 0] - centre[0]) / scale_v
+    v = (data[:, 1] - centre[1]) / scale_v
+    weights = data[:, 2] / best[2]
+    target = np.log(data[:, 2] / best[2])
+    full = np.column_stack([np.ones_like(u), u, v, u * u, u * v, v * v])
+    for columns in ([0, 1, 2, 3, 4, 5], [0, 1, 2, 3, 5]):
+        design = full[:, columns] * weights[:, None]
+        if len(data) < len(columns) + 1:
+            continue
+        singular = np.linalg.svd(design, compute_uv=False)
+        if singular[-1] < 1e-6 * singular[0]:
+            continue
+        theta, *_ = np.linalg.lstsq(design, target * weights, rcond=None)
+        coef = dict(zip(columns, theta))
+        a, b, cc = coef[3], coef.get(4, 0.0), coef[5]
+        h = np.array([[2.0 * a, b], [b, 2.0 * cc]])
+        g = np.array([coef[1], coef[2]])
+        return QuadraticFit((float(centre[0]), float(centre[1])), scale_v, coef[0], g, h)
+    return None
+
+
+def fit_is_trusted(fit: QuadraticFit, max_cond: float, max_sigma_per_mode: float) -> bool:
+    """Negative definite, curvature not tiny (sigma bounded), condition number bounded."""
+    eig = np.linalg.eigvalsh(fit.h)
+    if not np.all(np.isfinite(eig)) or eig[-1] >= 0.0:
+        return False
+    # Curvature -1/sigma^2 in scaled units: sigma = 1/sqrt(-eig) mode diameters.
+    if 1.0 / math.sqrt(-eig[-1]) > max_sigma_per_mode:
+        return False
+    return eig[0] / eig[-1] <= max_cond
+
+
+def maximise_in_box(
+    fit: QuadraticFit, radius_v: float, bounds_v: tuple[float, float]
+) -> np.ndarray:
+    """The model's maximum over the box, pulled back to ``radius_v`` from the fit centre (V)."""
+    low, high = bounds_v
+    centre = np.asarray(fit.centre_v)
+    peak = fit.peak_v()
+    if not np.all((peak >= low) & (peak <= high)):
+        # Concave model, optimum off the box: it lies on an edge; best edge maximum.
+        candidates = []
+        for axis in (0, 1):
+            for edge in (low, high):
+                # Maximise along the edge where coordinate `axis` is fixed.
+                other = 1 - axis
+                d_fixed = (edge - centre[axis]) / fit.scale_v
+                h_oo = fit.h[other, other]
+                t = -(fit.g[other] + fit.h[other, axis] * d_fixed) / h_oo if h_oo < 0 else 0.0
+                point = np.empty(2)
+                point[axis] = edge
+                point[other] = min(max(centre[other] + fit.scale_v * t, low), high)
+                candidates.append(point)
+        peak = max(candidates, key=fit.log_power)
+    step = peak - centre
+    length = float(np.hypot(*step))
+    if length > radius_v:
+        peak = centre + step * (radius_v / length)
+    return np.clip(peak, low, high)
+
+
+@register
+class PeakFit(Aligner):
+    """Peak-Fit (beyond the paper): first light, log-quadratic fit, trust region.
+
+    See the module docstring for the algorithm. Regime aware: batches are
+    ordered by their cost under ``self.motion`` (resets avoided in H regimes).
+    """
+
+    name = "peak_fit"
+    regime_aware = True
+    Params = PeakFitParams
+
+    # -- helpers ------------------------------------------------------------
+
+    def _batch(self, stage: Stage, points: list[tuple[float, float]]) -> list[Observation]:
+        """Measure a batch of points (clipped into bounds) in the cheapest order."""
+        bounds = stage.bounds_v
+        clipped = [(clip_v(x, bounds), clip_v(y, bounds)) for x, y in points]
+        order = plan_order(clipped, stage.position_v, self.motion)
+        return [sample(stage, *clipped[i]) for i in order]
+
+    def _grid_search(
+        self, stage: Stage, mode_v: float, seen: list[Observation], budget: int
+    ) -> list[Observation]:
+        """Grid first light, stopping at the first reading clear of the floor."""
+        p = self.params
+        bounds = stage.bounds_v
+        points = grid_points_v(p.grid_spacing_per_mode * mode_v, bounds)
+        hysteresis = self.motion is not None and self.motion.hysteresis != "compensated"
+        # Forward raster (y rows, x increasing) costs one reset a row; else a spiral.
+        if not hysteresis:
+            points = centre_out(points, bounds)
+        found: list[Observation] = []
+        readings = [o[2] for o in seen]
+        for x, y in points[:budget]:
+            obs = sample(stage, x, y)
+            found.append(obs)
+            if len(readings) >= 2:
+                floor_w = max(float(np.median(readings)), _MIN_FLOOR_W)
+                if obs[2] > p.first_light_ratio * floor_w:
+                    break
+            readings.append(obs[2])
+        return found
+
+    def _first_light(self, stage: Stage) -> tuple[list[Observation], float, float]:
+        """First-light observations, the mode diameter (V) used and the floor (W)."""
+        p = self.params
+        if p.uses_cross_seed():
+            seen = seed_cross_scan(stage, p)
+            powers = np.array([o[2] for o in seen])
+            floor_w = max(float(powers.min()), _MIN_FLOOR_W)
+            if powers.max() > p.first_light_ratio * floor_w:
+                return seen, p.mode_diameter_v, floor_w
+            mode_v = p.narrow_mode_diameter_v
+        else:
+            seen, mode_v = [], p.mode_diameter_v
+        budget = self._grid_budget(mode_v)
+        seen = seen + self._grid_search(stage, mode_v, seen, budget)
+        floor_w = max(float(np.median([o[2] for o in seen])), _MIN_FLOOR_W)
+        if len(seen) < 3:
+            floor_w = _MIN_FLOOR_W
+        return seen, mode_v, floor_w
+
+    def _compass(
+        self, stage: Stage, observations: list[Observation], step_v: float, budget: int
+    ) -> int:
+        """Measure the best point's in-bounds cardinal neighbours; how many were measured."""
+        p = self.params
+        bounds = stage.bounds_v
+        if step_v < p.compass_min_step_v or budget <= 0:
+            return 0
+        x, y, _ = best_of(observations)
+        points = [(x + step_v, y), (x - step_v, y), (x, y + step_v), (x, y - step_v)]
+        points = [(clip_v(qx, bounds), clip_v(qy, bounds)) for qx, qy in points]
+        points = [
+            q for q in points
+            if not any(abs(q[0] - o[0]) < _SAME_V and abs(q[1] - o[1]) < _SAME_V
+                        for o in observations)
+        ]
+        points = points[:budget]
+        observations += self._batch(stage, points)
+        return len(points)
+
+    def _grid_budget(self, mode_v: float) -> int:
+        p = self.params
+        return len(grid_points_v(p.grid_spacing_per_mode * mode_v, (0.0, 120.0)))
+
+    # -- the routine ----------------------------------------------------------
+
+    def _search(self, stage: Stage, rng: np.random.Generator) -> None:
+        p = self.params
+        bounds = stage.bounds_v
+        observations, mode_v, floor_w = self._first_light(stage)
+        floor_w = min(floor_w, best_of(observations)[2] / p.first_light_ratio)
+        budget = p.max_fit_steps
+        radius_v = p.trust_radius_per_mode * mode_v
+        compass_v = p.stencil_per_mode * mode_v
+        best = best_of(observations)
+        # Diagonal stencil around the best point: off the seed lines, so the
+        # cross term and both curvatures are determined.
+        h_v = p.stencil_per_mode * mode_v
+        corners = ((-1, -1), (1, -1), (1, 1)) if p.stencil == "chain" else (
+            (-1, -1), (-1, 1), (1, -1), (1, 1))
+        stencil = [(best[0] + sx * h_v, best[1] + sy * h_v) for sx, sy in corners]
+        stencil = [q for q in stencil if in_bounds(q[0], bounds) and in_bounds(q[1], bounds)]
+        stencil = stencil[:budget]
+        observations += self._batch(stage, stencil)
+        budget -= len(stencil)
+        mismatch = 0.0  # relative miss of the last model-predicted measurement
+        polish = True  # no trusted fit converged yet: polish with the compass
+        while budget > 0:
+            best = best_of(observations)
+            fit = fit_log_quadratic(observations, p.keep_fraction, mode_v, floor_w)
+            if fit is not None and fit_is_trusted(fit, p.max_hessian_cond, p.max_sigma_per_mode):
+                target = maximise_in_box(fit, radius_v, bounds)
+                step_v = float(np.hypot(*(target - np.asarray(best[:2]))))
+                gain = math.expm1(fit.log_power(target) - math.log(best[2]))
+                seen_v = min(math.hypot(target[0] - o[0], target[1] - o[1]) for o in observations)
+                if (gain < p.gain_tol and step_v < p.step_tol_v) or seen_v < 0.5 * p.step_tol_v:
+                    polish = mismatch > p.polish_mismatch
+                    break
+                predicted = fit.log_power(target)
+                new = sample(stage, float(target[0]), float(target[1]))
+                observations.append(new)
+                budget -= 1
+                mismatch = abs(math.expm1(math.log(max(new[2], _MIN_FLOOR_W) / best[2]) - predicted))
+                if new[2] > best[2]:
+                    if step_v >= 0.9 * radius_v:
+                        radius_v *= p.trust_grow
+                else:
+                    radius_v = max(p.trust_shrink * min(radius_v, step_v), p.step_tol_v)
+                continue
+            # Fallback: one compass iteration around the best point.
+            taken = self._compass(stage, observations, compass_v, budget)
+            if not taken:
+                break
+            budget -= taken
+            if best_of(observations) is best:
+                compass_v *= 0.5
+        if polish:
+            compass_v = min(compass_v, p.polish_step_v)
+            while budget > 0 and compass_v >= p.compass_min_step_v:
+                best = best_of(observations)
+                taken = self._compass(stage, observations, compass_v, budget)
+                if not taken:
+                    break
+                budget -= taken
+                if best_of(observations) is best:
+                    compass_v *= 0.5
+        x_best, y_best, _ = best_of(observations)
+        stage.move_to(x_best, y_best)
+
+    def max_steps(self) -> int:
+        p = self.params
+        first = p.seed_steps() if p.uses_cross_seed() else 0
+        mode_v = p.narrow_mode_diameter_v if p.uses_cross_seed() else p.mode_diameter_v
+        return first + self._grid_budget(mode_v) + p.max_fit_steps
