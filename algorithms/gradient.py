@@ -19,6 +19,8 @@ from pydantic import Field, model_validator
 
 from algorithms.base import Aligner, register
 from algorithms.cross import CrossSeedParams, seed_cross_scan
+from algorithms.motion import MotionModel
+from algorithms.planning import plan_order
 from algorithms.raster import in_bounds
 from algorithms.stage import RESOLUTION_V, Observation, Stage, best_of, clip_v, sample
 
@@ -39,6 +41,13 @@ class GradientParams(CrossSeedParams):
         description=(
             "Reuse the power of a position already measured instead of measuring it "
             "again (False = paper: every visit is measured and counted)."
+        ),
+    )
+    plan_moves: bool = Field(
+        False,
+        description=(
+            "Beyond the paper: measure each stencil in the cheapest order under the "
+            "aligner's motion model (fewer resets in H regimes); False = paper order."
         ),
     )
 
@@ -63,6 +72,17 @@ class _Sampler:
     def _key(x_v: float, y_v: float) -> tuple[int, int]:
         return round(x_v / RESOLUTION_V), round(y_v / RESOLUTION_V)
 
+    def batch(self, targets: list[tuple[float, float]], motion: MotionModel | None,
+              plan: bool) -> list[Observation]:
+        """Observations at ``targets`` (returned in the given order), measured in the
+        cheapest order under ``motion`` when ``plan`` (else in the given order)."""
+        if not plan:
+            return [self(x_v, y_v) for x_v, y_v in targets]
+        clipped = [(clip_v(x_v, self._bounds), clip_v(y_v, self._bounds)) for x_v, y_v in targets]
+        order = plan_order(clipped, self.stage.position_v, motion)
+        found: dict[int, Observation] = {i: self(*clipped[i]) for i in order}
+        return [found[i] for i in range(len(targets))]
+
     def __call__(self, x_v: float, y_v: float) -> Observation:
         """Observation at ``(x_v, y_v)`` clipped into bounds (measured unless reused)."""
         if self._reuse:
@@ -77,6 +97,20 @@ class _Sampler:
         return observation
 
 
+class _PlanningAligner(Aligner):
+    """A gradient aligner whose trace depends on the motion model only with ``plan_moves``.
+
+    The class stays regime blind (``regime_aware = False``, the paper's
+    behaviour); an instance built with ``plan_moves=True`` is regime aware, so
+    the harness gives it each regime's motion model.
+    """
+
+    def __init__(self, params=None, motion: MotionModel | None = None) -> None:  # noqa: ANN001
+        super().__init__(params, motion=motion)
+        if self.params.plan_moves:  # type: ignore[attr-defined]
+            self.regime_aware = True  # type: ignore[misc]
+
+
 def _slope_w_per_v(high: Observation, low: Observation, axis: int) -> float:
     """Central-difference slope (W/V) between two observations along ``axis``.
 
@@ -88,7 +122,7 @@ def _slope_w_per_v(high: Observation, low: Observation, axis: int) -> float:
 
 
 @register
-class VarGrad(Aligner):
+class VarGrad(_PlanningAligner):
     """Var-Grad (Algorithm 6): gradient ascent with a power-scaled learning rate.
 
     Each iteration measures ``(x +- h, y)`` and ``(x, y +- h)`` (clipped into
@@ -155,8 +189,9 @@ class VarGrad(Aligner):
             x, y, p0 = measure(x, y)
         alpha = k / max(p0, floor_w)
         for _ in range(p.max_iterations):
-            o1, o2 = measure(x + h, y), measure(x - h, y)
-            o3, o4 = measure(x, y + h), measure(x, y - h)
+            o1, o2, o3, o4 = measure.batch(
+                [(x + h, y), (x - h, y), (x, y + h), (x, y - h)], self.motion, p.plan_moves
+            )
             if adapt:
                 alpha = k / max(0.25 * (o1[2] + o2[2] + o3[2] + o4[2]), floor_w)
             x_new = clip_v(x + alpha * _slope_w_per_v(o1, o2, 0), bounds)
@@ -174,7 +209,7 @@ class VarGrad(Aligner):
 
 
 @register
-class FixGrad(Aligner):
+class FixGrad(_PlanningAligner):
     """Fix-Grad (Algorithm 7): compass search with a step that shrinks on failure.
 
     Each iteration measures the four cardinal neighbours at distance ``delta``;
@@ -229,11 +264,12 @@ class FixGrad(Aligner):
         while delta >= min_step - _STEP_TOL_V and iterations < p.max_iterations:
             iterations += 1
             targets = ((x + delta, y), (x - delta, y), (x, y + delta), (x, y - delta))
-            neighbours = [
-                measure(tx, ty)
+            kept = [
+                (tx, ty)
                 for tx, ty in targets
                 if not skip or (in_bounds(tx, bounds) and in_bounds(ty, bounds))
             ]
+            neighbours = measure.batch(kept, self.motion, p.plan_moves)
             best = best_of(neighbours) if neighbours else None
             if best is not None and best[2] > p_current:
                 x, y, p_current = best

@@ -112,6 +112,10 @@ class PeakFitParams(CrossSeedParams):
         4.0, gt=0.0,
         description="Largest fitted Gaussian width (per mode diameter) still trusted.",
     )
+    compass_grow: float = Field(
+        1.0, ge=1.0, le=4.0,
+        description="Fallback compass step factor after an improving iteration (1: fixed).",
+    )
     compass_min_step_v: float = Field(
         1.0, gt=0.0, description="Fallback compass steps stop below this size (V)."
     )
@@ -123,7 +127,7 @@ class PeakFitParams(CrossSeedParams):
         4.0, gt=0.0, description="First compass step (V) of the final polish."
     )
     max_fit_steps: int = Field(
-        24, ge=1, le=1000, description="Cap on measurements after first light."
+        40, ge=1, le=1000, description="Cap on measurements after first light."
     )
 
     @model_validator(mode="after")
@@ -166,6 +170,8 @@ class QuadraticFit:
     c: float
     g: np.ndarray
     h: np.ndarray
+    #: Largest relative residual of the points above half the best power.
+    top_misfit: float = 0.0
 
     def log_power(self, point_v: np.ndarray) -> float:
         d = (np.asarray(point_v, dtype=float) - self.centre_v) / self.scale_v
@@ -216,7 +222,12 @@ def fit_log_quadratic(
         a, b, cc = coef[3], coef.get(4, 0.0), coef[5]
         h = np.array([[2.0 * a, b], [b, 2.0 * cc]])
         g = np.array([coef[1], coef[2]])
-        return QuadraticFit((float(centre[0]), float(centre[1])), scale_v, coef[0], g, h)
+        fitted = full[:, columns] @ theta
+        top = data[:, 2] >= 0.5 * best[2]
+        misfit = float(np.max(np.abs(np.expm1(target[top] - fitted[top]))))
+        return QuadraticFit(
+            (float(centre[0]), float(centre[1])), scale_v, coef[0], g, h, misfit
+        )
     return None
 
 
@@ -399,6 +410,8 @@ class PeakFit(Aligner):
             budget -= taken
             if best_of(observations) is best:
                 compass_v *= 0.5
+            else:  # climbing a tail: take longer strides while they pay
+                compass_v = min(compass_v * p.compass_grow, 0.5 * mode_v)
         if polish:
             compass_v = min(compass_v, p.polish_step_v)
             while budget > 0 and compass_v >= p.compass_min_step_v:

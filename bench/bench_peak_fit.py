@@ -1,0 +1,133 @@
+"""Peak-Fit beside Fix-Grad and Var-Grad: default suite, meter noise, narrow modes.
+
+Prints, per scenario set x aligner x regime, the mean steps, success rate (%),
+accuracy (%) and time (a.u.). Sets:
+
+- ``default``: the bundled 72 scenarios (noiseless meter, as ``aligntune benchmark``);
+- ``noise-0.3%`` / ``noise-1%`` / ``noise-3%``: the same with proportional meter
+  noise (:class:`tuner.probe_card.MeterNoise`), ``--seeds`` noise seeds each;
+- ``narrow``: generated edge-coupler scans (mode-field diameter 2.5-5 um =
+  20-40 V, random peak positions, 2 V raster), all nine windows of each;
+  ``narrow-in`` the windows whose maximum holds at least half the surface's
+  peak, ``narrow-lit`` at least 1 % (the others hold only the dark floor).
+
+Usage::
+
+    PYTHONPATH=. python bench/bench_peak_fit.py [--narrow-scans 6] [--seeds 2]
+        [--algorithms peak_fit,fix_grad,var_grad] [--params '{"mode_diameter_v": 30}']
+
+The narrow ScanSpecs are built with ``model_construct``: the generator's
+validated range starts at 5 um (grating couplers); the physics is the same.
+Compute time is measured, so a.u. figures vary a little on a shared machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from tuner.evaluate import EvaluationSettings, evaluate
+from tuner.probe_card import MeterNoise
+from tuner.scans import ScanSpec, generate_scan, write_scan
+from tuner.surfaces import build_suite
+
+REGIMES = ("HS-H", "HS-NH", "LS-H", "LS-NH")
+
+
+def narrow_specs(count: int, seed: int) -> list[ScanSpec]:
+    """Edge-coupler-like specs: MFD 2.5-5 um, random peak, mild ellipticity and ripple."""
+    rng = np.random.default_rng(seed)
+    specs = []
+    for i in range(count):
+        knobs = ScanSpec(name=f"narrow_{i:02d}").model_dump()
+        knobs.update(
+            name=f"narrow_{i:02d}",
+            mfd_um=float(rng.uniform(2.5, 5.0)),
+            ellipticity=float(rng.uniform(1.0, 1.3)),
+            rotation_deg=float(rng.uniform(-90.0, 90.0)),
+            peak_x_v=float(rng.uniform(15.0, 105.0)),
+            peak_y_v=float(rng.uniform(15.0, 105.0)),
+            peak_power_w=float(rng.uniform(1e-5, 6e-5)),
+            ripple_depth=float(rng.uniform(0.0, 0.05)),
+            ripple_period_v=float(rng.uniform(8.0, 20.0)),
+            io_offset_v=(float(rng.uniform(-1.0, 1.0)), float(rng.uniform(-1.0, 1.0))),
+        )
+        specs.append(ScanSpec.model_construct(**knobs))
+    return specs
+
+
+def summarise(results: pd.DataFrame, label: str) -> pd.DataFrame:
+    table = results.groupby(["algorithm", "regime"], sort=False).agg(
+        steps=("steps", "mean"), success=("success", "mean"),
+        accuracy=("accuracy", "mean"), time_au=("time_au", "mean"), runs=("steps", "size"),
+    )
+    table["success"] *= 100.0
+    table["accuracy"] *= 100.0
+    table.insert(0, "set", label)
+    return table.reset_index()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--algorithms", default="peak_fit,fix_grad,var_grad")
+    parser.add_argument("--params", default="{}", help="JSON overrides for peak_fit")
+    parser.add_argument("--seeds", type=int, default=2, help="noise seeds per scenario")
+    parser.add_argument("--narrow-scans", type=int, default=6)
+    parser.add_argument("--narrow-seed", type=int, default=11)
+    parser.add_argument("--sets", default="default,noise,narrow")
+    parser.add_argument("--regimes", default=",".join(REGIMES))
+    args = parser.parse_args()
+    names = args.algorithms.split(",")
+    configs = {n: (json.loads(args.params) if n == "peak_fit" else {}) for n in names}
+    regimes = tuple(args.regimes.split(","))
+    sets = args.sets.split(",")
+    tables = []
+    suite = build_suite()
+    if "default" in sets:
+        ev = evaluate(configs, suite, EvaluationSettings(regimes=regimes))
+        tables.append(summarise(ev.results, "default"))
+    if "noise" in sets:
+        for relative in (0.003, 0.01, 0.03):
+            # Deterministic aligners run one seed per evaluate call: vary the stage seed.
+            frames = []
+            for seed in range(args.seeds):
+                settings = EvaluationSettings(regimes=regimes, noise=MeterNoise(relative=relative))
+                frames.append(evaluate(configs, suite, settings, seeds=(seed,)).results)
+            tables.append(summarise(pd.concat(frames), f"noise-{relative * 100:g}%"))
+    if "narrow" in sets:
+        with tempfile.TemporaryDirectory() as folder:
+            for spec in narrow_specs(args.narrow_scans, args.narrow_seed):
+                scan = generate_scan(spec, seed=args.narrow_seed, step_v=2.0)
+                write_scan(scan, Path(folder) / f"{spec.name}.csv")
+            narrow = build_suite(folder)
+        ev = evaluate(configs, narrow, EvaluationSettings(regimes=regimes))
+        tables.append(summarise(ev.results, "narrow"))
+        peaks = {}
+        for s in narrow:
+            peaks[s.dataset] = max(peaks.get(s.dataset, 0.0), s.max_power_w)
+        inside = {s.scenario_id for s in narrow if s.max_power_w >= 0.5 * peaks[s.dataset]}
+        lit = {s.scenario_id for s in narrow if s.max_power_w >= 0.01 * peaks[s.dataset]}
+        tables.append(
+            summarise(ev.results[ev.results.scenario_id.isin(inside)], "narrow-in")
+        )
+        tables.append(summarise(ev.results[ev.results.scenario_id.isin(lit)], "narrow-lit"))
+        failed = ev.results[
+            ev.results.scenario_id.isin(lit) & ~ev.results.success
+            & (ev.results.algorithm == names[0])
+            & (ev.results.regime == regimes[0])
+        ]
+        if len(failed):
+            print(f"narrow-lit failures of {names[0]}:")
+            print(failed[["algorithm", "scenario_id", "steps", "accuracy", "final_x",
+                          "final_y"]].to_string(index=False))
+    with pd.option_context("display.width", 160, "display.max_rows", 500):
+        print(pd.concat(tables).round(3).to_string(index=False))
+
+
+if __name__ == "__main__":
+    main()
