@@ -75,11 +75,15 @@ class _Sampler:
     def batch(self, targets: list[tuple[float, float]], motion: MotionModel | None,
               plan: bool) -> list[Observation]:
         """Observations at ``targets`` (returned in the given order), measured in the
-        cheapest order under ``motion`` when ``plan`` (else in the given order)."""
+        cheapest order under ``motion`` when ``plan`` (else in the given order).
+
+        The plan counts a return to the current position (the stencil's centre,
+        near which the next stencil is built)."""
         if not plan:
             return [self(x_v, y_v) for x_v, y_v in targets]
         clipped = [(clip_v(x_v, self._bounds), clip_v(y_v, self._bounds)) for x_v, y_v in targets]
-        order = plan_order(clipped, self.stage.position_v, motion)
+        here = self.stage.position_v
+        order = plan_order(clipped, here, motion, end_v=here)
         found: dict[int, Observation] = {i: self(*clipped[i]) for i in order}
         return [found[i] for i in range(len(targets))]
 

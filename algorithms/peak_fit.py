@@ -285,11 +285,13 @@ class PeakFit(Aligner):
 
     # -- helpers ------------------------------------------------------------
 
-    def _batch(self, stage: Stage, points: list[tuple[float, float]]) -> list[Observation]:
-        """Measure a batch of points (clipped into bounds) in the cheapest order."""
+    def _batch(
+        self, stage: Stage, points: list[tuple[float, float]], centre_v: tuple[float, float]
+    ) -> list[Observation]:
+        """Measure a batch (clipped into bounds) in the cheapest order, ending near ``centre_v``."""
         bounds = stage.bounds_v
         clipped = [(clip_v(x, bounds), clip_v(y, bounds)) for x, y in points]
-        order = plan_order(clipped, stage.position_v, self.motion)
+        order = plan_order(clipped, stage.position_v, self.motion, end_v=centre_v)
         return [sample(stage, *clipped[i]) for i in order]
 
     def _grid_search(
@@ -351,7 +353,7 @@ class PeakFit(Aligner):
                         for o in observations)
         ]
         points = points[:budget]
-        observations += self._batch(stage, points)
+        observations += self._batch(stage, points, (x, y))
         return len(points)
 
     def _grid_budget(self, mode_v: float) -> int:
@@ -377,7 +379,7 @@ class PeakFit(Aligner):
         stencil = [(best[0] + sx * h_v, best[1] + sy * h_v) for sx, sy in corners]
         stencil = [q for q in stencil if in_bounds(q[0], bounds) and in_bounds(q[1], bounds)]
         stencil = stencil[:budget]
-        observations += self._batch(stage, stencil)
+        observations += self._batch(stage, stencil, (best[0], best[1]))
         budget -= len(stencil)
         mismatch = 0.0  # relative miss of the last model-predicted measurement
         polish = True  # no trusted fit converged yet: polish with the compass

@@ -119,6 +119,7 @@ def plan_order(
     points_v: Sequence[Point] | np.ndarray,
     start_v: Point,
     motion: MotionModel | None,
+    end_v: Point | None = None,
 ) -> list[int]:
     """The cheapest visiting order of a batch under ``motion``.
 
@@ -128,6 +129,9 @@ def plan_order(
         motion: the card's motion model; ``None`` or ``"compensated"`` keeps
             the given order (no order is cheaper by more than the path length,
             and callers' traces stay as they were).
+        end_v: where the stage goes after the batch, if known or expected (a
+            stencil's centre: the next batch is built around it); the move
+            there is counted, so the batch does not end far past it.
 
     Returns:
         A permutation of ``range(n)``. For ``n <= EXACT_MAX_POINTS`` it is the
@@ -141,16 +145,21 @@ def plan_order(
         return identity
     start = np.asarray(start_v, dtype=float)
     costs = _cost_matrix_s(motion, start, array)
+    if end_v is None:
+        after = np.zeros(n)
+    else:
+        after = np.array([motion.costs_from_s(tuple(q), np.asarray([end_v]))[0] for q in array])
     if n <= EXACT_MAX_POINTS:
         perms = np.array(list(itertools.permutations(range(n))), dtype=int)
-        total = costs[0, perms[:, 0]]
+        total = costs[0, perms[:, 0]] + after[perms[:, -1]]
         for k in range(1, n):
             total = total + costs[perms[:, k - 1] + 1, perms[:, k]]
         best = int(np.argmin(total))  # first minimum: the identity wins ties
         return perms[best].tolist()
     candidates = [identity, forward_order(array, tuple(start))]
     totals = [
-        costs[0, c[0]] + sum(costs[c[k - 1] + 1, c[k]] for k in range(1, n)) for c in candidates
+        costs[0, c[0]] + sum(costs[c[k - 1] + 1, c[k]] for k in range(1, n)) + after[c[-1]]
+        for c in candidates
     ]
     return candidates[int(np.argmin(totals))]
 

@@ -22,8 +22,9 @@ from algorithms.bayesian import GlobalBO, LocalBO
 from algorithms.cross import Cross
 from algorithms.errors import ConfigError
 from algorithms.gradient import FixGrad, VarGrad
+from algorithms.peak_fit import PeakFit
 from algorithms.raster import RefCoarse, RefCoarseFine
-from search_spaces import bayesian, cross, gradient, raster
+from search_spaces import bayesian, cross, gradient, peak_fit, raster
 from search_spaces.cross import DERIVED_PARAMS, DerivedParam
 
 SearchSpace = Callable[[optuna.trial.BaseTrial], AlignerParams]
@@ -37,6 +38,7 @@ SEARCH_SPACES: dict[str, SearchSpace] = {
     GlobalBO.name: bayesian.suggest_global_bo,
     VarGrad.name: gradient.suggest_var_grad,
     FixGrad.name: gradient.suggest_fix_grad,
+    PeakFit.name: peak_fit.suggest_peak_fit,  # beyond the paper
 }
 
 
