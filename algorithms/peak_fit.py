@@ -79,6 +79,10 @@ class PeakFitParams(CrossSeedParams):
         0.15, gt=0.0, le=1.0,
         description="Half-size of the diagonal stencil after first light, per mode diameter.",
     )
+    min_floor_w: float = Field(
+        1e-12, gt=0.0, le=1e-6,
+        description="Smallest floor estimate (W): readings below it are never light.",
+    )
     stencil: Literal["square", "chain"] = Field(
         "chain",
         description=(
@@ -311,7 +315,8 @@ class PeakFit(Aligner):
             obs = sample(stage, x, y)
             found.append(obs)
             if len(readings) >= 2:
-                floor_w = max(float(np.median(readings)), _MIN_FLOOR_W)
+                # Upper quartile: robust to a dark floor's spread and to zero readings.
+                floor_w = max(float(np.percentile(readings, 75)), p.min_floor_w)
                 if obs[2] > p.first_light_ratio * floor_w:
                     break
             readings.append(obs[2])
@@ -323,7 +328,7 @@ class PeakFit(Aligner):
         if p.uses_cross_seed():
             seen = seed_cross_scan(stage, p)
             powers = np.array([o[2] for o in seen])
-            floor_w = max(float(powers.min()), _MIN_FLOOR_W)
+            floor_w = max(float(powers.min()), p.min_floor_w)
             if powers.max() > p.first_light_ratio * floor_w:
                 return seen, p.mode_diameter_v, floor_w
             mode_v = p.narrow_mode_diameter_v
@@ -331,9 +336,9 @@ class PeakFit(Aligner):
             seen, mode_v = [], p.mode_diameter_v
         budget = self._grid_budget(mode_v)
         seen = seen + self._grid_search(stage, mode_v, seen, budget)
-        floor_w = max(float(np.median([o[2] for o in seen])), _MIN_FLOOR_W)
+        floor_w = max(float(np.median([o[2] for o in seen])), p.min_floor_w)
         if len(seen) < 3:
-            floor_w = _MIN_FLOOR_W
+            floor_w = p.min_floor_w
         return seen, mode_v, floor_w
 
     def _compass(
