@@ -15,6 +15,8 @@ Usage::
 
     PYTHONPATH=. python bench/bench_peak_fit.py [--narrow-scans 6] [--seeds 2]
         [--algorithms peak_fit,fix_grad,var_grad] [--params '{"mode_diameter_v": 30}']
+    PYTHONPATH=. python bench/bench_peak_fit.py --write-narrow /tmp/narrow  # then
+    aligntune benchmark --scans /tmp/narrow --algorithms peak_fit,fix_grad,var_grad
 
 The narrow ScanSpecs are built with ``model_construct``: the generator's
 validated range starts at 5 um (grating couplers); the physics is the same.
@@ -81,7 +83,18 @@ def main() -> None:
     parser.add_argument("--narrow-seed", type=int, default=11)
     parser.add_argument("--sets", default="default,noise,narrow")
     parser.add_argument("--regimes", default=",".join(REGIMES))
+    parser.add_argument(
+        "--write-narrow", type=Path,
+        help="only write the narrow scan CSVs into this folder (for benchmark --scans)",
+    )
     args = parser.parse_args()
+    if args.write_narrow is not None:
+        args.write_narrow.mkdir(parents=True, exist_ok=True)
+        for spec in narrow_specs(args.narrow_scans, args.narrow_seed):
+            scan = generate_scan(spec, seed=args.narrow_seed, step_v=2.0)
+            write_scan(scan, args.write_narrow / f"{spec.name}.csv")
+        print(f"wrote {args.narrow_scans} narrow scans to {args.write_narrow}")
+        return
     names = args.algorithms.split(",")
     configs = {n: (json.loads(args.params) if n == "peak_fit" else {}) for n in names}
     regimes = tuple(args.regimes.split(","))
