@@ -24,6 +24,9 @@ points replaces most of a hill climb's measurements.
    deficient, Hessian not negative definite, tiny curvature, condition number
    too large) one compass iteration (Fix-Grad's four neighbours, step halved
    on failure) is taken instead; its points feed the next fit.
+6. **Polish.** When the model missed its last predicted point by more than
+   ``polish_mismatch`` or failed ``polish_failures`` times (ripple, skew), a
+   short compass climb from ``polish_step_v`` ends the search.
 
 The run ends with a move to the best measured point. Batches (seed lines, the
 stencil, the compass neighbours, the grid) are ordered by
@@ -44,7 +47,7 @@ from algorithms.base import Aligner, register
 from algorithms.cross import CrossSeedParams, seed_cross_scan
 from algorithms.planning import plan_order
 from algorithms.raster import in_bounds
-from algorithms.stage import Observation, Stage, best_of, clip_v, sample
+from algorithms.stage import STAGE_MAX_V, STAGE_MIN_V, Observation, Stage, best_of, clip_v, sample
 
 #: Smallest power (W) used as a floor estimate (a noiseless dark stage reads 0 W).
 _MIN_FLOOR_W = 1e-15
@@ -121,14 +124,18 @@ class PeakFitParams(CrossSeedParams):
         description="Fallback compass step factor after an improving iteration (1: fixed).",
     )
     compass_min_step_v: float = Field(
-        1.0, gt=0.0, description="Fallback compass steps stop below this size (V)."
+        2.0, gt=0.0, description="Compass steps (fallback and polish) stop below this size (V)."
     )
     polish_mismatch: float = Field(
         0.05, ge=0.0,
         description="Polish with the compass when the model missed its last point by more.",
     )
+    polish_failures: int = Field(
+        2, ge=1, le=1000,
+        description="Polish with the compass after this many failed model steps.",
+    )
     polish_step_v: float = Field(
-        4.0, gt=0.0, description="First compass step (V) of the final polish."
+        3.0, gt=0.0, description="First compass step (V) of the final polish."
     )
     max_fit_steps: int = Field(
         40, ge=1, le=1000, description="Cap on measurements after first light."
@@ -363,7 +370,7 @@ class PeakFit(Aligner):
 
     def _grid_budget(self, mode_v: float) -> int:
         p = self.params
-        return len(grid_points_v(p.grid_spacing_per_mode * mode_v, (0.0, 120.0)))
+        return len(grid_points_v(p.grid_spacing_per_mode * mode_v, (STAGE_MIN_V, STAGE_MAX_V)))
 
     # -- the routine ----------------------------------------------------------
 
@@ -387,6 +394,7 @@ class PeakFit(Aligner):
         observations += self._batch(stage, stencil, (best[0], best[1]))
         budget -= len(stencil)
         mismatch = 0.0  # relative miss of the last model-predicted measurement
+        failures = 0  # model-predicted steps that did not improve on the best
         polish = True  # no trusted fit converged yet: polish with the compass
         while budget > 0:
             best = best_of(observations)
@@ -397,7 +405,7 @@ class PeakFit(Aligner):
                 gain = math.expm1(fit.log_power(target) - math.log(best[2]))
                 seen_v = min(math.hypot(target[0] - o[0], target[1] - o[1]) for o in observations)
                 if (gain < p.gain_tol and step_v < p.step_tol_v) or seen_v < 0.5 * p.step_tol_v:
-                    polish = mismatch > p.polish_mismatch
+                    polish = mismatch > p.polish_mismatch or failures >= p.polish_failures
                     break
                 predicted = fit.log_power(target)
                 new = sample(stage, float(target[0]), float(target[1]))
@@ -409,6 +417,7 @@ class PeakFit(Aligner):
                         radius_v *= p.trust_grow
                 else:
                     radius_v = max(p.trust_shrink * min(radius_v, step_v), p.step_tol_v)
+                    failures += 1
                 continue
             # Fallback: one compass iteration around the best point.
             taken = self._compass(stage, observations, compass_v, budget)

@@ -9,7 +9,9 @@ accuracy (%) and time (a.u.). Sets:
 - ``narrow``: generated edge-coupler scans (mode-field diameter 2.5-5 um =
   20-40 V, random peak positions, 2 V raster), all nine windows of each;
   ``narrow-in`` the windows whose maximum holds at least half the surface's
-  peak, ``narrow-lit`` at least 1 % (the others hold only the dark floor).
+  peak, ``narrow-lit`` at least 1 % (the others hold only the dark floor);
+- ``elliptic`` (opt-in, ``--sets ...,elliptic``): generated grating-coupler scans
+  off the bundled eight (ellipticity 1.5-4, skew, ripple), all nine windows.
 
 Usage::
 
@@ -61,6 +63,28 @@ def narrow_specs(count: int, seed: int) -> list[ScanSpec]:
         )
         specs.append(ScanSpec.model_construct(**knobs))
     return specs
+
+
+def elliptic_specs(count: int, seed: int) -> list[ScanSpec]:
+    """Grating-coupler specs off the bundled eight: MFD 8-16 um, ellipticity 1.5-4, skew, ripple."""
+    rng = np.random.default_rng(seed)
+    return [
+        ScanSpec(
+            name=f"elliptic_{i:02d}",
+            mfd_um=float(rng.uniform(8.0, 16.0)),
+            ellipticity=float(rng.uniform(1.5, 4.0)),
+            rotation_deg=float(rng.uniform(-90.0, 90.0)),
+            peak_x_v=float(rng.uniform(25.0, 95.0)),
+            peak_y_v=float(rng.uniform(25.0, 95.0)),
+            peak_power_w=float(rng.uniform(1e-5, 6e-5)),
+            asymmetry=float(rng.uniform(0.0, 0.3)),
+            ripple_depth=float(rng.uniform(0.0, 0.08)),
+            ripple_period_v=float(rng.uniform(14.0, 30.0)),
+            ripple_angle_deg=float(rng.uniform(-90.0, 90.0)),
+            io_offset_v=(float(rng.uniform(-5.0, 5.0)), float(rng.uniform(-5.0, 5.0))),
+        )
+        for i in range(count)
+    ]
 
 
 def summarise(results: pd.DataFrame, label: str) -> pd.DataFrame:
@@ -138,6 +162,13 @@ def main() -> None:
             print(f"narrow-lit failures of {names[0]}:")
             print(failed[["algorithm", "scenario_id", "steps", "accuracy", "final_x",
                           "final_y"]].to_string(index=False))
+    if "elliptic" in sets:
+        with tempfile.TemporaryDirectory() as folder:
+            for spec in elliptic_specs(args.narrow_scans, args.narrow_seed):
+                write_scan(generate_scan(spec, seed=args.narrow_seed), Path(folder) / f"{spec.name}.csv")
+            elliptic = build_suite(folder)
+        ev = evaluate(configs, elliptic, EvaluationSettings(regimes=regimes))
+        tables.append(summarise(ev.results, "elliptic"))
     with pd.option_context("display.width", 160, "display.max_rows", 500):
         print(pd.concat(tables).round(3).to_string(index=False))
 

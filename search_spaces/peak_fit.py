@@ -2,7 +2,7 @@
 
 The seed cross-scan is shared with the gradient family
 (:func:`~search_spaces.cross.suggest_seed`). The numerical guards of the fit
-(``max_hessian_cond``, ``max_sigma_per_mode``) are not tuned, and neither is
+(``max_hessian_cond``, ``max_sigma_per_mode``, ``min_floor_w``) are not tuned, nor is
 ``cross_min_mode_v``: whether the cross seed is used is decided by the die's
 mode diameter (``mode_diameter_v``), which is tuned.
 :func:`search_spaces.paper_default_params` gives Peak-Fit's shipped defaults
@@ -33,8 +33,9 @@ def suggest_peak_fit(trial: optuna.trial.BaseTrial) -> PeakFit.Params:
     - ``trust_radius_per_mode`` 0.1-1.0 (0.25); ``trust_grow`` 1-4 (2);
       ``trust_shrink`` 0.2-0.8 (0.4).
     - ``gain_tol`` 0.001-0.05 (log; 0.01); ``step_tol_v`` 0.25-4 V (log; 1).
-    - ``polish_mismatch`` 0.01-0.3 (log; 0.05); ``polish_step_v`` 1-8 V (log; 4).
-    - ``compass_min_step_v`` 0.25-4 V (log; 1); ``compass_grow`` 1-2 (1).
+    - ``polish_mismatch`` 0.01-0.3 (log; 0.05); ``polish_failures`` 1-10 (2);
+      ``polish_step_v`` 1-8 V (log; 3).
+    - ``compass_min_step_v`` 0.25-4 V (log; 2); ``compass_grow`` 1-2 (1).
     - ``max_fit_steps`` 10-80 (40): the worst case after first light.
     """
     values: dict[str, Any] = suggest_seed(trial)
@@ -53,6 +54,7 @@ def suggest_peak_fit(trial: optuna.trial.BaseTrial) -> PeakFit.Params:
     values["gain_tol"] = trial.suggest_float("gain_tol", 0.001, 0.05, log=True)
     values["step_tol_v"] = trial.suggest_float("step_tol_v", 0.25, 4.0, log=True)
     values["polish_mismatch"] = trial.suggest_float("polish_mismatch", 0.01, 0.3, log=True)
+    values["polish_failures"] = trial.suggest_int("polish_failures", 1, 10)
     values["polish_step_v"] = trial.suggest_float("polish_step_v", 1.0, 8.0, log=True)
     values["compass_min_step_v"] = trial.suggest_float("compass_min_step_v", 0.25, 4.0, log=True)
     values["compass_grow"] = trial.suggest_float("compass_grow", 1.0, 2.0)
