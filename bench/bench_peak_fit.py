@@ -11,7 +11,8 @@ accuracy (%) and time (a.u.). Sets:
   ``narrow-in`` the windows whose maximum holds at least half the surface's
   peak, ``narrow-lit`` at least 1 % (the others hold only the dark floor);
 - ``elliptic`` (opt-in, ``--sets ...,elliptic``): generated grating-coupler scans
-  off the bundled eight (ellipticity 1.5-4, skew, ripple), all nine windows.
+  off the bundled eight (ellipticity 1.5-4, skew, ripple), all nine windows;
+  ``elliptic-lit`` the windows holding at least 1 % of the surface's peak.
 
 Usage::
 
@@ -169,6 +170,11 @@ def main() -> None:
             elliptic = build_suite(folder)
         ev = evaluate(configs, elliptic, EvaluationSettings(regimes=regimes))
         tables.append(summarise(ev.results, "elliptic"))
+        peaks = {}
+        for s in elliptic:
+            peaks[s.dataset] = max(peaks.get(s.dataset, 0.0), s.max_power_w)
+        lit = {s.scenario_id for s in elliptic if s.max_power_w >= 0.01 * peaks[s.dataset]}
+        tables.append(summarise(ev.results[ev.results.scenario_id.isin(lit)], "elliptic-lit"))
     with pd.option_context("display.width", 160, "display.max_rows", 500):
         print(pd.concat(tables).round(3).to_string(index=False))
 
