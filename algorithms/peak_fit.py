@@ -109,6 +109,13 @@ class PeakFitParams(CrossSeedParams):
         0.01, gt=0.0,
         description="Stop when the predicted relative power gain is below this value.",
     )
+    stop_on_gain_alone: bool = Field(
+        False,
+        description=(
+            "Stop as soon as the predicted gain is below gain_tol (False: the step "
+            "must also be below step_tol_v)."
+        ),
+    )
     step_tol_v: float = Field(
         1.0, gt=0.0, description="Stop when the predicted step (V) is below this value."
     )
@@ -181,10 +188,9 @@ class QuadraticFit:
     c: float
     g: np.ndarray
     h: np.ndarray
-    #: Largest relative residual of the points above half the best power.
-    top_misfit: float = 0.0
 
     def log_power(self, point_v: np.ndarray) -> float:
+        """Model log power at ``point_v`` (V), relative to the best point's power."""
         d = (np.asarray(point_v, dtype=float) - self.centre_v) / self.scale_v
         return float(self.c + self.g @ d + 0.5 * d @ self.h @ d)
 
@@ -205,9 +211,14 @@ def fit_log_quadratic(
         scale_v: coordinate scale (V) for conditioning.
         floor_w: points at or below this power are dropped too.
 
+    Rows are weighted by power / best power: the standard deviation of log
+    power from additive noise or a dark floor is ~ sigma / P, so the weighted
+    residuals have even variance and the tails count little.
+
     Returns:
-        The fit, or ``None`` when fewer than six usable points or a rank-deficient
-        design (then the cross term is dropped if five columns are well posed).
+        The fit (centred on the best point), or ``None``: the full model needs
+        seven usable points and a well-conditioned design; failing that, the
+        model without the cross term (six points) is tried.
     """
     data = np.asarray(observations, dtype=float)
     best = data[np.argmax(data[:, 2])]
@@ -233,12 +244,7 @@ def fit_log_quadratic(
         a, b, cc = coef[3], coef.get(4, 0.0), coef[5]
         h = np.array([[2.0 * a, b], [b, 2.0 * cc]])
         g = np.array([coef[1], coef[2]])
-        fitted = full[:, columns] @ theta
-        top = data[:, 2] >= 0.5 * best[2]
-        misfit = float(np.max(np.abs(np.expm1(target[top] - fitted[top]))))
-        return QuadraticFit(
-            (float(centre[0]), float(centre[1])), scale_v, coef[0], g, h, misfit
-        )
+        return QuadraticFit((float(centre[0]), float(centre[1])), scale_v, coef[0], g, h)
     return None
 
 
@@ -351,11 +357,9 @@ class PeakFit(Aligner):
     def _compass(
         self, stage: Stage, observations: list[Observation], step_v: float, budget: int
     ) -> int:
-        """Measure the best point's in-bounds cardinal neighbours; how many were measured."""
-        p = self.params
+        """Measure the best point's cardinal neighbours not yet measured (clipped into
+        bounds, at most ``budget``); return how many were measured."""
         bounds = stage.bounds_v
-        if step_v < p.compass_min_step_v or budget <= 0:
-            return 0
         x, y, _ = best_of(observations)
         points = [(x + step_v, y), (x - step_v, y), (x, y + step_v), (x, y - step_v)]
         points = [(clip_v(qx, bounds), clip_v(qy, bounds)) for qx, qy in points]
@@ -402,16 +406,19 @@ class PeakFit(Aligner):
             if fit is not None and fit_is_trusted(fit, p.max_hessian_cond, p.max_sigma_per_mode):
                 target = maximise_in_box(fit, radius_v, bounds)
                 step_v = float(np.hypot(*(target - np.asarray(best[:2]))))
-                gain = math.expm1(fit.log_power(target) - math.log(best[2]))
+                predicted = fit.log_power(target)  # log of power / best power
+                gain = math.expm1(predicted)
                 seen_v = min(math.hypot(target[0] - o[0], target[1] - o[1]) for o in observations)
-                if (gain < p.gain_tol and step_v < p.step_tol_v) or seen_v < 0.5 * p.step_tol_v:
+                small_gain = gain < p.gain_tol if p.stop_on_gain_alone else (
+                    gain < p.gain_tol and step_v < p.step_tol_v)
+                if small_gain or seen_v < 0.5 * p.step_tol_v:
                     polish = mismatch > p.polish_mismatch or failures >= p.polish_failures
                     break
-                predicted = fit.log_power(target)
                 new = sample(stage, float(target[0]), float(target[1]))
                 observations.append(new)
                 budget -= 1
-                mismatch = abs(math.expm1(math.log(max(new[2], _MIN_FLOOR_W) / best[2]) - predicted))
+                measured = math.log(max(new[2], _MIN_FLOOR_W) / best[2])
+                mismatch = abs(math.expm1(measured - predicted))
                 if new[2] > best[2]:
                     if step_v >= 0.9 * radius_v:
                         radius_v *= p.trust_grow
@@ -420,10 +427,9 @@ class PeakFit(Aligner):
                     failures += 1
                 continue
             # Fallback: one compass iteration around the best point.
-            taken = self._compass(stage, observations, compass_v, budget)
-            if not taken:
+            if compass_v < p.compass_min_step_v:
                 break
-            budget -= taken
+            budget -= self._compass(stage, observations, compass_v, budget)
             if best_of(observations) is best:
                 compass_v *= 0.5
             else:  # climbing a tail: take longer strides while they pay
@@ -432,10 +438,7 @@ class PeakFit(Aligner):
             compass_v = min(compass_v, p.polish_step_v)
             while budget > 0 and compass_v >= p.compass_min_step_v:
                 best = best_of(observations)
-                taken = self._compass(stage, observations, compass_v, budget)
-                if not taken:
-                    break
-                budget -= taken
+                budget -= self._compass(stage, observations, compass_v, budget)
                 if best_of(observations) is best:
                     compass_v *= 0.5
         x_best, y_best, _ = best_of(observations)

@@ -32,7 +32,8 @@ def suggest_peak_fit(trial: optuna.trial.BaseTrial) -> PeakFit.Params:
     - ``keep_fraction`` 0.005-0.3 (log; 0.05): how far down the tails the fit reaches.
     - ``trust_radius_per_mode`` 0.1-1.0 (0.25); ``trust_grow`` 1-4 (2);
       ``trust_shrink`` 0.2-0.8 (0.4).
-    - ``gain_tol`` 0.001-0.05 (log; 0.01); ``step_tol_v`` 0.25-4 V (log; 1).
+    - ``gain_tol`` 0.001-0.05 (log; 0.01); ``step_tol_v`` 0.25-4 V (log; 1);
+      ``stop_on_gain_alone`` (False).
     - ``polish_mismatch`` 0.01-0.3 (log; 0.05); ``polish_failures`` 1-10 (2);
       ``polish_step_v`` 1-8 V (log; 3).
     - ``compass_min_step_v`` 0.25-4 V (log; 2); ``compass_grow`` 1-2 (1).
@@ -52,6 +53,7 @@ def suggest_peak_fit(trial: optuna.trial.BaseTrial) -> PeakFit.Params:
     values["trust_grow"] = trial.suggest_float("trust_grow", 1.0, 4.0)
     values["trust_shrink"] = trial.suggest_float("trust_shrink", 0.2, 0.8)
     values["gain_tol"] = trial.suggest_float("gain_tol", 0.001, 0.05, log=True)
+    values["stop_on_gain_alone"] = trial.suggest_categorical("stop_on_gain_alone", [False, True])
     values["step_tol_v"] = trial.suggest_float("step_tol_v", 0.25, 4.0, log=True)
     values["polish_mismatch"] = trial.suggest_float("polish_mismatch", 0.01, 0.3, log=True)
     values["polish_failures"] = trial.suggest_int("polish_failures", 1, 10)
