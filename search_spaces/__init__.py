@@ -23,8 +23,9 @@ from algorithms.cost_aware_bo import CostAwareBO
 from algorithms.cross import Cross
 from algorithms.errors import ConfigError
 from algorithms.gradient import FixGrad, VarGrad
+from algorithms.peak_fit import PeakFit
 from algorithms.raster import RefCoarse, RefCoarseFine
-from search_spaces import bayesian, cost_aware_bo, cross, gradient, raster
+from search_spaces import bayesian, cost_aware_bo, cross, gradient, peak_fit, raster
 from search_spaces.cross import DERIVED_PARAMS, DerivedParam
 
 SearchSpace = Callable[[optuna.trial.BaseTrial], AlignerParams]
@@ -38,7 +39,8 @@ SEARCH_SPACES: dict[str, SearchSpace] = {
     GlobalBO.name: bayesian.suggest_global_bo,
     VarGrad.name: gradient.suggest_var_grad,
     FixGrad.name: gradient.suggest_fix_grad,
-    CostAwareBO.name: cost_aware_bo.suggest_cost_aware_bo,
+    PeakFit.name: peak_fit.suggest_peak_fit,  # beyond the paper
+    CostAwareBO.name: cost_aware_bo.suggest_cost_aware_bo,  # beyond the paper
 }
 
 

@@ -9,6 +9,7 @@ import pytest
 from algorithms.base import Aligner, AlignerParams
 from algorithms.stage import sample
 from tuner.eval.evaluate import RESULT_COLUMNS, EvaluationSettings, evaluate, make_tasks, run_one
+from tuner.eval.regimes import get_regime
 from tuner.sim.probe_card import SimulatedStage
 from tuner.sim.scenarios import Scenario, build_suite
 
@@ -120,3 +121,23 @@ def test_params_with_lists_as_from_an_exported_config(suite: list[Scenario]) -> 
     params = make_aligner("fix_grad").params.model_dump(mode="json")  # seed_grid_v is a list
     results = evaluate({"fix_grad": params}, suite[:2]).results
     assert (results["error"] == "").all() and len(results) == 2 * 4
+
+
+def test_evaluate_runs_regime_aware_aligners_once_per_regime() -> None:
+    scenarios = build_suite()[:2]
+    ev = evaluate({"peak_fit": {}, "fix_grad": {}}, scenarios, EvaluationSettings())
+    results = ev.results
+    assert len(results) == 2 * 2 * 4
+    # Each peak_fit path names its regime, one per regime and scenario.
+    pf_paths = [p for p in ev.paths if p["algorithm"] == "peak_fit"]
+    assert sorted((p["scenario_id"], p["regime"]) for p in pf_paths) == sorted(
+        (s.scenario_id, r) for s in scenarios for r in ("HS-H", "HS-NH", "LS-H", "LS-NH")
+    )
+    fg_paths = [p for p in ev.paths if p["algorithm"] == "fix_grad"]
+    assert len(fg_paths) == 2 and all("regime" not in p for p in fg_paths)
+    # Each regime's row is timed from that regime's own run.
+    for path in pf_paths:
+        row = results[(results.algorithm == "peak_fit") & (results.regime == path["regime"])
+                      & (results.scenario_id == path["scenario_id"])].iloc[0]
+        motion = get_regime(path["regime"]).motion
+        assert row.motion_s == pytest.approx(motion.move_times_s(np.array(path["moves"])).sum())
