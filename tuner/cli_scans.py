@@ -1,0 +1,134 @@
+"""``aligntune scans generate|plot``: write a seeded scan world, or picture one.
+
+``generate --n N --seed S [--families a,b] --out DIR`` writes N scan CSVs
+(31 x 31 at 4 V, watts) and ``DIR/manifest.yaml`` (see :mod:`tuner.sim.world`);
+``--tuning-suite`` adds the bundled eight (family ``bundled``). ``plot --scans
+DIR --out PNG`` draws the first ``--per-family`` scans of every family.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"got {value}; expected an integer >= 1")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"got {value}; expected an integer >= 0")
+    return value
+
+
+def _families(text: str) -> list[str]:
+    from tuner.sim.world import FAMILIES
+
+    names = [item.strip() for item in text.split(",") if item.strip()]
+    unknown = [n for n in names if n not in FAMILIES]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown families {unknown or [text]}; expected some of {','.join(FAMILIES)}"
+        )
+    return names
+
+
+def add_scans_parser(subparsers: Any) -> None:
+    """Register ``scans generate`` and ``scans plot`` on an ``add_subparsers()`` object."""
+    scans = subparsers.add_parser("scans", help="generate or picture a seeded scan world")
+    sub = scans.add_subparsers(dest="scans_command", required=True,
+                               parser_class=type(scans))
+    p = sub.add_parser("generate", help="write N seeded scan CSVs and manifest.yaml")
+    p.add_argument("--n", type=_positive_int, required=True, help="number of scans")
+    p.add_argument("--seed", type=_seed, required=True, help="world seed (>= 0)")
+    p.add_argument("--families", type=_families,
+                   help="comma-separated families, drawn in turn (default: all)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--tuning-suite", action="store_true",
+                   help="also copy the bundled eight in (family 'bundled')")
+    p.set_defaults(func=run_scans_generate)
+    p = sub.add_parser("plot", help="picture a few scans of every family of a world")
+    p.add_argument("--scans", type=Path, required=True, help="folder with manifest.yaml")
+    p.add_argument("--per-family", type=_positive_int, default=3, help="scans per family")
+    p.add_argument("--out", type=Path, required=True, help="PNG to write")
+    p.set_defaults(func=run_scans_plot)
+
+
+def run_scans_generate(args: argparse.Namespace) -> int:
+    """Write the world; print one line naming the folder, count and families."""
+    from tuner.sim.world import write_tuning_suite, write_world
+
+    if args.tuning_suite:
+        manifest = write_tuning_suite(args.out, args.n, args.seed, args.families)
+    else:
+        manifest = write_world(args.out, args.n, args.seed, args.families)
+    families = ",".join(args.families) if args.families else "all families"
+    print(f"wrote {args.n} scans (seed {args.seed}, {families}) and {manifest}",
+          file=sys.stdout)
+    return 0
+
+
+def run_scans_plot(args: argparse.Namespace) -> int:
+    """Draw ``--per-family`` scans per family (rows) as dBm heatmaps to ``--out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from algorithms.files import atomic_write
+    from tuner.scans import read_scan
+    from tuner.sim.world import read_manifest
+
+    rows = read_manifest(args.scans)
+    by_family: dict[str, list[dict[str, Any]]] = {}
+    for row in rows:
+        by_family.setdefault(row["family"], []).append(row)
+    k = args.per_family
+    fig, axes = plt.subplots(len(by_family), k, figsize=(3.0 * k, 2.7 * len(by_family)),
+                             squeeze=False, constrained_layout=True)
+    image = None
+    for r, (family, items) in enumerate(by_family.items()):
+        for c in range(k):
+            ax = axes[r][c]
+            ax.set_xticks([]), ax.set_yticks([])
+            if c >= len(items):
+                ax.axis("off")
+                continue
+            row = items[c]
+            scan = read_scan(args.scans / row["file"])
+            grid = scan.power_w.reshape(31, 31) if scan.power_w.size == 961 else None
+            if grid is None:
+                continue
+            with np.errstate(divide="ignore"):
+                dbm = 10.0 * np.log10(grid / 1e-3)
+            image = ax.imshow(dbm, origin="lower", cmap="viridis", vmin=-90, vmax=-10,
+                              extent=(-2, 122, -2, 122))
+            axis_v = np.arange(0, 121, 4)
+            ax.contour(axis_v, axis_v, grid / grid.max(), levels=(0.3, 0.6, 0.8, 0.95),
+                       colors="white", linewidths=0.5)
+            p = row.get("params", {})
+            ax.set_title(f"{row['dataset']}\nMFD {p.get('mfd_um', float('nan')):.1f} um, "
+                         f"noise {100 * p.get('meter_noise_rel', float('nan')):.1f} %",
+                         fontsize=7)
+        axes[r][0].set_ylabel(family, fontsize=9)
+    if image is not None:
+        fig.colorbar(image, ax=axes, shrink=0.5, label="power (dBm)")
+    fig.suptitle(f"scan world {args.scans.name}: 0-120 V rasters; white: 30/60/80/95 % of max")
+    atomic_write(args.out, lambda handle: fig.savefig(handle, format="png", dpi=80))
+    plt.close(fig)
+    print(args.out)
+    return 0
