@@ -274,7 +274,7 @@ def _higher_order(rng: np.random.Generator, knobs: dict[str, Any]) -> None:
 
 
 def _fringes(rng: np.random.Generator, knobs: dict[str, Any]) -> None:
-    """Fabry-Perot fringes: depth 10-40 % peak to trough, period 12-40 V (1.5-5 um), any angle.
+    """Fabry-Perot fringes: depth 10-40 % peak to trough, period 12-30 V (1.5-3.75 um), any angle.
 
     Reflections between the fibre facet, the cladding and the substrate make a
     cavity whose fringes scale the coupled power by ``1 - depth (1 - cos) / 2``;
@@ -282,7 +282,7 @@ def _fringes(rng: np.random.Generator, knobs: dict[str, Any]) -> None:
     Skew <= 0.1 and no lobe, so the fringes are the story.
     """
     knobs.update(ripple_depth=float(rng.uniform(0.1, 0.4)),
-                 ripple_period_v=float(rng.uniform(12.0, 40.0)),
+                 ripple_period_v=float(rng.uniform(12.0, 30.0)),
                  asymmetry=float(rng.uniform(0.0, 0.1)))
 
 
@@ -549,6 +549,8 @@ def split_by_family(
         raise WorldError(f"holdout families {unknown} are not in the manifest; "
                          f"expected some of {families}")
     rest = sorted(d for d, f in family_of.items() if f not in held_families)
+    if not rest:
+        raise WorldError("the hold-out leaves no scan to train on; hold out fewer families")
     if isinstance(holdout_scans, int):
         if not 0 <= holdout_scans < len(rest):
             raise WorldError(f"holdout_scans={holdout_scans}; expected 0 to {len(rest) - 1} "
