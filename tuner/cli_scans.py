@@ -81,8 +81,24 @@ def run_scans_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _knob_label(row: dict[str, Any]) -> str:
+    """The family's own knob and the meter noise, for a panel title."""
+    p = row.get("params") or {}
+    lobe, mode = p.get("secondary_lobe") or {}, p.get("higher_order") or {}
+    own = {
+        "elliptic": lambda: f"e {p['ellipticity']:.2f}, rot {p['rotation_deg']:.0f} deg",
+        "two_lobe": lambda: f"lobe {lobe.get('amplitude_rel', 0):.0%}",
+        "higher_order": lambda: f"LP11 {mode.get('fraction', 0):.0%}",
+        "fringes": lambda: f"FP {p['ripple_depth']:.0%} / {p['ripple_period_v']:.0f} V",
+        "skew": lambda: f"skew {p['asymmetry']:.2f}",
+        "near_edge": lambda: f"peak ({p['peak_x_v']:.0f}, {p['peak_y_v']:.0f}) V",
+        "dim": lambda: f"peak {p['peak_power_w'] / p['noise_floor_w']:.0f} x floor",
+    }.get(row["family"], lambda: f"MFD {p.get('mfd_um', float('nan')):.1f} um")
+    return f"{own()}, noise {100 * p.get('meter_noise_rel', float('nan')):.1f} %"
+
+
 def run_scans_plot(args: argparse.Namespace) -> int:
-    """Draw ``--per-family`` scans per family (rows) as dBm heatmaps to ``--out``."""
+    """Draw ``--per-family`` scans per family (one column each) as dBm heatmaps to ``--out``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -93,41 +109,38 @@ def run_scans_plot(args: argparse.Namespace) -> int:
     from tuner.scans import read_scan
     from tuner.sim.world import read_manifest
 
-    rows = read_manifest(args.scans)
     by_family: dict[str, list[dict[str, Any]]] = {}
-    for row in rows:
+    for row in read_manifest(args.scans):
         by_family.setdefault(row["family"], []).append(row)
     k = args.per_family
-    fig, axes = plt.subplots(len(by_family), k, figsize=(3.0 * k, 2.7 * len(by_family)),
+    fig, axes = plt.subplots(k, len(by_family), figsize=(2.5 * len(by_family), 2.55 * k + 0.6),
                              squeeze=False, constrained_layout=True)
     image = None
-    for r, (family, items) in enumerate(by_family.items()):
-        for c in range(k):
+    for c, (family, items) in enumerate(by_family.items()):
+        axes[0][c].set_title(family, fontsize=11, fontweight="bold", pad=16)
+        for r in range(k):
             ax = axes[r][c]
-            ax.set_xticks([]), ax.set_yticks([])
-            if c >= len(items):
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r >= len(items):
                 ax.axis("off")
                 continue
-            row = items[c]
-            scan = read_scan(args.scans / row["file"])
-            grid = scan.power_w.reshape(31, 31) if scan.power_w.size == 961 else None
-            if grid is None:
-                continue
+            scan = read_scan(args.scans / items[r]["file"])
+            order = np.lexsort((scan.x_v, scan.y_v))
+            xs_v, ys_v = np.unique(scan.x_v), np.unique(scan.y_v)
+            grid = scan.power_w[order].reshape(ys_v.size, xs_v.size)
             with np.errstate(divide="ignore"):
                 dbm = 10.0 * np.log10(grid / 1e-3)
             image = ax.imshow(dbm, origin="lower", cmap="viridis", vmin=-90, vmax=-10,
-                              extent=(-2, 122, -2, 122))
-            axis_v = np.arange(0, 121, 4)
-            ax.contour(axis_v, axis_v, grid / grid.max(), levels=(0.3, 0.6, 0.8, 0.95),
+                              extent=(xs_v[0], xs_v[-1], ys_v[0], ys_v[-1]))
+            ax.contour(xs_v, ys_v, grid / grid.max(), levels=(0.3, 0.6, 0.8, 0.95),
                        colors="white", linewidths=0.5)
-            p = row.get("params", {})
-            ax.set_title(f"{row['dataset']}\nMFD {p.get('mfd_um', float('nan')):.1f} um, "
-                         f"noise {100 * p.get('meter_noise_rel', float('nan')):.1f} %",
-                         fontsize=7)
-        axes[r][0].set_ylabel(family, fontsize=9)
+            ax.text(0.5, 1.02, _knob_label(items[r]), transform=ax.transAxes, ha="center",
+                    va="bottom", fontsize=6.5)
     if image is not None:
-        fig.colorbar(image, ax=axes, shrink=0.5, label="power (dBm)")
-    fig.suptitle(f"scan world {args.scans.name}: 0-120 V rasters; white: 30/60/80/95 % of max")
+        fig.colorbar(image, ax=axes, shrink=0.6, label="power (dBm)")
+    fig.suptitle(f"scan world {args.scans.name}: 0-120 V rasters at 4 V; "
+                 "white: 30/60/80/95 % of each scan's max (linear)")
     atomic_write(args.out, lambda handle: fig.savefig(handle, format="png", dpi=80))
     plt.close(fig)
     print(args.out)
