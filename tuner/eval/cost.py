@@ -56,7 +56,9 @@ def _check_cost(failure_cost_s: float) -> None:
         raise ValueError(f"failure_cost_s={failure_cost_s!r}; expected a finite number >= 0 s")
 
 
-def run_costs_s(results: pd.DataFrame, failure_cost_s: float = DEFAULT_FAILURE_COST_S) -> np.ndarray:
+def run_costs_s(
+    results: pd.DataFrame, failure_cost_s: float = DEFAULT_FAILURE_COST_S
+) -> np.ndarray:
     """Each run's cost in seconds: its ``time_s`` (NaN as 0) plus ``failure_cost_s`` if it failed.
 
     Args:

@@ -249,6 +249,8 @@ def _two_lobe(rng: np.random.Generator, knobs: dict[str, Any]) -> None:
         dx_v, dy_v = distance_v * math.cos(angle), distance_v * math.sin(angle)
         if 6.0 <= knobs["peak_x_v"] + dx_v <= 114.0 and 6.0 <= knobs["peak_y_v"] + dy_v <= 114.0:
             break
+    else:
+        raise WorldError(f"no lobe direction keeps a {distance_v:.1f} V lobe inside the raster")
     knobs["secondary_lobe"] = SecondaryLobe(
         amplitude_rel=float(rng.uniform(0.4, 0.9)), dx_v=dx_v, dy_v=dy_v,
         radius_v=float(rng.uniform(0.5, 0.9)) * radius_v,
@@ -329,15 +331,15 @@ def _dim(rng: np.random.Generator, knobs: dict[str, Any]) -> None:
 FAMILIES: dict[str, Family] = {
     f.name: f
     for f in (
-        Family("grating", "FWHM = 0.4163 x MFD within 27-50 V; one maximum", _grating),
-        Family("edge", "FWHM = 0.4163 x MFD within 8.3-16.7 V", _edge),
-        Family("elliptic", "principal-width ratio 1.3-2 along the rotation angle", _elliptic),
-        Family("two_lobe", "two local maxima above 30 % of max, >= 1.6 radii apart", _two_lobe),
-        Family("higher_order", "two maxima of equal height around a saddle", _higher_order),
-        Family("fringes", "log-power fringe of the spec's period and depth", _fringes),
-        Family("skew", "half-max distances ahead/behind in ratio (1+a)/(1-a)", _skew),
-        Family("near_edge", "peak within 10 V of the raster edge (or 6 V beyond)", _near_edge),
-        Family("dim", "measured peak 3-30 x the mean dark floor", _dim),
+        Family("grating", "FWHM = 0.4163 x MFD (27-50 V); one maximum above 30 %", _grating),
+        Family("edge", "FWHM = 0.4163 x MFD (8.3-16.7 V)", _edge),
+        Family("elliptic", "principal-width ratio 1.3-2, major axis at the rotation", _elliptic),
+        Family("two_lobe", "two maxima above 30 %, at the peak and at the lobe", _two_lobe),
+        Family("higher_order", "two equal maxima around a saddle at the centre", _higher_order),
+        Family("fringes", "a log-power fringe of the spec's period and depth", _fringes),
+        Family("skew", "curvature ahead/behind along the grating gives (1+a)/(1-a)", _skew),
+        Family("near_edge", "the raster's maximum within 18 V of an edge", _near_edge),
+        Family("dim", "measured maximum 3-40 x the mean dark floor", _dim),
     )
 }
 

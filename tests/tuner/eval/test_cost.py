@@ -36,7 +36,7 @@ def frame(times_s, success, error=None, algorithm="fix_grad", regime="HS-H") -> 
 
 @pytest.mark.parametrize("failed", [0, 2])
 def test_one_failure_at_60_s_costs_its_share(failed: int) -> None:
-    """Times 1, 2, 3 s, one failure at 60 s: (1 + 2 + 3) / 3 + 60 / 3 = 22 s, whichever run failed."""
+    """Times 1, 2, 3 s, one failure at 60 s: (1 + 2 + 3) / 3 + 60 / 3 = 22 s, whichever failed."""
     success = [True, True, True]
     success[failed] = False
     cost = expected_cost(frame([1.0, 2.0, 3.0], success))
@@ -74,7 +74,7 @@ def test_success_read_back_from_csv_as_text_counts() -> None:
 
 
 def test_interval_of_a_known_case() -> None:
-    """100 dies of 1 s, 10 failed: cost = 1 + 60 f, mean 7 s, bootstrap SE 60 sqrt(0.09 / 100) = 1.8 s.
+    """100 dies of 1 s, 10 failed: cost 1 + 60 f, mean 7 s, SE 60 sqrt(0.09 / 100) = 1.8 s.
 
     With the same seed the bootstrap resamples the same dies as the success
     interval, so the cost bounds are exactly 1 + 60 (1 - success bound), swapped.

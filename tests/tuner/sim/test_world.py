@@ -39,7 +39,9 @@ AXIS_V = np.arange(0.0, 121.0, 4.0)
 PER_FAMILY = 12
 
 
-def family_world(family: str, seed: int = 11, n: int = PER_FAMILY) -> list[tuple[Scan, WorldSpec]]:
+def family_world(
+    family: str, seed: int = 11, n: int = PER_FAMILY
+) -> list[tuple[Scan, WorldSpec]]:
     return [(scan, WorldSpec.model_validate(row["params"]))
             for scan, row in generate_world(n, seed, [family])]
 
@@ -70,8 +72,10 @@ def fwhm_v(scan: Scan) -> float:
     return 2.0 * math.sqrt(area_v2 / math.pi)
 
 
-def local_maxima(scan: Scan, threshold_rel: float, radius_v: float) -> list[tuple[float, float, float]]:
-    """``(x_v, y_v, power_w)`` of raster points that top a disk of ``radius_v`` and the threshold."""
+def local_maxima(
+    scan: Scan, threshold_rel: float, radius_v: float
+) -> list[tuple[float, float, float]]:
+    """``(x_v, y_v, power_w)`` of raster points topping a disk of ``radius_v`` and the threshold."""
     grid = grid_w(scan)
     r = int(radius_v // 4)
     yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
@@ -116,7 +120,8 @@ def test_a_spec_without_mode_term_gives_the_bundled_generators_bytes(tmp_path: P
     from tuner.scans import write_scan
 
     write_scan(scan, tmp_path / "scan_01.csv")
-    assert (tmp_path / "scan_01.csv").read_bytes() == (bundled_scans_dir() / "scan_01.csv").read_bytes()
+    bundled = (bundled_scans_dir() / "scan_01.csv").read_bytes()
+    assert (tmp_path / "scan_01.csv").read_bytes() == bundled
 
 
 def test_a_world_is_the_prefix_of_a_larger_one() -> None:
@@ -172,7 +177,9 @@ def test_tuning_suite_holds_the_bundled_eight_and_the_world(tmp_path: Path) -> N
 
 
 @pytest.mark.parametrize("family, low_v, high_v", [("grating", 26.6, 50.0), ("edge", 8.33, 16.65)])
-def test_peak_width_matches_the_mode_field_diameter(family: str, low_v: float, high_v: float) -> None:
+def test_peak_width_matches_the_mode_field_diameter(
+    family: str, low_v: float, high_v: float
+) -> None:
     """FWHM = sqrt(ln 2)/2 x MFD (8 V/um): 8-15 um -> 26.6-50 V, 2.5-5 um -> 8.3-16.7 V."""
     for scan, spec in family_world(family):
         width_v = fwhm_v(scan)
@@ -187,7 +194,10 @@ def test_grating_scans_have_one_maximum() -> None:
 
 
 def test_elliptic_widths_follow_ellipticity_and_rotation() -> None:
-    """log P ~ -4 (u^2 / (w^2 e) + v^2 e / w^2): Hessian eigenvalues in ratio e^2, major axis at the rotation."""
+    """log P ~ -4 (u^2 / (w^2 e) + v^2 e / w^2): Hessian eigenvalues in ratio e^2.
+
+    The major axis (smallest curvature) lies along the rotation angle.
+    """
     for scan, spec in family_world("elliptic"):
         x_v, y_v, log_p = log_fit_points(scan, 0.3)
         c = np.linalg.lstsq(quadratic_design(x_v, y_v), log_p, rcond=None)[0]
@@ -206,7 +216,8 @@ def test_two_lobe_scans_have_two_maxima_at_the_peak_and_the_lobe() -> None:
         maxima = local_maxima(scan, 0.3, 12.0)
         assert len(maxima) >= 2, scan.name
         lobe = spec.secondary_lobe
-        sites = [(spec.peak_x_v, spec.peak_y_v), (spec.peak_x_v + lobe.dx_v, spec.peak_y_v + lobe.dy_v)]
+        sites = [(spec.peak_x_v, spec.peak_y_v),
+                 (spec.peak_x_v + lobe.dx_v, spec.peak_y_v + lobe.dy_v)]
         for site in sites:
             assert min(math.dist(site, m[:2]) for m in maxima[:2]) < 8.0, scan.name
         assert math.dist(maxima[0][:2], maxima[1][:2]) >= 1.6 * spec.loopback_radius_v * 0.8
