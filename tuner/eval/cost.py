@@ -8,9 +8,9 @@ intervention: the paper's "manual intervention")::
     expected seconds per die = mean_i cost_i = mean time + failure rate x C
 
 The mean runs over every run of an ``(algorithm, regime)`` group (one run is
-one die). A run fails when :func:`tuner.profiles.solved` is false: success is
+one die). A run fails when :func:`tuner.eval.profiles.solved` is false: success is
 false, or ``error`` holds text. An errored run is a failure, as in
-:func:`tuner.profiles.summary_table` (so ``failure_rate = 1 - success_pct / 100``
+:func:`tuner.eval.profiles.summary_table` (so ``failure_rate = 1 - success_pct / 100``
 there, exactly); unlike that table's mean time, which leaves errored runs out,
 an errored run here contributes the time its partial trace took (``time_s``,
 0 s when missing), because the line spent it.
@@ -23,9 +23,9 @@ when every failure is rescued by the slow but sure raster (100 % success in the
 paper's benchmark).
 
 The interval is a seeded percentile bootstrap of the mean cost
-(``scipy.stats.bootstrap``, like :func:`tuner.profiles.success_interval`); a
+(``scipy.stats.bootstrap``, like :func:`tuner.eval.profiles.success_interval`); a
 group whose runs all cost the same gets ``(value, value)``. a.u. are seconds
-divided by :data:`tuner.regimes.SECONDS_PER_AU`.
+divided by :data:`tuner.eval.regimes.SECONDS_PER_AU`.
 """
 
 from __future__ import annotations
@@ -37,8 +37,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from tuner.profiles import order_algorithms, order_regimes, solved, success_interval
-from tuner.regimes import SECONDS_PER_AU
+from tuner.eval.profiles import order_algorithms, order_regimes, solved, success_interval
+from tuner.eval.regimes import SECONDS_PER_AU
 
 #: Failure cost in seconds: one operator intervention per failed die.
 DEFAULT_FAILURE_COST_S = 60.0

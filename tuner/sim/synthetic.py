@@ -176,7 +176,7 @@ BUNDLED_STEP_V = 4.0
 POWER_DIGITS = 10
 
 
-def _raster_v(step_v: float) -> tuple[np.ndarray, np.ndarray]:
+def raster_v(step_v: float) -> tuple[np.ndarray, np.ndarray]:
     """Row-major raster (y outer, x inner) over the stage range at ``step_v``."""
     span_v = STAGE_MAX_V - STAGE_MIN_V
     count = round(span_v / step_v)
@@ -241,7 +241,7 @@ def clean_power_w(spec: ScanSpec, x_v: np.ndarray, y_v: np.ndarray) -> np.ndarra
     return spec.peak_power_w * relative
 
 
-def _round_sig(values: np.ndarray, digits: int) -> np.ndarray:
+def round_sig(values: np.ndarray, digits: int) -> np.ndarray:
     return np.array([float(f"{v:.{digits}g}") for v in values.tolist()])
 
 
@@ -260,7 +260,7 @@ def generate_scan(
         A row-major raster over 0-120 V with non-negative power in watts,
         rounded to :data:`POWER_DIGITS` significant digits.
     """
-    x_v, y_v = _raster_v(step_v)
+    x_v, y_v = raster_v(step_v)
     rng = np.random.default_rng(seed)
     meter = 1.0 + spec.meter_noise_rel * rng.standard_normal(x_v.size)
     sigma = spec.floor_noise_rel
@@ -270,7 +270,7 @@ def generate_scan(
         name=spec.name if name is None else name,
         x_v=x_v,
         y_v=y_v,
-        power_w=_round_sig(power_w, POWER_DIGITS),
+        power_w=round_sig(power_w, POWER_DIGITS),
     )
 
 

@@ -43,18 +43,16 @@ from pydantic import BaseModel, ConfigDict, Field
 from algorithms.errors import AligntuneError
 from algorithms.files import atomic_write, atomic_write_text
 from algorithms.stage import VOLTS_PER_UM
-from tuner.scans import (
+from tuner.sim.scans import Scan, bundled_scans_dir, write_scan
+from tuner.sim.synthetic import (
     BUNDLED_SPECS,
     BUNDLED_STEP_V,
     POWER_DIGITS,
-    Scan,
     ScanSpec,
     SecondaryLobe,
-    _raster_v,
-    _round_sig,
-    bundled_scans_dir,
     clean_power_w,
-    write_scan,
+    raster_v,
+    round_sig,
 )
 
 #: Bump when a family's sampler changes (written into every manifest).
@@ -139,13 +137,13 @@ def generate_world_scan(spec: ScanSpec, seed: int, step_v: float = BUNDLED_STEP_
     The noise draws (meter first, then the dark floor) and the rounding are
     generate_scan's, so a spec without a mode term gives its bytes.
     """
-    x_v, y_v = _raster_v(step_v)
+    x_v, y_v = raster_v(step_v)
     rng = np.random.default_rng(seed)
     meter = 1.0 + spec.meter_noise_rel * rng.standard_normal(x_v.size)
     sigma = spec.floor_noise_rel
     dark = spec.noise_floor_w * np.exp(sigma * rng.standard_normal(x_v.size) - 0.5 * sigma**2)
     power_w = np.maximum(world_power_w(spec, x_v, y_v) * meter + dark, 0.0)
-    return Scan(spec.name, x_v, y_v, _round_sig(power_w, POWER_DIGITS))
+    return Scan(spec.name, x_v, y_v, round_sig(power_w, POWER_DIGITS))
 
 
 # ---- families

@@ -19,8 +19,8 @@ from tuner.eval.cost import (
     min_success_constraint,
     run_costs_s,
 )
-from tuner.profiles import success_interval, summary_table
-from tuner.regimes import SECONDS_PER_AU
+from tuner.eval.profiles import success_interval, summary_table
+from tuner.eval.regimes import SECONDS_PER_AU
 
 
 def frame(times_s, success, error=None, algorithm="fix_grad", regime="HS-H") -> pd.DataFrame:

@@ -18,7 +18,8 @@ import pytest
 from scipy import ndimage
 from scipy.interpolate import RectBivariateSpline
 
-from tuner.scans import BUNDLED_SEED, BUNDLED_SPECS, Scan, bundled_scans_dir, read_scan
+from tuner.sim.scans import Scan, bundled_scans_dir, read_scan
+from tuner.sim.synthetic import BUNDLED_SEED, BUNDLED_SPECS
 from tuner.sim.world import (
     FAMILIES,
     MANIFEST_NAME,
@@ -117,7 +118,7 @@ def test_a_spec_without_mode_term_gives_the_bundled_generators_bytes(tmp_path: P
     """The world's noise and rounding are tuner.scans.generate_scan's: scan_01 comes out."""
     spec = WorldSpec.model_validate(BUNDLED_SPECS[0].model_dump())
     scan = generate_world_scan(spec, seed=BUNDLED_SEED)
-    from tuner.scans import write_scan
+    from tuner.sim.scans import write_scan
 
     write_scan(scan, tmp_path / "scan_01.csv")
     bundled = (bundled_scans_dir() / "scan_01.csv").read_bytes()
@@ -340,10 +341,10 @@ def test_bad_splits_are_refused(families: list, scans: object, tmp_path: Path) -
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
-    from tuner.cli_scans import add_scans_parser
+    from tuner.cli.scans import add_parser
 
     parser = argparse.ArgumentParser(prog="aligntune")
-    add_scans_parser(parser.add_subparsers(dest="command", required=True))
+    add_parser(parser.add_subparsers(dest="command", required=True))
     return parser.parse_args(argv)
 
 

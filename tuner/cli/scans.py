@@ -13,25 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"got {value}; expected an integer >= 1")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"got {value}; expected an integer >= 0")
-    return value
+from tuner.cli.args import int_at_least
 
 
 def _families(text: str) -> list[str]:
@@ -46,14 +28,14 @@ def _families(text: str) -> list[str]:
     return names
 
 
-def add_scans_parser(subparsers: Any) -> None:
+def add_parser(subparsers: Any) -> None:
     """Register ``scans generate`` and ``scans plot`` on an ``add_subparsers()`` object."""
     scans = subparsers.add_parser("scans", help="generate or picture a seeded scan world")
     sub = scans.add_subparsers(dest="scans_command", required=True,
                                parser_class=type(scans))
     p = sub.add_parser("generate", help="write N seeded scan CSVs and manifest.yaml")
-    p.add_argument("--n", type=_positive_int, required=True, help="number of scans")
-    p.add_argument("--seed", type=_seed, required=True, help="world seed (>= 0)")
+    p.add_argument("--n", type=int_at_least(1), required=True, help="number of scans")
+    p.add_argument("--seed", type=int_at_least(0), required=True, help="world seed (>= 0)")
     p.add_argument("--families", type=_families,
                    help="comma-separated families, drawn in turn (default: all)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
@@ -62,7 +44,7 @@ def add_scans_parser(subparsers: Any) -> None:
     p.set_defaults(func=run_scans_generate)
     p = sub.add_parser("plot", help="picture a few scans of every family of a world")
     p.add_argument("--scans", type=Path, required=True, help="folder with manifest.yaml")
-    p.add_argument("--per-family", type=_positive_int, default=3, help="scans per family")
+    p.add_argument("--per-family", type=int_at_least(1), default=3, help="scans per family")
     p.add_argument("--out", type=Path, required=True, help="PNG to write")
     p.set_defaults(func=run_scans_plot)
 
@@ -106,7 +88,7 @@ def run_scans_plot(args: argparse.Namespace) -> int:
     import numpy as np
 
     from algorithms.files import atomic_write
-    from tuner.scans import read_scan
+    from tuner.sim.scans import read_scan
     from tuner.sim.world import read_manifest
 
     by_family: dict[str, list[dict[str, Any]]] = {}
