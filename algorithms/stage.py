@@ -70,6 +70,11 @@ class Trace:
             as ``moves_v``); the time between the end of one stage call and the
             start of the move.
         start_v: the stage position when the run started.
+        tail_compute_s: CPU seconds after the last stage call.
+        move_latency_s: wall seconds of each move on a real bench (one per entry
+            of ``moves_v``); empty on a simulated stage.
+        measure_latency_s: wall seconds of each measurement on a real bench (one
+            per entry of ``powers_w``); empty on a simulated stage.
     """
 
     moves_v: list[tuple[float, float]] = field(default_factory=list)
@@ -78,6 +83,8 @@ class Trace:
     compute_s: list[float] = field(default_factory=list)
     start_v: tuple[float, float] = (STAGE_MIN_V, STAGE_MIN_V)
     tail_compute_s: float = 0.0
+    move_latency_s: list[float] = field(default_factory=list)
+    measure_latency_s: list[float] = field(default_factory=list)
 
     @property
     def steps(self) -> int:

@@ -275,6 +275,9 @@ def build_parser() -> argparse.ArgumentParser:
     from tuner import cli_export
 
     cli_export.add_parser(sub)
+    from tuner import cli_bench
+
+    cli_bench.add_parsers(sub)  # emulate; align --bench (after cli_export)
     return parser
 
 

@@ -1,0 +1,22 @@
+"""Real instruments: a validated bench file and a VISA :class:`~algorithms.stage.Stage`.
+
+Importing this package needs only pydantic and pyyaml; :mod:`pyvisa` (the
+``aligntune[hardware]`` extra) is imported when a :class:`VisaStage` is opened,
+so a controller-only install imports ``algorithms`` without it.
+"""
+
+from __future__ import annotations
+
+from algorithms.hardware.bench import AxisConfig, BenchConfig, MeterConfig, PiezoConfig, read_bench
+from algorithms.hardware.visa_stage import VisaStage, plan_first_moves, run_on_bench
+
+__all__ = [
+    "AxisConfig",
+    "BenchConfig",
+    "MeterConfig",
+    "PiezoConfig",
+    "VisaStage",
+    "plan_first_moves",
+    "read_bench",
+    "run_on_bench",
+]

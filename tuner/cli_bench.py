@@ -1,0 +1,212 @@
+"""``aligntune emulate`` (the card on a TCP port) and ``aligntune align --bench`` (real instruments).
+
+:func:`add_parsers` registers ``emulate`` and adds ``--bench``, ``--dry-run`` and
+``--plan-moves`` to the existing ``align`` command (``--bench`` joins the
+``--scan``/``--scenario`` choice). Bad values raise
+:class:`~algorithms.errors.AligntuneError` subclasses, which the main entry point
+prints as one line with exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from algorithms.errors import AligntuneError
+
+#: Moves ``--dry-run`` and the pre-flight check plan: the seed cross-scan's first sweep
+#: (7 points with the paper's grid), which no measurement can change.
+DEFAULT_PLAN_MOVES = 7
+
+
+class BenchCliError(AligntuneError, ValueError):
+    """A bad ``emulate`` / ``align --bench`` command-line value."""
+
+
+# --- emulate ---------------------------------------------------------------------
+
+
+def cmd_emulate(args: argparse.Namespace) -> int:
+    """``aligntune emulate``: serve the card until Ctrl-C (or ``--duration-s``)."""
+    from tuner.probe_card import MeterNoise
+    from tuner.sim.emulator import CardEmulator, Fault
+    from tuner.surfaces import get_scenario
+
+    try:
+        faults = tuple(Fault.parse(text) for text in args.fault or ())
+    except ValueError as exc:
+        raise BenchCliError(f"--fault: {exc}") from None
+    scenario = get_scenario(args.scenario, args.scans)
+    noise = MeterNoise(relative=args.noise_relative) if args.noise_relative else None
+    emulator = CardEmulator(scenario, host=args.host, port=args.port, faults=faults,
+                            controller_max_v=args.controller_max_v, noise=noise, seed=args.seed)
+    try:
+        emulator.start()
+    except OSError as exc:
+        raise BenchCliError(
+            f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}; "
+            "expected a free local port (--port)"
+        ) from None
+    print(f"emulating {scenario.scenario_id} at {emulator.resource} (piezo controller and "
+          f"power meter on one port); faults: {', '.join(args.fault or []) or 'none'}; "
+          "Ctrl-C stops", flush=True)
+    try:
+        deadline = None if args.duration_s is None else time.monotonic() + args.duration_s
+        while deadline is None or time.monotonic() < deadline:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emulator.stop()
+    x_v, y_v = emulator.position_v
+    print(f"stopped after {len(emulator.log)} commands; stage at x={x_v:.3f} V, y={y_v:.3f} V",
+          flush=True)
+    return 0
+
+
+# --- align --bench ---------------------------------------------------------------
+
+
+def _latency_stats(values_s: list[float]) -> dict[str, Any]:
+    if not values_s:
+        return {"n": 0}
+    ordered = sorted(values_s)
+    p95 = ordered[min(len(ordered) - 1, math.ceil(0.95 * len(ordered)) - 1)]
+    return {
+        "n": len(values_s),
+        "mean_s": statistics.fmean(values_s),
+        "median_s": statistics.median(values_s),
+        "p95_s": p95,
+        "max_s": ordered[-1],
+        "total_s": math.fsum(values_s),
+    }
+
+
+def _check_bench_args(args: argparse.Namespace) -> None:
+    for flag, value in (("--plot", args.plot), ("--window", args.window),
+                        ("--scans", args.scans)):
+        if value is not None:
+            raise BenchCliError(
+                f"{flag} needs a simulated scenario; expected it without --bench"
+            )
+
+
+def cmd_align_bench(args: argparse.Namespace) -> int:
+    """``aligntune align --bench``: run an exported config on the bench, print JSON."""
+    from algorithms.config import read_config
+    from algorithms.hardware import VisaStage, plan_first_moves, read_bench, run_on_bench
+    from algorithms.hardware.visa_stage import check_plan
+    from tuner.regimes import SECONDS_PER_AU
+
+    _check_bench_args(args)
+    config = read_config(args.config)
+    aligner = config.make_aligner()
+    bench = read_bench(args.bench)
+    plan = plan_first_moves(aligner, args.plan_moves, seed=args.seed)
+    if args.dry_run:
+        json.dump({
+            "config": str(args.config), "bench": str(args.bench), "algorithm": aligner.name,
+            "dry_run": True, "bounds_v": list(bench.bounds_v), "limits": bench.limits_text(),
+            "planned_first_moves_v": [list(m) for m in plan],
+            "within_limits": _within(bench, plan),
+            "piezo": bench.piezo.resource, "meter": bench.meter.resource,
+        }, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    check_plan(bench, plan)  # refuses before anything is opened or moved
+    start_s = time.perf_counter()
+    with VisaStage(bench) as stage:
+        trace = run_on_bench(aligner, stage, seed=args.seed)
+        final_power_w = stage.measure()  # one reading at the answer; not a step
+        stage.measure_latencies_s.pop()
+        wall_s = time.perf_counter() - start_s
+        summary = {
+            "config": str(args.config), "regime": config.regime, "algorithm": aligner.name,
+            "bench": str(args.bench), "instruments": dict(stage.identities),
+            "scenario_id": None, "dataset": None, "offset_x": None, "offset_y": None,
+            "seed": args.seed, "final_x": trace.final_v[0], "final_y": trace.final_v[1],
+            "measured_power_w": max(trace.powers_w, default=None),
+            "final_power_w": final_power_w, "max_power_w": None, "accuracy": None,
+            "success": None, "steps": trace.steps, "time_s": wall_s,
+            "time_au": wall_s / SECONDS_PER_AU, "motion_s": math.fsum(trace.move_latency_s),
+            "compute_s": trace.total_compute_s, "error": None,
+            "latency": {"move": _latency_stats(trace.move_latency_s),
+                        "measure": _latency_stats(trace.measure_latency_s)},
+            "readback_max_error_v": stage.max_readback_error_v,
+            "retried_queries": len(stage.retried),
+        }
+    json.dump(summary, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    return 0
+
+
+def _within(bench: Any, plan: list[tuple[float, float]]) -> bool:
+    from algorithms.hardware.visa_stage import check_plan
+
+    try:
+        check_plan(bench, plan)
+    except AligntuneError:
+        return False
+    return True
+
+
+# --- parsers ---------------------------------------------------------------------
+
+
+def _add_emulate(sub: argparse._SubParsersAction) -> None:
+    from tuner.cli import _non_negative_float, int_at_least
+
+    p = sub.add_parser("emulate", help="serve the simulated card as VISA instruments over TCP")
+    p.add_argument("--scenario", required=True, help="scenario id, e.g. scan_01_x060_y060")
+    p.add_argument("--scans", type=Path, help="scan CSV folder (default bundled)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--port", type=int_at_least(0), default=5025,
+                   help="TCP port (default 5025; 0 picks a free one)")
+    p.add_argument("--fault", action="append", metavar="KIND:VALUE[:PREFIX]",
+                   help="inject delay:S, drop:N, garble:N or close:N (repeatable)")
+    p.add_argument("--controller-max-v", type=_non_negative_float, default=150.0,
+                   help="the emulated controller's output limit (default 150 V)")
+    p.add_argument("--noise-relative", type=_non_negative_float, default=0.0,
+                   help="relative meter noise (default 0: exact readings)")
+    p.add_argument("--seed", type=int_at_least(0), default=0, help="noise seed")
+    p.add_argument("--duration-s", type=_non_negative_float,
+                   help="stop after this many seconds (default: at Ctrl-C)")
+    p.set_defaults(func=cmd_emulate)
+
+
+def _extend_align(sub: argparse._SubParsersAction) -> None:
+    from tuner.cli import int_at_least
+
+    align = sub.choices["align"]
+    group = next(  # the required --scan/--scenario choice of tuner.cli_export
+        g for g in align._mutually_exclusive_groups
+        if any(a.dest == "scenario" for a in g._group_actions)
+    )
+    group.add_argument("--bench", type=Path,
+                       help="bench YAML: run on VISA instruments (docs/benches/*.yaml)")
+    align.add_argument("--dry-run", action="store_true",
+                       help="with --bench: print the planned first moves and limits, move nothing")
+    align.add_argument("--plan-moves", type=int_at_least(1), default=DEFAULT_PLAN_MOVES,
+                       help=f"moves checked before a bench run (default {DEFAULT_PLAN_MOVES})")
+    simulated = align.get_default("func")
+
+    def dispatch(args: argparse.Namespace) -> int:
+        if args.bench is not None:
+            return cmd_align_bench(args)
+        if args.dry_run:
+            raise BenchCliError("--dry-run plans a bench run; expected it with --bench")
+        return simulated(args)
+
+    align.set_defaults(func=dispatch)
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """Register ``emulate`` and extend ``align`` (call after ``cli_export.add_parser``)."""
+    _add_emulate(sub)
+    _extend_align(sub)
