@@ -16,12 +16,13 @@ readback_tolerance_v``. :attr:`VisaStage.position_v` is the verified setpoint
 (the readback shows only 0.1 V); the readbacks are kept in :attr:`readbacks_v`.
 
 Faults. A timeout, a garbled or out-of-range answer or a lost connection on a
-query is retried ``retries`` times (after draining stale input; a lost session is
-reopened). When the retries are spent a :class:`StageFaultError` names the
-instrument, resource, command and answer. A fault during a move first writes the
-last good (verified) position back to both channels and verifies it; the message
-says whether that restore was verified. A fault while measuring leaves the stage
-where it is, at the last good position.
+query is retried ``retries`` times, each on a reopened session (so a late reply
+cannot answer the next query). When the retries are spent a
+:class:`StageFaultError` names the instrument, resource, command and answer. A
+fault during a move reopens the piezo session, writes the last good (verified)
+position back to both channels and verifies it; the message says whether that
+restore was verified. A fault while measuring leaves the stage where it is, at
+the last good position.
 """
 
 from __future__ import annotations
@@ -188,7 +189,7 @@ class VisaStage:
         reason = ""
         for attempt in range(config.retries + 1):
             if attempt:
-                self._recover(role, reason)
+                self._reconnect(role)
             answer = None
             try:
                 session = self._sessions[role]
@@ -200,6 +201,8 @@ class VisaStage:
                 continue
             except Exception as exc:  # noqa: BLE001 - timeouts, lost connections
                 reason = _reason(exc)
+                if "VI_ERROR_TMO" in reason:  # pyvisa-py reports a closed peer this way too
+                    reason = f"timed out after {config.timeout_ms} ms (VI_ERROR_TMO)"
                 continue
             if attempt:
                 self.retried.append((command, reason))
@@ -210,28 +213,14 @@ class VisaStage:
             f"{self._name(role)}: command {command!r} got {got}{tries}: {reason}"
         )
 
-    def _recover(self, role: str, reason: str) -> None:
-        """Before a retry: reopen a lost session, else drain stale input."""
-        if "connection" in reason.lower() or "closed" in reason.lower():
-            try:
-                self._sessions[role].close()
-            except Exception:  # noqa: BLE001
-                pass
-            self._connect(role)
-            return
-        session = self._sessions[role]
-        timeout_ms = session.timeout
+    def _reconnect(self, role: str) -> None:
+        """Close and reopen a session: a lost connection comes back, and replies that
+        arrive late (after a timeout) cannot be mistaken for the next answer."""
         try:
-            session.timeout = min(50, timeout_ms)
-            for _ in range(16):  # bounded: at most 16 stale lines
-                session.read()
-        except Exception:  # noqa: BLE001 - the drain ends on the first timeout
+            self._sessions[role].close()
+        except Exception:  # noqa: BLE001 - the old session may be dead already
             pass
-        finally:
-            try:
-                session.timeout = timeout_ms
-            except Exception:  # noqa: BLE001
-                pass
+        self._connect(role)
 
     # --- meter ----------------------------------------------------------------------------
 
@@ -386,6 +375,7 @@ class VisaStage:
         ):
             return f"the start position {where} is outside the bench limits: not restored"
         try:
+            self._reconnect("piezo")
             self._set_and_verify(good_v)
         except StageFaultError as exc:
             return f"restoring the last good position {where} failed: {exc}"
