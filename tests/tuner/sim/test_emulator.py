@@ -215,6 +215,7 @@ def test_stop_closes_an_idle_connection(scenario: Any) -> None:
         sock.close()
 
 
+@pytest.mark.slow
 def test_emulate_command_serves_until_interrupted() -> None:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     process = subprocess.Popen(
