@@ -100,8 +100,9 @@ def _check_bench_args(args: argparse.Namespace) -> None:
 def cmd_align_bench(args: argparse.Namespace) -> int:
     """``aligntune align --bench``: run an exported config on the bench, print JSON."""
     from algorithms.config import read_config
-    from algorithms.hardware import VisaStage, plan_first_moves, read_bench, run_on_bench
-    from algorithms.hardware.visa_stage import check_plan
+    from algorithms.hardware import (
+        VisaStage, check_plan, plan_first_moves, read_bench, run_on_bench,
+    )
     from tuner.regimes import SECONDS_PER_AU
 
     _check_bench_args(args)
@@ -147,7 +148,7 @@ def cmd_align_bench(args: argparse.Namespace) -> int:
 
 
 def _within(bench: Any, plan: list[tuple[float, float]]) -> bool:
-    from algorithms.hardware.visa_stage import check_plan
+    from algorithms.hardware import check_plan
 
     try:
         check_plan(bench, plan)

@@ -8,7 +8,8 @@ so a controller-only install imports ``algorithms`` without it.
 from __future__ import annotations
 
 from algorithms.hardware.bench import AxisConfig, BenchConfig, MeterConfig, PiezoConfig, read_bench
-from algorithms.hardware.visa_stage import VisaStage, plan_first_moves, run_on_bench
+from algorithms.hardware.plan import check_plan, plan_first_moves, run_on_bench
+from algorithms.hardware.visa_stage import VisaStage
 
 __all__ = [
     "AxisConfig",
@@ -16,6 +17,7 @@ __all__ = [
     "MeterConfig",
     "PiezoConfig",
     "VisaStage",
+    "check_plan",
     "plan_first_moves",
     "read_bench",
     "run_on_bench",

@@ -35,7 +35,7 @@ from typing import Any
 
 from algorithms.errors import StageFaultError, StageLimitError
 from algorithms.hardware.bench import AxisConfig, BenchConfig, MeterConfig, PiezoConfig
-from algorithms.stage import RESOLUTION_V, STAGE_MAX_V, STAGE_MIN_V, Trace
+from algorithms.stage import RESOLUTION_V, STAGE_MIN_V
 
 #: Targets this far outside a limit (V) are accepted and clamped (as the simulated card).
 LIMIT_TOLERANCE_V = 1e-9
@@ -46,7 +46,8 @@ class _Garbled(Exception):
     """An answer that does not parse or lies out of range (internal)."""
 
 
-def _quantise_v(value_v: float, low_v: float, high_v: float) -> float:
+def quantise_v(value_v: float, low_v: float, high_v: float) -> float:
+    """Round to the 1 nm resolution (as the simulated card), kept inside ``low_v..high_v``."""
     quantised_v = round(value_v / RESOLUTION_V) * RESOLUTION_V
     return min(max(quantised_v, low_v), high_v)
 
@@ -285,7 +286,7 @@ class VisaStage:
                 f"move target {name}={value_v!r} V is outside the bench limits "
                 f"{low_v:g}-{high_v:g} V of axis {name}; nothing was sent"
             )
-        stage_v = _quantise_v(float(value_v), low_v, high_v)
+        stage_v = quantise_v(float(value_v), low_v, high_v)
         controller_v = axis.to_controller_v(stage_v)
         hard_v = self.bench.piezo.hard_limit_v
         if not 0.0 <= controller_v <= hard_v + LIMIT_TOLERANCE_V:
@@ -406,92 +407,3 @@ def _reason(exc: BaseException) -> str:
     """A one-line reason from a pyvisa / socket exception."""
     text = " ".join(str(exc).split()) or type(exc).__name__
     return f"{type(exc).__name__}: {text}"
-
-
-# --- running ------------------------------------------------------------------------------
-
-
-class _PlanDone(Exception):
-    """The planning stage has recorded enough moves (internal)."""
-
-
-class _PlanningStage:
-    """A dark card over the full 0-120 V range that records moves and never moves."""
-
-    def __init__(self, n_moves: int) -> None:
-        self.bounds_v = (STAGE_MIN_V, STAGE_MAX_V)
-        self.moves_v: list[tuple[float, float]] = []
-        self._n = n_moves
-        self._position_v = (STAGE_MIN_V, STAGE_MIN_V)
-
-    @property
-    def position_v(self) -> tuple[float, float]:
-        return self._position_v
-
-    def move_to(self, x_v: float, y_v: float) -> None:
-        self._position_v = (
-            _quantise_v(float(x_v), STAGE_MIN_V, STAGE_MAX_V),
-            _quantise_v(float(y_v), STAGE_MIN_V, STAGE_MAX_V),
-        )
-        self.moves_v.append(self._position_v)
-        if len(self.moves_v) >= self._n:
-            raise _PlanDone
-
-    def measure(self) -> float:
-        return 0.0
-
-
-def plan_first_moves(aligner: Any, n_moves: int = 7, seed: int = 0) -> list[tuple[float, float]]:
-    """The first ``n_moves`` targets ``aligner`` commands on a dark card (0 W), 0-120 V.
-
-    Nothing is moved. The first moves of every bundled aligner (the seed
-    cross-scan, a raster's first row, the Latin-hypercube seed) do not depend on
-    measured power; later ones may differ on a real card.
-    """
-    stage = _PlanningStage(n_moves)
-    try:
-        aligner.run(stage, seed=seed)
-    except _PlanDone:
-        pass
-    except Exception:  # noqa: BLE001 - a dark card may upset an aligner: plan what was seen
-        pass
-    return stage.moves_v
-
-
-def check_plan(bench: BenchConfig, moves_v: list[tuple[float, float]]) -> None:
-    """Refuse a plan that leaves the bench limits, before anything moves.
-
-    Raises:
-        StageLimitError: naming the move, the axis, the value and the limits.
-    """
-    for index, move in enumerate(moves_v, start=1):
-        for name, value_v in zip(("x", "y"), move):
-            axis = getattr(bench.axes, name)
-            if not axis.min_v - LIMIT_TOLERANCE_V <= value_v <= axis.max_v + LIMIT_TOLERANCE_V:
-                raise StageLimitError(
-                    f"planned move {index} {name}={value_v:g} V is outside the bench limits "
-                    f"{axis.min_v:g}-{axis.max_v:g} V of axis {name}; refused before any move "
-                    "(the config was tuned for a wider range)"
-                )
-
-
-def run_on_bench(aligner: Any, stage: VisaStage, seed: int = 0) -> Trace:
-    """Run ``aligner`` on an open ``stage``; the trace carries the per-call latencies.
-
-    On a fault the partial trace (latencies included) is attached to the
-    exception as ``partial_trace``, as :meth:`algorithms.base.Aligner.run` does.
-    """
-    n_moves, n_measures = len(stage.move_latencies_s), len(stage.measure_latencies_s)
-
-    def attach(trace: Trace) -> Trace:
-        trace.move_latency_s = stage.move_latencies_s[n_moves:]
-        trace.measure_latency_s = stage.measure_latencies_s[n_measures:]
-        return trace
-
-    try:
-        return attach(aligner.run(stage, seed=seed))
-    except Exception as exc:
-        partial = getattr(exc, "partial_trace", None)
-        if partial is not None:
-            attach(partial)
-        raise
