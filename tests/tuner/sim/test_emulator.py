@@ -236,3 +236,29 @@ def test_emulate_command_serves_until_interrupted() -> None:
             process.wait()
     assert process.returncode == 0, err
     assert "stopped after 1 commands; stage at x=0.000 V, y=0.000 V" in out
+
+
+def test_a_restore_that_cannot_be_verified_says_so(
+    scenario: Any, config: Path, tmp_path: Path
+) -> None:
+    # Reply 5 (move 4's x readback) and reply 6 (the restore's x readback) are garbled.
+    faults = (Fault.parse("garble:5:xvoltage?"), Fault.parse("garble:6:xvoltage?"))
+    with CardEmulator(scenario, faults=faults) as emulator:
+        code, _, err = run_cli("align", "--config", str(config),
+                               "--bench", str(bench_file(tmp_path, emulator)))
+        position_v = emulator.position_v
+        sets = emulator.set_commands
+    assert code == 2 and err.count("\n") == 1
+    assert "restoring the last good position (40.000, 60.000) V failed: " in err
+    # The restore was written all the same: the card is back at (40, 60), unverified.
+    assert sets[-2:] == ["xvoltage=40.000", "yvoltage=60.000"]
+    assert position_v == (40.0, 60.0)
+
+
+def test_simulation_only_options_are_refused_with_bench(config: Path, tmp_path: Path) -> None:
+    bench = ROOT / "docs/benches/emulator.yaml"
+    code, _, err = run_cli("align", "--config", str(config), "--bench", str(bench),
+                           "--plot", str(tmp_path / "p.png"))
+    assert code == 2
+    assert err == ("aligntune: error: --plot needs a simulated scenario; "
+                   "expected it without --bench\n")
