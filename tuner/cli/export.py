@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from algorithms.config import plain
+from tuner.cli import bench
 from tuner.cli.args import DEFAULT_STORAGE, non_negative_int
 from tuner.errors import CliError
 
@@ -150,7 +151,7 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_align(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("align", help="run an exported config on a simulated scenario")
+    p = sub.add_parser("align", help="run an exported config on a simulated scenario or a bench")
     p.add_argument("--config", type=Path, required=True, help="exported config YAML")
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--scan", type=Path, help="scan CSV (window: --window, default centre)")
@@ -160,7 +161,8 @@ def _add_align(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--regime", help=f"timing regime (default: the config's, else {DEFAULT_REGIME})")
     p.add_argument("--seed", type=non_negative_int, default=0, help="run seed (default 0)")
     p.add_argument("--plot", type=Path, help="write the search path over the window to PNG")
-    p.set_defaults(func=cmd_align)
+    bench.add_align_options(p, where)
+    p.set_defaults(func=bench.align_dispatch(cmd_align))
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -191,7 +191,7 @@ CASES = [
           "scan folder empty holds no *.csv file"),
     _case("align-plot-not-png", [*ALIGN, *SCENARIO, "--plot", "path.txt"],
           "--plot 'path.txt': expected a .png file name"),
-    _case("align-no-scenario", ALIGN, "one of the arguments --scan --scenario is required"),
+    _case("align-no-scenario", ALIGN, "one of the arguments --scan --scenario --bench is required"),
 ]
 
 
