@@ -34,8 +34,8 @@ LS_SLEW_V_PER_S = 100.0  # paper section 3.3.3
 
 def features(moves, start, hysteresis: bool) -> tuple[float, float]:
     """(volts travelled, number of settles) of one trace under Eq. 2-3."""
-    distance = Regime("unit-distance", 1.0, 0.0, hysteresis)
-    settles = Regime("unit-settle", 1e300, 1.0, hysteresis)
+    distance = Regime("unit-distance", 1.0, 0.0, "reset" if hysteresis else "compensated")
+    settles = Regime("unit-settle", 1e300, 1.0, "reset" if hysteresis else "compensated")
     return (
         float(move_times_s(moves, start, distance).sum()),
         float(move_times_s(moves, start, settles).sum()),

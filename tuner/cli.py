@@ -104,11 +104,12 @@ def cmd_regimes(args: argparse.Namespace) -> int:
     if args.format == "json":
         print(regimes_json())
         return 0
-    print(f"{'regime':8} {'slew_v_per_s':>13} {'settle_s':>10} {'hysteresis':>10}")
+    print(f"{'regime':8} {'slew_v_per_s':>13} {'settle_s':>10} {'hysteresis':>11} {'margin_v':>9}")
     for regime in REGIMES.values():
+        margin = f"{regime.margin_v:9.3g}" if regime.hysteresis == "approach" else f"{'-':>9}"
         print(
             f"{regime.name:8} {regime.slew_v_per_s:13.6g} {regime.settle_s:10.6g} "
-            f"{str(regime.hysteresis):>10}"
+            f"{regime.hysteresis:>11} {margin}"
         )
     print(f"1 a.u. = {SECONDS_PER_AU:g} s")
     return 0
@@ -127,9 +128,9 @@ def _resolve_algorithms(names: list[str] | None) -> list[str]:
 
 
 def _resolve_regimes(names: list[str] | None) -> list[str]:
-    from tuner.regimes import REGIMES, get_regime
+    from tuner.regimes import PAPER_REGIMES, get_regime
 
-    names = names or list(REGIMES)
+    names = names or list(PAPER_REGIMES)
     for name in names:
         get_regime(name)
     return names
@@ -243,7 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("benchmark", help="run aligners x scenarios x seeds, write tables")
     p.add_argument("--scans", type=Path, help="folder of scan CSVs (default: bundled)")
     p.add_argument("--algorithms", type=_comma_list, help="comma-separated (default: all)")
-    p.add_argument("--regimes", type=_comma_list, help="comma-separated (default: all)")
+    p.add_argument("--regimes", type=_comma_list,
+                   help="comma-separated (default: the paper's HS-H,HS-NH,LS-H,LS-NH)")
     p.add_argument("--seeds", type=_positive_int, default=1, help="seeds per scenario")
     p.add_argument("--config", type=Path, help="YAML parameter overrides per aligner")
     p.add_argument("--jobs", type=_positive_int, help="worker processes (default: all cores)")

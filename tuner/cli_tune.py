@@ -54,7 +54,7 @@ def add_parser(sub: argparse._SubParsersAction, positive_int: Any, comma_list: A
 
     p = sub.add_parser("tune-all", help="tune every aligner x regime")
     p.add_argument("--algorithms", type=comma_list, help="comma-separated (default: all)")
-    p.add_argument("--regimes", type=comma_list, help="comma-separated (default: all)")
+    p.add_argument("--regimes", type=comma_list, help="comma-separated (default: the paper's four)")
     _add_common(p, positive_int, comma_list)
     p.set_defaults(func=cmd_tune_all)
 
@@ -168,10 +168,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def cmd_tune_all(args: argparse.Namespace) -> int:
     from algorithms import REGISTRY
-    from tuner.regimes import REGIMES, get_regime
+    from tuner.regimes import PAPER_REGIMES, get_regime
 
     algorithms = args.algorithms or list(REGISTRY)
-    regimes = args.regimes or list(REGIMES)
+    regimes = args.regimes or list(PAPER_REGIMES)
     for name in algorithms:
         REGISTRY[name]
     for regime in regimes:

@@ -17,13 +17,15 @@ from dataclasses import dataclass, field
 from multiprocessing import get_context
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from algorithms.base import REGISTRY, Aligner, make_aligner
 from algorithms.errors import AligntuneError, StageFaultError
 from algorithms.stage import Trace
 from tuner.probe_card import MeterNoise, SimulatedStage
-from tuner.regimes import ComputeMode, Regime, get_regime, time_trace
+from tuner.sim.physics import PhysicsConfig
+from tuner.regimes import PAPER_REGIMES, ComputeMode, Regime, get_regime, time_trace
 from tuner.surfaces import Scenario
 
 #: Success threshold: final true power >= 95 % of the window's maximum (paper 3.5).
@@ -33,6 +35,7 @@ RESULT_COLUMNS = [
     "algorithm", "regime", "scenario_id", "dataset", "offset_x", "offset_y", "seed",
     "steps", "motion_s", "compute_s", "time_s", "time_au", "final_x", "final_y",
     "final_power_w", "measured_power_w", "max_power_w", "accuracy", "success", "error",
+    "actual_final_x", "actual_final_y", "position_error_v",
 ]
 
 
@@ -63,12 +66,16 @@ class EvaluationSettings:
         compute: compute-time mode of :func:`tuner.regimes.time_trace`.
         compute_s_per_move: seconds per decision in the ``"fixed"`` mode.
         noise: meter noise of the simulated stage (None: noiseless).
+        physics: piezo physics of the stage (None or ideal: the paper's exact card;
+            otherwise each regime gets its own run, since the path the flexure
+            walks depends on the hysteresis strategy).
     """
 
-    regimes: Sequence[str] = ("HS-H", "HS-NH", "LS-H", "LS-NH")
+    regimes: Sequence[str] = PAPER_REGIMES
     compute: ComputeMode = "measured"
     compute_s_per_move: float = 0.0
     noise: MeterNoise | None = None
+    physics: PhysicsConfig | None = None
 
 
 @dataclass
@@ -92,7 +99,34 @@ def run_one(
     ``error`` and count as failures, so one bad scenario never stops a study.
     """
     regimes = regimes or [get_regime(name) for name in settings.regimes]
-    stage = SimulatedStage(scenario, noise=settings.noise, seed=seed)
+    if settings.physics is None or settings.physics.is_ideal:
+        stage = SimulatedStage(scenario, noise=settings.noise, seed=seed)
+        trace, rows = _scored_rows(aligner, scenario, seed, settings, stage, regimes)
+    else:  # the flexure's path depends on the strategy: one run per regime
+        rows = []
+        for regime in regimes:
+            stage = SimulatedStage(scenario, noise=settings.noise, seed=seed,
+                                   physics=settings.physics, motion=regime.motion)
+            trace, regime_rows = _scored_rows(aligner, scenario, seed, settings, stage, [regime])
+            rows += regime_rows
+    path = {
+        "algorithm": aligner.name,
+        "scenario_id": scenario.scenario_id,
+        "seed": seed,
+        "moves": [[x, y] for x, y in trace.moves_v],
+    }
+    return RunOutcome(rows=rows, path=path)
+
+
+def _scored_rows(
+    aligner: Aligner,
+    scenario: Scenario,
+    seed: int,
+    settings: EvaluationSettings,
+    stage: SimulatedStage,
+    regimes: Sequence[Regime],
+) -> tuple[Trace, list[dict[str, Any]]]:
+    """Run the aligner on ``stage``; one row per regime, judged where the flexure is."""
     error = ""
     try:
         trace = aligner.run(stage, seed=seed)
@@ -100,7 +134,12 @@ def run_one(
         trace = getattr(exc, "partial_trace", None) or Trace()
         error = describe_error(exc)
     final_x, final_y = trace.final_v if not error else stage.position_v
-    final_power_w = stage.true_power_w(final_x, final_y)
+    if stage.card is None:
+        actual_x, actual_y = final_x, final_y
+        final_power_w = stage.true_power_w(final_x, final_y)
+    else:
+        actual_x, actual_y = stage.actual_position_v
+        final_power_w = stage.true_power_at_actual_w()
     accuracy = final_power_w / scenario.max_power_w if scenario.max_power_w > 0 else 0.0
     base = {
         "algorithm": aligner.name,
@@ -118,6 +157,9 @@ def run_one(
         "accuracy": accuracy,
         "success": (not error) and accuracy >= SUCCESS_RATIO,
         "error": error,
+        "actual_final_x": actual_x,
+        "actual_final_y": actual_y,
+        "position_error_v": float(np.hypot(actual_x - final_x, actual_y - final_y)),
     }
     rows = []
     for regime in regimes:
@@ -132,13 +174,7 @@ def run_one(
                 "time_au": timing.time_au,
             }
         )
-    path = {
-        "algorithm": aligner.name,
-        "scenario_id": scenario.scenario_id,
-        "seed": seed,
-        "moves": [[x, y] for x, y in trace.moves_v],
-    }
-    return RunOutcome(rows=rows, path=path)
+    return trace, rows
 
 
 def describe_error(exc: BaseException) -> str:

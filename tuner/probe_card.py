@@ -18,8 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from algorithms.errors import StageLimitError
+from algorithms.errors import ConfigError, StageLimitError
+from algorithms.motion import MotionModel
 from algorithms.stage import RESOLUTION_V, STAGE_MAX_V, STAGE_MIN_V
+from tuner.sim.physics import PhysicsConfig, PiezoCard, load_physics
 from tuner.surfaces import Scenario
 
 #: Targets this far outside the travel range (V) are accepted and clamped.
@@ -80,10 +82,22 @@ class SimulatedStage:
     Starts at (0, 0) V. Targets are checked against 0-120 V (with a 1e-9 V
     tolerance) and quantised to the 1 nm (0.008 V) resolution.
 
+    With ``physics`` (not ideal) the flexure does not land where it is told:
+    :class:`tuner.sim.physics.PiezoCard` walks each move along the path of the
+    regime's hysteresis strategy (``motion``) and returns the actual position;
+    :meth:`measure` reads the power there (the coupling peak drifted by the
+    card's clock), :attr:`position_v` stays the commanded position (what the
+    trace records) and :attr:`actual_position_v` is where the flexure is. With
+    ``physics`` None or ideal nothing of this runs: the stage is the paper's.
+
     Args:
         scenario: the window whose ground truth the stage reads.
         noise: meter noise added by :meth:`measure`; ``None`` for exact readings.
-        seed: seed of the noise generator (used only when ``noise`` is set).
+        seed: seed of the noise generator (used only when ``noise`` is set) and
+            of the drift direction.
+        physics: ``None``, ``"ideal"``, ``"realistic"``, a YAML path or a
+            :class:`~tuner.sim.physics.PhysicsConfig`.
+        motion: the regime's motion model; required with non-ideal physics.
 
     Attributes:
         bounds_v: ``(0.0, 120.0)`` V on both axes.
@@ -93,7 +107,14 @@ class SimulatedStage:
         measurements: number of :meth:`measure` calls.
     """
 
-    def __init__(self, scenario: Scenario, noise: MeterNoise | None = None, seed: int = 0) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        noise: MeterNoise | None = None,
+        seed: int = 0,
+        physics: PhysicsConfig | str | None = None,
+        motion: MotionModel | None = None,
+    ) -> None:
         shape = np.shape(scenario.grid_w)
         if len(shape) != 2 or shape[0] < 2 or shape[1] < 2:
             raise ValueError(f"scenario grid must be 2-D, at least 2 x 2; got shape {shape}")
@@ -109,11 +130,55 @@ class SimulatedStage:
         self._normals: list[float] = []
         self._x_v = STAGE_MIN_V
         self._y_v = STAGE_MIN_V
+        self.physics = load_physics(physics)
+        self.card: PiezoCard | None = None
+        if not self.physics.is_ideal:
+            if motion is None:
+                raise ConfigError(
+                    f"physics {self.physics.name!r} needs the regime's motion model "
+                    "(motion=regime.motion), got None"
+                )
+            self.card = PiezoCard(self.physics, motion, seed)
+            # Instance attributes shadow the ideal methods: the ideal path is untouched.
+            self.move_to = self._move_to_physical  # type: ignore[method-assign]
+            self.measure = self._measure_physical  # type: ignore[method-assign]
 
     @property
     def position_v(self) -> tuple[float, float]:
-        """Current ``(x, y)`` in volts (quantised)."""
+        """Current commanded ``(x, y)`` in volts (quantised)."""
         return (self._x_v, self._y_v)
+
+    @property
+    def actual_position_v(self) -> tuple[float, float]:
+        """Where the flexure really is, ``(x, y)`` V (the commanded position when ideal)."""
+        return (self._x_v, self._y_v) if self.card is None else self.card.actual_v
+
+    def true_power_at_actual_w(self) -> float:
+        """Noise-free power in watts where the flexure really is (peak drift included)."""
+        if self.card is None:
+            return self.true_power_w(self._x_v, self._y_v)
+        return self._power_at_actual_w()
+
+    def _power_at_actual_w(self) -> float:
+        x_v, y_v = self.card.actual_v  # type: ignore[union-attr]
+        dx_v, dy_v = self.card.drift_v()  # type: ignore[union-attr]
+        x_v = min(max(x_v - dx_v, 0.0), self._last_ix + 1.0)
+        y_v = min(max(y_v - dy_v, 0.0), self._last_iy + 1.0)
+        return self.true_power_w(x_v, y_v)
+
+    def _move_to_physical(self, x_v: float, y_v: float) -> None:
+        SimulatedStage.move_to(self, x_v, y_v)
+        self.card.move(self._x_v, self._y_v)  # type: ignore[union-attr]
+
+    def _measure_physical(self) -> float:
+        self.measurements += 1
+        power_w = self._power_at_actual_w()
+        if self.noise is None:
+            return power_w
+        if not self._normals:
+            self._normals = self._rng.standard_normal(_NORMALS_PER_BLOCK).tolist()
+        noisy_w = power_w + self.noise.sigma_w(power_w) * self._normals.pop()
+        return noisy_w if noisy_w > 0.0 else 0.0
 
     def move_to(self, x_v: float, y_v: float) -> None:
         """Move to ``(x_v, y_v)`` V, quantised to the 1 nm resolution.

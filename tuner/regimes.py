@@ -1,8 +1,10 @@
 """Operating regimes of the probe card and the hardware timing model (paper Eq. 2-3).
 
-A regime is a slew rate, a settling time and a hysteresis strategy. Timing is a
-pure function of a trace and a regime, so one aligner run is timed under all
-four regimes at once.
+A regime is a slew rate, a settling time and a hysteresis strategy (``reset``,
+``compensated`` or ``approach`` with a margin; :mod:`algorithms.motion`). Timing
+is a pure function of a trace and a regime, so one aligner run is timed under
+every regime at once (on the ideal card; with piezo physics the path itself
+depends on the strategy).
 
 Eq. 2-3 of the paper: a move from ``c = (x_c, y_c)`` to ``t = (x_t, y_t)`` costs
 
@@ -10,7 +12,10 @@ Eq. 2-3 of the paper: a move from ``c = (x_c, y_c)`` to ``t = (x_t, y_t)`` costs
   the H regimes when neither coordinate decreases;
 * ``(|c| + |t|) / v + 2 t_settle`` in the H regimes when ``x_t < x_c`` or
   ``y_t < y_c``: the card resets to the origin, settles, then moves forward to
-  the target along the well-characterised forward branch of the piezo.
+  the target along the well-characterised forward branch of the piezo;
+* ``(|a - c| + |t - a|) / v + t_settle`` in the A regimes (beyond the paper) when
+  a coordinate decreases: ``a`` is the target less ``margin_v`` on each axis that
+  lowers (clamped at 0 V); the turn at ``a`` is not settled.
 
 Every commanded move costs its settling time, a move to the current position
 included (Eq. 2 read literally). Measurements themselves take no extra time.
@@ -26,7 +31,7 @@ from typing import Literal
 import numpy as np
 
 from algorithms.errors import AligntuneError
-from algorithms.motion import MotionModel
+from algorithms.motion import HYSTERESIS_STRATEGIES, HysteresisStrategy, MotionModel
 from algorithms.stage import Trace
 
 ComputeMode = Literal["measured", "excluded", "fixed"]
@@ -37,23 +42,32 @@ class Regime:
     """Hardware constants of one operating regime.
 
     Attributes:
-        name: ``HS-H``, ``HS-NH``, ``LS-H`` or ``LS-NH``.
+        name: ``HS-H``, ``HS-NH``, ``LS-H``, ``LS-NH`` (the paper's), ``HS-A``, ``LS-A``.
         slew_v_per_s: effective slew rate of the piezo drive in V/s.
         settle_s: settling time after each move in seconds.
-        hysteresis: True when uncompensated hysteresis forces a reset to the
-            origin before every move that lowers x or y (the H regimes).
+        hysteresis: ``"reset"`` (the H regimes: back to the origin before every
+            move that lowers x or y), ``"compensated"`` (the NH regimes) or
+            ``"approach"`` (the A regimes: come in from ``margin_v`` below).
+        margin_v: approach margin in volts (``"approach"`` only, else 0).
     """
 
     name: str
     slew_v_per_s: float
     settle_s: float
-    hysteresis: bool
+    hysteresis: HysteresisStrategy
+    margin_v: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.hysteresis not in HYSTERESIS_STRATEGIES:
+            raise UnknownRegimeError(
+                f"regime {self.name!r}: hysteresis {self.hysteresis!r} is not one of "
+                f"{', '.join(HYSTERESIS_STRATEGIES)}"
+            )
 
     @property
     def motion(self) -> MotionModel:
         """The regime as the controller-side motion model an aligner may plan with."""
-        strategy = "reset" if self.hysteresis else "compensated"
-        return MotionModel(self.slew_v_per_s, self.settle_s, strategy)
+        return MotionModel(self.slew_v_per_s, self.settle_s, self.hysteresis, self.margin_v)
 
 
 #: Seconds per arbitrary unit (a.u.) of alignment time. The paper defines
@@ -64,15 +78,30 @@ class Regime:
 #: residuals in ``docs/calibration.md``: every cell within 5 %).
 SECONDS_PER_AU = 0.5431
 
+_HS = {"slew_v_per_s": 3317.0, "settle_s": 0.01503}
+_LS = {"slew_v_per_s": 100.0, "settle_s": 0.1071}
+
+#: Default approach margin of the A regimes, in volts. Under the realistic P-I
+#: model (``tuner.sim.physics``) a margin of 12 V keeps the RMS position error of
+#: an approach within about 0.1 V of the full reset's (docs/physics.md,
+#: ``bench/physics_margin.py``); ``2 r_max`` = 108 V would land exactly where the
+#: reset lands. Tunable per regime.
+APPROACH_MARGIN_V = 12.0
+
 REGIMES: dict[str, Regime] = {
     r.name: r
     for r in (
-        Regime("HS-H", slew_v_per_s=3317.0, settle_s=0.01503, hysteresis=True),
-        Regime("HS-NH", slew_v_per_s=3317.0, settle_s=0.01503, hysteresis=False),
-        Regime("LS-H", slew_v_per_s=100.0, settle_s=0.1071, hysteresis=True),
-        Regime("LS-NH", slew_v_per_s=100.0, settle_s=0.1071, hysteresis=False),
+        Regime("HS-H", **_HS, hysteresis="reset"),
+        Regime("HS-NH", **_HS, hysteresis="compensated"),
+        Regime("LS-H", **_LS, hysteresis="reset"),
+        Regime("LS-NH", **_LS, hysteresis="compensated"),
+        Regime("HS-A", **_HS, hysteresis="approach", margin_v=APPROACH_MARGIN_V),
+        Regime("LS-A", **_LS, hysteresis="approach", margin_v=APPROACH_MARGIN_V),
     )
 }
+
+#: The paper's four regimes: the default of the benchmark, its tables and tune-all.
+PAPER_REGIMES: tuple[str, ...] = ("HS-H", "HS-NH", "LS-H", "LS-NH")
 
 
 class UnknownRegimeError(AligntuneError, ValueError):

@@ -9,6 +9,7 @@ from typing import Any
 import pandas as pd
 
 from tuner.profiles import REGIME_ORDER, display_name, order_algorithms, order_regimes
+from tuner.regimes import PAPER_REGIMES
 
 #: Which summary column each table of ``paper_tables.json`` reports.
 PAPER_TABLE_METRICS: dict[str, str] = {
@@ -103,7 +104,7 @@ def _table(
     summary: pd.DataFrame, column: str, fmt: str, table: str | None,
     paper: Mapping[str, Any] | None, interval: bool = False,
 ) -> str:
-    regimes = order_regimes([*REGIME_ORDER, *summary["regime"]])
+    regimes = order_regimes([*PAPER_REGIMES, *summary["regime"]])
     index = summary.set_index(["algorithm", "regime"])
     names = list(summary["algorithm"])
     if paper is not None and table in paper:

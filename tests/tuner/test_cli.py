@@ -25,7 +25,7 @@ def test_regimes_json_has_the_contract_keys(capsys: pytest.CaptureFixture[str]) 
     code, out, _ = _run(capsys, "regimes", "--format", "json")
     payload = json.loads(out)
     assert code == 0
-    assert set(payload["regimes"]) == {"HS-H", "HS-NH", "LS-H", "LS-NH"}
+    assert set(payload["regimes"]) == {"HS-H", "HS-NH", "LS-H", "LS-NH", "HS-A", "LS-A"}
     assert payload["seconds_per_au"] > 0
     for regime in payload["regimes"].values():
         assert {"slew_v_per_s", "settle_s", "hysteresis"} <= set(regime)
