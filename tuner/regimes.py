@@ -81,12 +81,15 @@ SECONDS_PER_AU = 0.5431
 _HS = {"slew_v_per_s": 3317.0, "settle_s": 0.01503}
 _LS = {"slew_v_per_s": 100.0, "settle_s": 0.1071}
 
-#: Default approach margin of the A regimes, in volts. Under the realistic P-I
-#: model (``tuner.sim.physics``) a margin of 12 V keeps the RMS position error of
-#: an approach within about 0.1 V of the full reset's (docs/physics.md,
-#: ``bench/physics_margin.py``); ``2 r_max`` = 108 V would land exactly where the
-#: reset lands. Tunable per regime.
-APPROACH_MARGIN_V = 12.0
+#: Default approach margin of the A regimes, in volts: the wipe-out margin of the
+#: realistic P-I model (``tuner.sim.physics.REALISTIC.wipeout_margin_v`` = 110.6 V,
+#: rounded up), so an approach lands exactly where the full reset lands (hysteresis;
+#: creep aside) while only the axes that lower go back, with one settle. Measured
+#: on the bundled suite (docs/physics.md, ``bench/physics_margin.py``): 1.52-1.67x
+#: the NH time for the gradient aligners against 2.1-2.4x for the reset. Smaller
+#: margins are cheaper but leave the large-threshold operators' memory (8 V RMS
+#: final error at 12 V); tunable per regime.
+APPROACH_MARGIN_V = 111.0
 
 REGIMES: dict[str, Regime] = {
     r.name: r

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -141,3 +142,67 @@ def test_tracing_stage_records_an_aligner_like_run() -> None:
     assert trace.start_v == (0.0, 0.0)
     assert trace.powers_w[2] == pytest.approx(1e-3)
     assert trace.measured_at == [0, 1, 2, 3, 4]
+
+
+# --- piezo physics ----------------------------------------------------------
+
+SCRIPT_V = [(10.0, 20.0), (80.0, 40.0), (79.5, 40.0), (80.0, 39.992), (0.0, 120.0), (55.5, 33.3)]
+
+
+def test_ideal_physics_is_bit_identical_to_no_physics() -> None:
+    from algorithms.base import make_aligner
+    from tuner.regimes import REGIMES
+
+    noise = MeterNoise(relative=0.02, absolute_w=1e-7)
+    plain = SimulatedStage(bump_scenario(), noise=noise, seed=3)
+    ideal = SimulatedStage(bump_scenario(), noise=noise, seed=3, physics="ideal",
+                           motion=REGIMES["HS-H"].motion)
+    assert ideal.card is None and type(ideal).measure is SimulatedStage.measure
+    assert "measure" not in vars(ideal) and "move_to" not in vars(ideal)
+    for x_v, y_v in SCRIPT_V:
+        plain.move_to(x_v, y_v)
+        ideal.move_to(x_v, y_v)
+        assert plain.measure() == ideal.measure()
+        assert plain.position_v == ideal.position_v == ideal.actual_position_v
+        assert ideal.true_power_at_actual_w() == plain.true_power_w(*plain.position_v)
+    for name in ("fix_grad", "cross"):
+        runs = [make_aligner(name).run(SimulatedStage(bump_scenario(), physics=p), seed=0)
+                for p in (None, "ideal")]
+        assert runs[0].moves_v == runs[1].moves_v and runs[0].powers_w == runs[1].powers_w
+
+
+def test_physical_stage_reads_power_where_the_flexure_is() -> None:
+    from algorithms.motion import MotionModel
+    from tuner.sim.physics import IDEAL
+
+    creep = IDEAL.model_copy(update={"name": "creep", "creep_gamma": 0.02})
+    with pytest.raises(ValueError, match="motion model"):
+        SimulatedStage(plane_scenario(), physics=creep)
+    stage = SimulatedStage(plane_scenario(), physics=creep, motion=MotionModel(10.0, 0.01))
+    traced = TracingStage(stage)
+    sample(traced, 50.0, 50.0)  # read 0.01 s after the step: factor 0.98
+    assert stage.position_v == (50.0, 50.0)
+    assert stage.actual_position_v == pytest.approx((49.0, 49.0))
+    assert traced.finish().moves_v == [(50.0, 50.0)]  # the trace keeps the commanded move
+    assert stage.measure() == pytest.approx(truth(49.0, 49.0))
+    assert stage.true_power_at_actual_w() == pytest.approx(truth(49.0, 49.0))
+
+
+def test_realistic_physics_distorts_an_aligner_run_per_strategy() -> None:
+    from algorithms.base import make_aligner
+    from tuner.regimes import REGIMES
+
+    finals = {}
+    for name in ("HS-H", "HS-NH", "HS-A"):
+        stage = SimulatedStage(bump_scenario(), physics="realistic", motion=REGIMES[name].motion)
+        trace = make_aligner("fix_grad").run(stage, seed=0)
+        assert trace.final_v == stage.position_v
+        finals[name] = stage.actual_position_v
+        assert finals[name] != stage.position_v  # creep, model error: never exact
+        assert math.dist(finals[name], stage.position_v) < 1.0
+    assert len(set(finals.values())) == 3
+    # A short approach leaves the memory of the scan's descent from 120 V: volts off.
+    short = replace(REGIMES["HS-A"], margin_v=12.0)
+    stage = SimulatedStage(bump_scenario(), physics="realistic", motion=short.motion)
+    make_aligner("fix_grad").run(stage, seed=0)
+    assert math.dist(stage.actual_position_v, stage.position_v) > 5.0

@@ -40,16 +40,21 @@ It has the analytic inverse of a quadratic.
 ``w'_i = -w_i / ((w_0 + ... + w_i)(w_0 + ... + w_{i-1}))``, initial states
 ``z'_i = Y_0 + r'_i`` with ``Y_0 = sum_i w_i r_i``. The controller's model has
 weights ``w_i (1 + e g_i)`` (``e`` = ``model_error``, ``g_i`` standard normal,
-seeded per axis; renormalised to the stroke), so the compensated regimes land
-within that residual, exactly when ``e = 0``.
+seeded per axis; renormalised to the stroke; the asymmetry ``a (1 + e g)``), so
+the compensated regimes land within that residual, exactly when ``e = 0``:
+measured over random 0-120 V targets, the error stays below ``15 e`` V
+(RMS ``3 e`` V; 0.14 V max at the realistic ``e = 1 %``) and below
+``(15 + 70 |a|) e`` V with asymmetry.
 
 **Reset and approach** (the H and A regimes): no branch-switching compensation;
 the controller trusts its calibrated *rising branch* (``forward_calibration``:
 drive = the model's ``y_up`` inverse of the commanded position, the paper's
 "well-characterised forward path"; without it the drive is the commanded
 voltage). A reset to 0 V puts every operator in the reset state; an approach
-from ``margin_v`` below wipes out every operator with ``2 r <= margin_v``, so a
-margin ``>= 2 r_max`` lands exactly where the reset lands.
+from ``margin_v`` below wipes out every operator whose ``2 r`` the drive
+excursion covers, so a margin of at least
+:attr:`PhysicsConfig.wipeout_margin_v` (``2 r_max`` in drive volts; 110.6 V of
+position for the realistic model) lands exactly where the reset lands.
 
 **Creep** (optional): after a step of static size ``d`` the flexure keeps moving
 logarithmically, ``x(t) = x_start + d (1 + gamma log10(t / t0))`` (Physik
@@ -265,8 +270,21 @@ class PhysicsConfig(BaseModel):
 
     @property
     def r_max_v(self) -> float:
-        """The largest threshold; a margin of ``2 r_max_v`` wipes out every operator."""
+        """The largest threshold (drive volts); a drive excursion of twice it wipes out all."""
         return self.thresholds_v[-1] if self.hysteresis else 0.0
+
+    @property
+    def wipeout_margin_v(self) -> float:
+        """Approach margin (position volts) that wipes out every operator at any target.
+
+        A margin ``m`` below ``t`` is a drive excursion ``u(t) - u(t - m)`` through the
+        rising-branch inverse ``u``; it reaches ``2 r_max`` everywhere once
+        ``m >= 120 - y_up(120 - 2 r_max)`` (the branch is convex, steepest at the top).
+        """
+        if not self.hysteresis:
+            return 0.0
+        w = self.normalised_weights()
+        return STROKE_V - rising_branch_v(self.thresholds_v, w, STROKE_V - 2.0 * self.r_max_v)
 
 
 IDEAL = PhysicsConfig(name="ideal")
