@@ -136,7 +136,8 @@ def part2(scenarios, aligners: list[str], margins: list[float]) -> None:
             accuracy = np.mean([r["accuracy"] for r in mine])
             err = float(np.sqrt(np.mean([r["position_error_v"] ** 2 for r in mine])))
             t = np.mean([r["time_s"] for r in mine])
-            print(f"  {name:9} {label:9} {regime.name:9} {100 * success:7.1f}% {100 * accuracy:8.2f}%"
+            print(f"  {name:9} {label:9} {regime.name:9} {100 * success:7.1f}%"
+                  f" {100 * accuracy:8.2f}%"
                   f" {err:12.3f} {t:8.4f} {t / nh_time:6.2f}")
 
 

@@ -74,8 +74,9 @@ DEFAULT_SCORE_BOUNDS_AU: dict[str, tuple[float, float]] = {
     "HS-NH": (0.25, 25.0),
     "LS-H": (5.0, 500.0),
     "LS-NH": (2.5, 250.0),
-    "HS-A": (0.25, 25.0),
-    "LS-A": (2.5, 250.0),
+    # Beyond the paper: an approach costs between NH and H, so the H bounds.
+    "HS-A": (0.5, 50.0),
+    "LS-A": (5.0, 500.0),
 }
 
 _PROBLEM = ["scenario_id", "seed"]

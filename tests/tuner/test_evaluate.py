@@ -126,3 +126,33 @@ def test_params_with_lists_as_from_an_exported_config(suite: list[Scenario]) -> 
     params = make_aligner("fix_grad").params.model_dump(mode="json")  # seed_grid_v is a list
     results = evaluate({"fix_grad": params}, suite[:2]).results
     assert (results["error"] == "").all() and len(results) == 2 * 4
+
+
+def test_physics_runs_each_regime_and_judges_where_the_flexure_is() -> None:
+    from tuner.sim.physics import REALISTIC
+
+    scenario = _gaussian_scenario()
+    regimes = ("HS-H", "HS-NH", "HS-A")
+    plain = EvaluationSettings(regimes=regimes, compute="excluded")
+    ideal = evaluate({"fix_grad": {}}, [scenario], plain).results
+    assert (ideal["actual_final_x"] == ideal["final_x"]).all()
+    assert (ideal["position_error_v"] == 0.0).all()
+    no_effects = REALISTIC.model_copy(
+        update={"hysteresis": False, "creep_gamma": 0.0, "drift_um_per_min": 0.0}
+    )
+    same = evaluate({"fix_grad": {}}, [scenario],
+                    EvaluationSettings(regimes=regimes, compute="excluded",
+                                       physics=no_effects)).results
+    pd.testing.assert_frame_equal(ideal, same)  # ideal physics: the paper's card, bit for bit
+    real = evaluate({"fix_grad": {}}, [scenario],
+                    EvaluationSettings(regimes=regimes, physics=REALISTIC)).results
+    assert list(real.columns) == RESULT_COLUMNS
+    assert (real["position_error_v"] > 0.0).all()
+    for _, row in real.iterrows():
+        stage = SimulatedStage(scenario)
+        error_v = np.hypot(row["actual_final_x"] - row["final_x"],
+                           row["actual_final_y"] - row["final_y"])
+        assert row["position_error_v"] == pytest.approx(error_v)
+        # Judged at the actual position (drift of a ~1 s HS run is < 0.01 V).
+        truth = stage.true_power_w(row["actual_final_x"], row["actual_final_y"])
+        assert row["final_power_w"] == pytest.approx(truth, rel=1e-3)

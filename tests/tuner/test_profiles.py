@@ -144,7 +144,7 @@ def test_profile_score_of_tiny_frame() -> None:
 def test_profile_score_needs_bounds_for_every_regime() -> None:
     with pytest.raises(ValueError, match="HS-H"):
         profile_score(_tiny(), {"LS-H": (1.0, 10.0)})
-    assert set(DEFAULT_SCORE_BOUNDS_AU) == {"HS-H", "HS-NH", "LS-H", "LS-NH"}
+    assert set(DEFAULT_SCORE_BOUNDS_AU) == {"HS-H", "HS-NH", "LS-H", "LS-NH", "HS-A", "LS-A"}
 
 
 # ----------------------------------------------------------------------------- interval

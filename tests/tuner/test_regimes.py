@@ -115,7 +115,8 @@ def test_approach_timing_against_a_hand_computed_trace() -> None:
     assert move_times_s(moves, (0.0, 0.0), SLOW_A) == pytest.approx(expected_s)
     assert time_trace(trace, SLOW_A).motion_s == pytest.approx(sum(expected_s))
     # Cheaper than the reset on the same trace, dearer than compensation.
-    assert time_trace(trace, SLOW_NH).motion_s < sum(expected_s) < time_trace(trace, SLOW_H).motion_s
+    reset_s = time_trace(trace, SLOW_H).motion_s
+    assert time_trace(trace, SLOW_NH).motion_s < sum(expected_s) < reset_s
 
 
 def test_a_bad_strategy_names_the_value() -> None:
