@@ -268,6 +268,10 @@ class PhysicsConfig(BaseModel):
         scale = STROKE_V / rising_branch_v(self.thresholds_v, w, STROKE_V)
         return [wi * scale for wi in w]
 
+    def operator_weights(self, weights: Sequence[float] | None = None) -> list[float]:
+        """The normalised weights in use (``[1.0]``, exact, without hysteresis)."""
+        return self.normalised_weights(weights) if self.hysteresis else [1.0]
+
     @property
     def r_max_v(self) -> float:
         """The largest threshold (drive volts); a drive excursion of twice it wipes out all."""
@@ -364,12 +368,13 @@ class PiezoAxis:
 
     def __init__(self, config: PhysicsConfig, axis: int) -> None:
         self.config = config
-        r = config.thresholds_v
-        w = config.normalised_weights()
+        # Without hysteresis the axis is linear: one operator of threshold 0.
+        r = config.thresholds_v if config.hysteresis else (0.0,)
+        w = config.operator_weights()
         rng = np.random.default_rng([config.seed, axis])
         errors = rng.standard_normal(len(w))
-        w_model = config.normalised_weights([wi * (1.0 + config.model_error * g)
-                                            for wi, g in zip(w, errors)])
+        w_model = config.operator_weights([wi * (1.0 + config.model_error * g)
+                                          for wi, g in zip(w, errors)])
         self._a = config.asymmetry
         self._a_model = config.asymmetry * (1.0 + config.model_error * float(rng.standard_normal()))
         self._plant = forward_model(r, w)

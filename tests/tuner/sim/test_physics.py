@@ -194,3 +194,11 @@ def test_presets_files_and_errors_that_name_the_value(tmp_path) -> None:
     path.write_text("colour: blue\n")
     with pytest.raises(PhysicsConfigError, match="colour"):
         load_physics(path)
+
+
+def test_without_hysteresis_the_axis_is_linear_whatever_the_operators() -> None:
+    linear = REALISTIC.model_copy(update={"hysteresis": False, "creep_gamma": 0.0})
+    axis = PiezoAxis(linear, axis=0)
+    for target in (80.0, 20.0, 60.0, 59.0):
+        assert axis.command(target, False) == target
+        assert axis.command(target, True) == pytest.approx(target, abs=1e-12)
