@@ -9,9 +9,10 @@ to HS-NH on the same traces; writes ``docs/physics_margin.png``. Run twice per
 strategy: the realistic model (hysteresis + 1 % model error + creep) and
 hysteresis + model error alone (creep off), so the plot separates the two.
 
-Part 2 (closed loop, ``--aligners``): the aligners themselves on the realistic
-card in HS-NH, HS-H and HS-A (margins from ``--margins-closed``): success,
-accuracy, RMS final position error, time ratio to HS-NH.
+Part 2 (closed loop, ``--aligners``): the aligners themselves on the ideal and
+the realistic card in HS-NH, HS-H and HS-A (``--speed LS``: the LS regimes;
+margins from ``--margins-closed``): success, accuracy, RMS final position
+error, time ratio to NH.
 
 Run: ``.venv/bin/python bench/physics_margin.py [--scenarios N] [--aligners ...]``
 """
@@ -114,11 +115,12 @@ def plot(table, aligners: list[str], out_png: Path) -> None:
     print(f"wrote {out_png}")
 
 
-def part2(scenarios, aligners: list[str], margins: list[float]) -> None:
+def part2(scenarios, aligners: list[str], margins: list[float], speed: str = "HS") -> None:
     from tuner.evaluate import EvaluationSettings, run_one
 
-    regimes = [REGIMES["HS-NH"], REGIMES["HS-H"]]
-    regimes += [replace(REGIMES["HS-A"], name=f"HS-A{m:g}", margin_v=m) for m in margins]
+    regimes = [REGIMES[f"{speed}-NH"], REGIMES[f"{speed}-H"]]
+    regimes += [replace(REGIMES[f"{speed}-A"], name=f"{speed}-A{m:g}", margin_v=m)
+                for m in margins]
     print("closed loop, compute excluded (motion time only), seed 0")
     print(f"  {'aligner':9} {'physics':9} {'regime':9} {'success':>8} {'accuracy':>9}"
           f" {'pos_err_rms':>12} {'time_s':>8} {'x NH':>6}")
@@ -129,7 +131,7 @@ def part2(scenarios, aligners: list[str], margins: list[float]) -> None:
         for scenario in scenarios:
             rows += run_one(aligner, scenario, 0, settings, regimes).rows
         label = "ideal" if physics is None else physics.name
-        nh_time = np.mean([r["time_s"] for r in rows if r["regime"] == "HS-NH"])
+        nh_time = np.mean([r["time_s"] for r in rows if r["regime"] == f"{speed}-NH"])
         for regime in regimes:
             mine = [r for r in rows if r["regime"] == regime.name]
             success = np.mean([r["success"] for r in mine])
@@ -147,6 +149,7 @@ def main() -> None:
     parser.add_argument("--replay", nargs="*", default=["fix_grad", "var_grad", "cross"])
     parser.add_argument("--aligners", nargs="*", default=[])
     parser.add_argument("--margins-closed", nargs="*", type=float, default=[12.0, 48.0])
+    parser.add_argument("--speed", choices=("HS", "LS"), default="HS", help="closed-loop regimes")
     parser.add_argument("--out", type=Path, default=Path("docs/physics_margin.png"))
     args = parser.parse_args()
     scenarios = build_suite()[: args.scenarios]
@@ -154,7 +157,7 @@ def main() -> None:
     if args.replay:
         part1(scenarios, args.replay, args.out)
     if args.aligners:
-        part2(scenarios, args.aligners, args.margins_closed)
+        part2(scenarios, args.aligners, args.margins_closed, args.speed)
     print(f"wall {time.perf_counter() - started:.1f} s (shared machine)")
 
 
