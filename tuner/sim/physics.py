@@ -138,10 +138,6 @@ class PrandtlIshlinskii:
             total += w * z
         return total - self.offset
 
-    def reset(self) -> None:
-        """The reset state (as left by a descent to 0 V)."""
-        self.state = list(self.thresholds_v)
-
 
 def forward_model(thresholds_v: Sequence[float], weights: Sequence[float]) -> PrandtlIshlinskii:
     """The physical axis in its reset state, output 0 V there."""
