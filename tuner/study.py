@@ -51,6 +51,7 @@ from algorithms.errors import ConfigError
 from tuner.evaluate import EvaluationSettings, run_one
 from tuner.profiles import DEFAULT_SCORE_BOUNDS_AU, score_runs, success_interval
 from tuner.regimes import SECONDS_PER_AU, ComputeMode, get_regime
+from tuner.sim.physics import load_physics
 from tuner.storage import (  # noqa: F401  (re-exported for callers of this module)
     PRUNERS,
     SAMPLERS,
@@ -68,7 +69,7 @@ OBJECTIVES = {("score",): ["maximize"], ("success", "time"): ["maximize", "minim
 STUDY_ATTRS = (
     "algorithm", "regime", "objectives", "holdout_datasets", "train_datasets", "scans_dir",
     "seeds", "compute", "regime_constants", "score_bounds_au", "aligntune_version",
-    "mlflow_experiment", "tracking_uri",
+    "mlflow_experiment", "tracking_uri", "physics",
 )
 #: Written last by the creating process: a study that has it is initialised.
 INIT_MARKER = "algorithm"
@@ -99,6 +100,8 @@ class StudyConfig:
         score_bounds_au: ``(low, high)`` of the score; default per regime.
         heartbeat_s: RDB heartbeat interval (s); a trial silent for twice this is
             stale. Default :func:`default_heartbeat_s`.
+        physics: piezo physics of the simulated card: ``ideal`` (the paper's),
+            ``realistic`` or a YAML file (:func:`tuner.sim.physics.load_physics`).
     """
 
     algorithm: str
@@ -116,6 +119,7 @@ class StudyConfig:
     report_every: int = 9
     score_bounds_au: tuple[float, float] | None = None
     heartbeat_s: int = field(default_factory=default_heartbeat_s)
+    physics: str = "ideal"
 
     @property
     def name(self) -> str:
@@ -142,6 +146,7 @@ class StudyConfig:
             raise StudyError(f"seeds={self.seeds}; expected an integer >= 1")
         if self.heartbeat_s < 1:
             raise StudyError(f"heartbeat_s={self.heartbeat_s}; expected an integer >= 1")
+        load_physics(self.physics)  # PhysicsConfigError names the value
 
 
 # --- scenarios ----------------------------------------------------------------
@@ -238,7 +243,9 @@ class Objective:
     parent_run_id: str | None = None
 
     def __post_init__(self) -> None:
-        self._settings = EvaluationSettings(regimes=(self.config.regime,), compute=self.config.compute)
+        self._settings = EvaluationSettings(regimes=(self.config.regime,),
+                                            compute=self.config.compute,
+                                            physics=load_physics(self.config.physics))
         self._regimes = [get_regime(self.config.regime)]
         self._train = training_order(self.split.train, self.config.seed)
         self._provenance: dict[str, str] = {}
@@ -389,6 +396,7 @@ def study_attrs(config: StudyConfig, split: Split, tracking_uri: str | None) -> 
         "aligntune_version": provenance()["aligntune.version"],
         "mlflow_experiment": config.name,
         "tracking_uri": mask_uri(tracking_uri) if tracking_uri else None,
+        "physics": load_physics(config.physics).model_dump(mode="json"),
     }
 
 
@@ -470,6 +478,7 @@ def _check_same_study(config: StudyConfig, attrs: dict[str, Any]) -> None:
         "algorithm": config.algorithm, "regime": config.regime,
         "objectives": list(config.objectives), "compute": config.compute,
         "seeds": config.seeds, "score_bounds_au": list(config.bounds_au),
+        "physics": load_physics(config.physics).model_dump(mode="json"),
     }
     for key, expected in expected_attrs.items():
         if attrs.get(key, expected) != expected:

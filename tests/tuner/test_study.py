@@ -215,6 +215,25 @@ def test_a_resumed_study_refuses_other_scoring_settings(tmp_path: Path, scans: P
         run_study(_config(tmp_path, scans, compute="measured"), 1, tracking=False)
     with pytest.raises(StudyError, match=r"seeds=1, not 2"):
         run_study(_config(tmp_path, scans, seeds=2), 1, tracking=False)
+    with pytest.raises(StudyError, match=r"physics=.*'ideal'.*not .*'realistic'"):
+        run_study(_config(tmp_path, scans, physics="realistic"), 1, tracking=False)
+
+
+def test_a_study_under_physics_records_it_and_scores_on_the_physical_card(
+    tmp_path: Path, scans: Path
+) -> None:
+    from algorithms.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="'wobbly'"):
+        _config(tmp_path, scans, physics="wobbly").validate()
+    outcome = run_study(_config(tmp_path, scans, physics="realistic", study_name="phys"), 1,
+                        tracking=False)
+    recorded = outcome.study.user_attrs["physics"]
+    assert recorded["name"] == "realistic" and recorded["hysteresis"] is True
+    ideal = run_study(_config(tmp_path, scans, study_name="flat"), 1, tracking=False)
+    assert ideal.study.user_attrs["physics"]["name"] == "ideal"
+    # Trial 0 is the paper default in both: the physics changes what it scores.
+    assert outcome.study.trials[0].values != ideal.study.trials[0].values
 
 
 def test_a_trial_whose_worker_died_is_failed_on_resume_and_gets_a_failed_mlflow_run(
