@@ -37,3 +37,7 @@ class ExportError(TunerError, ValueError):
 
 class CliError(TunerError, ValueError):
     """A bad command-line value (or combination of values)."""
+
+
+class UnknownRegimeError(TunerError, ValueError):
+    """A regime name (or hysteresis strategy) that is not one of the known ones."""

@@ -21,9 +21,9 @@ def _resolve_algorithms(names: list[str] | None) -> list[str]:
 
 
 def _resolve_regimes(names: list[str] | None) -> list[str]:
-    from tuner.eval.regimes import REGIMES, get_regime
+    from tuner.eval.regimes import PAPER_REGIMES, get_regime
 
-    names = names or list(REGIMES)
+    names = names or list(PAPER_REGIMES)
     for name in names:
         get_regime(name)
     return names

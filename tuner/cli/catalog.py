@@ -42,11 +42,12 @@ def cmd_regimes(args: argparse.Namespace) -> int:
     if args.format == "json":
         print(regimes_json())
         return 0
-    print(f"{'regime':8} {'slew_v_per_s':>13} {'settle_s':>10} {'hysteresis':>10}")
+    print(f"{'regime':8} {'slew_v_per_s':>13} {'settle_s':>10} {'hysteresis':>11} {'margin_v':>9}")
     for regime in REGIMES.values():
+        margin = f"{regime.margin_v:9.3g}" if regime.hysteresis == "approach" else f"{'-':>9}"
         print(
             f"{regime.name:8} {regime.slew_v_per_s:13.6g} {regime.settle_s:10.6g} "
-            f"{str(regime.hysteresis):>10}"
+            f"{regime.hysteresis:>11} {margin}"
         )
     print(f"1 a.u. = {SECONDS_PER_AU:g} s")
     return 0

@@ -17,13 +17,15 @@ from dataclasses import dataclass, field
 from multiprocessing import get_context
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from algorithms.base import REGISTRY, Aligner, make_aligner
 from algorithms.errors import AligntuneError, StageFaultError
 from algorithms.stage import Trace
+from tuner.eval.regimes import PAPER_REGIMES, ComputeMode, Regime, get_regime, time_trace
+from tuner.sim.physics import PhysicsConfig
 from tuner.sim.probe_card import MeterNoise, SimulatedStage
-from tuner.eval.regimes import ComputeMode, Regime, get_regime, time_trace
 from tuner.sim.scenarios import Scenario
 
 #: Success threshold: final true power >= 95 % of the window's maximum (paper 3.5).
@@ -33,6 +35,7 @@ RESULT_COLUMNS = [
     "algorithm", "regime", "scenario_id", "dataset", "offset_x", "offset_y", "seed",
     "steps", "motion_s", "compute_s", "time_s", "time_au", "final_x", "final_y",
     "final_power_w", "measured_power_w", "max_power_w", "accuracy", "success", "error",
+    "actual_final_x", "actual_final_y", "position_error_v",
 ]
 
 
@@ -68,12 +71,16 @@ class EvaluationSettings:
         compute: compute-time mode of :func:`tuner.eval.regimes.time_trace`.
         compute_s_per_move: seconds per decision in the ``"fixed"`` mode.
         noise: meter noise of the simulated stage (None: noiseless).
+        physics: piezo physics of the stage (None or ideal: the paper's exact card;
+            otherwise each regime gets its own run, since the path the flexure
+            walks depends on the hysteresis strategy).
     """
 
-    regimes: Sequence[str] = ("HS-H", "HS-NH", "LS-H", "LS-NH")
+    regimes: Sequence[str] = PAPER_REGIMES
     compute: ComputeMode = "measured"
     compute_s_per_move: float = 0.0
     noise: MeterNoise | None = None
+    physics: PhysicsConfig | None = None
 
 
 @dataclass
@@ -100,12 +107,13 @@ def run_one(
     its trace is timed under every regime.
     """
     regimes = regimes or [get_regime(name) for name in settings.regimes]
-    if not aligner.regime_aware:
+    physical = settings.physics is not None and not settings.physics.is_ideal
+    if not (aligner.regime_aware or physical):
         return _run_scored(aligner, scenario, seed, settings, regimes)
+    # The trace depends on the regime (the aligner plans with its motion model, or
+    # the flexure's path follows the hysteresis strategy): one run per regime.
     outcomes = [
-        _run_scored(
-            type(aligner)(aligner.params, motion=regime.motion), scenario, seed, settings, [regime]
-        )
+        _run_scored(_for_regime(aligner, regime), scenario, seed, settings, [regime])
         for regime in regimes
     ]
     for outcome, regime in zip(outcomes, regimes):
@@ -117,6 +125,13 @@ def run_one(
     )
 
 
+def _for_regime(aligner: Aligner, regime: Regime) -> Aligner:
+    """``aligner`` itself if it is regime-blind, else rebuilt with ``regime``'s motion model."""
+    if not aligner.regime_aware:
+        return aligner
+    return type(aligner)(aligner.params, motion=regime.motion)
+
+
 def _run_scored(
     aligner: Aligner,
     scenario: Scenario,
@@ -124,8 +139,17 @@ def _run_scored(
     settings: EvaluationSettings,
     regimes: Sequence[Regime],
 ) -> RunOutcome:
-    """One run of ``aligner`` (as built), its trace timed under each of ``regimes``."""
-    stage = SimulatedStage(scenario, noise=settings.noise, seed=seed)
+    """One run of ``aligner`` (as built), its trace timed under each of ``regimes``.
+
+    Under non-ideal physics ``regimes`` holds one regime: the stage walks that
+    regime's hysteresis strategy and the run is judged where the flexure is.
+    """
+    physical = settings.physics is not None and not settings.physics.is_ideal
+    if physical:
+        stage = SimulatedStage(scenario, noise=settings.noise, seed=seed,
+                               physics=settings.physics, motion=regimes[0].motion)
+    else:
+        stage = SimulatedStage(scenario, noise=settings.noise, seed=seed)
     error = ""
     try:
         trace = aligner.run(stage, seed=seed)
@@ -133,7 +157,12 @@ def _run_scored(
         trace = getattr(exc, "partial_trace", None) or Trace()
         error = describe_error(exc)
     final_x, final_y = trace.final_v if not error else stage.position_v
-    final_power_w = stage.true_power_w(final_x, final_y)
+    if stage.card is None:
+        actual_x, actual_y = final_x, final_y
+        final_power_w = stage.true_power_w(final_x, final_y)
+    else:
+        actual_x, actual_y = stage.actual_position_v
+        final_power_w = stage.true_power_at_actual_w()
     accuracy = final_power_w / scenario.max_power_w if scenario.max_power_w > 0 else 0.0
     base = {
         "algorithm": aligner.name,
@@ -151,6 +180,9 @@ def _run_scored(
         "accuracy": accuracy,
         "success": (not error) and accuracy >= SUCCESS_RATIO,
         "error": error,
+        "actual_final_x": actual_x,
+        "actual_final_y": actual_y,
+        "position_error_v": float(np.hypot(actual_x - final_x, actual_y - final_y)),
     }
     rows = []
     for regime in regimes:

@@ -19,6 +19,7 @@ from tuner.eval.regimes import ComputeMode, get_regime
 from tuner.optimize.samplers import PRUNERS, SAMPLERS, check_choice
 from tuner.optimize.storage import default_heartbeat_s
 from tuner.sim.scenarios import Scenario, build_suite
+from tuner.sim.physics import load_physics
 
 
 OBJECTIVES = {("score",): ["maximize"], ("success", "time"): ["maximize", "minimize"]}
@@ -45,6 +46,8 @@ class StudyConfig:
         score_bounds_au: ``(low, high)`` of the score; default per regime.
         heartbeat_s: RDB heartbeat interval (s); a trial silent for twice this is
             stale. Default :func:`default_heartbeat_s`.
+        physics: piezo physics of the simulated card: ``ideal`` (the paper's),
+            ``realistic`` or a YAML file (:func:`tuner.sim.physics.load_physics`).
     """
 
     algorithm: str
@@ -62,6 +65,7 @@ class StudyConfig:
     report_every: int = 9
     score_bounds_au: tuple[float, float] | None = None
     heartbeat_s: int = field(default_factory=default_heartbeat_s)
+    physics: str = "ideal"
 
     @property
     def name(self) -> str:
@@ -88,6 +92,7 @@ class StudyConfig:
             raise StudyError(f"seeds={self.seeds}; expected an integer >= 1")
         if self.heartbeat_s < 1:
             raise StudyError(f"heartbeat_s={self.heartbeat_s}; expected an integer >= 1")
+        load_physics(self.physics)  # PhysicsConfigError names the value
 
 
 @dataclass(frozen=True)

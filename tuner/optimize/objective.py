@@ -26,6 +26,7 @@ from tuner.eval.profiles import score_runs, solved, success_interval
 from tuner.eval.regimes import get_regime
 from tuner.optimize.config import Split, StudyConfig, training_order
 from tuner.tracking import tags as T
+from tuner.sim.physics import load_physics
 
 
 #: ``aligntune.failure`` tag of a trial the heartbeat failed (its worker died mid-trial).
@@ -69,7 +70,9 @@ class Objective:
     parent_run_id: str | None = None
 
     def __post_init__(self) -> None:
-        self._settings = EvaluationSettings(regimes=(self.config.regime,), compute=self.config.compute)
+        self._settings = EvaluationSettings(regimes=(self.config.regime,),
+                                            compute=self.config.compute,
+                                            physics=load_physics(self.config.physics))
         self._regimes = [get_regime(self.config.regime)]
         self._train = training_order(self.split.train, self.config.seed)
         self._provenance: dict[str, str] = {}

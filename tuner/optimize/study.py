@@ -35,11 +35,12 @@ from tuner.optimize.storage import open_storage
 from tuner.sim.scenarios import Scenario
 from tuner.tracking import tags as T
 from tuner.tracking.uris import mask_uri
+from tuner.sim.physics import load_physics
 
 STUDY_ATTRS = (
     "algorithm", "regime", "objectives", "holdout_datasets", "train_datasets", "scans_dir",
     "seeds", "compute", "regime_constants", "score_bounds_au", "aligntune_version",
-    "mlflow_experiment", "tracking_uri",
+    "mlflow_experiment", "tracking_uri", "physics",
 )
 #: Written last by the creating process: a study that has it is initialised.
 INIT_MARKER = "algorithm"
@@ -69,6 +70,7 @@ def study_attrs(config: StudyConfig, split: Split, tracking_uri: str | None) -> 
         "aligntune_version": provenance()[T.VERSION],
         "mlflow_experiment": config.name,
         "tracking_uri": mask_uri(tracking_uri) if tracking_uri else None,
+        "physics": load_physics(config.physics).model_dump(mode="json"),
     }
 
 
@@ -150,6 +152,7 @@ def _check_same_study(config: StudyConfig, attrs: dict[str, Any]) -> None:
         "algorithm": config.algorithm, "regime": config.regime,
         "objectives": list(config.objectives), "compute": config.compute,
         "seeds": config.seeds, "score_bounds_au": list(config.bounds_au),
+        "physics": load_physics(config.physics).model_dump(mode="json"),
     }
     for key, expected in expected_attrs.items():
         if attrs.get(key, expected) != expected:
