@@ -49,3 +49,6 @@ __all__ = [
 
 # Importing the aligner modules registers them, in the paper's order.
 from algorithms import bayesian, cross, gradient, raster  # noqa: E402,F401
+
+# The fiber-array aligners (stage_kind = "array"), after the paper's seven.
+from algorithms import array_aligners  # noqa: E402,F401

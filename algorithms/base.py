@@ -51,6 +51,10 @@ class Aligner(ABC):
         regime_aware: whether the search plans with :attr:`motion` (the cost of
             moves), so its trace depends on the regime; regime-blind aligners
             ignore the motion model and one run serves every regime.
+        stage_kind: the stage contract :meth:`run` drives: ``"single"`` (a
+            :class:`~algorithms.stage.Stage`) or ``"array"`` (an
+            :class:`~algorithms.array_stage.ArrayStage`, returning an
+            :class:`~algorithms.array_stage.ArrayTrace`).
     """
 
     name: ClassVar[str]
@@ -59,6 +63,7 @@ class Aligner(ABC):
     #: Runs cost far more compute than motion (BO): schedulers start them first.
     expensive: ClassVar[bool] = False
     regime_aware: ClassVar[bool] = False
+    stage_kind: ClassVar[str] = "single"
 
     def __init__(
         self,
