@@ -51,4 +51,4 @@ __all__ = [
 from algorithms import bayesian, cross, gradient, raster  # noqa: E402,F401
 
 # The fiber-array aligners (stage_kind = "array"), after the paper's seven.
-from algorithms import array_aligners  # noqa: E402,F401
+from algorithms import array_aligners, array_bo  # noqa: E402,F401

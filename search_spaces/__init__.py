@@ -23,7 +23,7 @@ from algorithms.cross import Cross
 from algorithms.errors import ConfigError
 from algorithms.gradient import FixGrad, VarGrad
 from algorithms.raster import RefCoarse, RefCoarseFine
-from search_spaces import bayesian, cross, gradient, raster
+from search_spaces import arrays, bayesian, cross, gradient, raster
 from search_spaces.cross import DERIVED_PARAMS, DerivedParam
 
 SearchSpace = Callable[[optuna.trial.BaseTrial], AlignerParams]
@@ -37,6 +37,9 @@ SEARCH_SPACES: dict[str, SearchSpace] = {
     GlobalBO.name: bayesian.suggest_global_bo,
     VarGrad.name: gradient.suggest_var_grad,
     FixGrad.name: gradient.suggest_fix_grad,
+    "array_peak_fit": arrays.suggest_array_peak_fit,
+    "array_bo": arrays.suggest_array_bo,
+    "array_fix_grad": arrays.suggest_array_fix_grad,
 }
 
 

@@ -1,6 +1,8 @@
 """One contract suite over every registered aligner (BO aligners join once registered).
 
-Skips go by declared capability (``Aligner.stochastic``), never by name.
+Skips go by declared capability (``Aligner.stochastic``, ``Aligner.stage_kind``),
+never by name: aligners of a fiber array (``stage_kind == "array"``) run their own
+contract suite on an array stage (``tests/algorithms/test_array_aligners.py``).
 """
 
 from __future__ import annotations
@@ -17,6 +19,11 @@ PEAKS_V = [(60.0, 60.0), (35.0, 80.0), (90.0, 40.0)]
 @pytest.fixture(params=NAMES)
 def aligner(request: pytest.FixtureRequest) -> Aligner:
     return make_aligner(request.param)
+
+
+def _needs_single_stage(aligner: Aligner) -> None:
+    if aligner.stage_kind != "single":
+        pytest.skip(f"{aligner.name} needs stage_kind={aligner.stage_kind!r}")
 
 
 def test_the_paper_aligners_are_registered() -> None:
@@ -49,6 +56,7 @@ def test_params_are_frozen(aligner: Aligner) -> None:
 def test_finds_a_plain_gaussian_peak_within_budget_and_bounds(
     aligner: Aligner, gaussian_stage_factory, peak_v
 ) -> None:
+    _needs_single_stage(aligner)
     stage = gaussian_stage_factory(*peak_v)
     trace = aligner.run(stage, seed=0)
     assert 0 < trace.steps <= aligner.max_steps()
@@ -63,6 +71,7 @@ def test_finds_a_plain_gaussian_peak_within_budget_and_bounds(
 
 
 def test_reproducible_for_a_seed(aligner: Aligner, gaussian_stage_factory) -> None:
+    _needs_single_stage(aligner)
     runs = [
         aligner.run(gaussian_stage_factory(47.0, 71.0, noise_w=1e-7, seed=3), seed=5)
         for _ in range(2)
@@ -72,6 +81,7 @@ def test_reproducible_for_a_seed(aligner: Aligner, gaussian_stage_factory) -> No
 
 
 def test_deterministic_aligners_ignore_the_seed(aligner: Aligner, gaussian_stage_factory) -> None:
+    _needs_single_stage(aligner)
     if aligner.stochastic:
         pytest.skip(f"{aligner.name} declares itself stochastic")
     first = aligner.run(gaussian_stage_factory(47.0, 71.0), seed=1)
