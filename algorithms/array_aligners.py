@@ -324,6 +324,13 @@ class ArrayFixGrad(ArrayAligner):
     class Params(FixGrad.Params):
         """Fix-Grad's hyperparameters (paper defaults), used for both end channels."""
 
+        max_iterations: int = Field(
+            350, ge=1, le=50_000,
+            description="Safety cap on iterations of each climb (4 steps each; two climbs). "
+            "Lower than Fix-Grad's 500 so the worst case stays under 3,000 steps; "
+            "it never binds on the simulated dies.",
+        )
+
     def _search(self, stage: ArrayStage, rng: np.random.Generator) -> None:
         p = self.params
         first, last = 0, stage.channels - 1

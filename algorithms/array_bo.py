@@ -143,7 +143,7 @@ class ArrayBO(ArrayAligner):
             4.0, gt=0.0, le=60.0, description="Candidate grid spacing (V) in d = y2 - y1."
         )
         fit_maxiter: int = Field(
-            4, ge=1, le=1000, description="L-BFGS-B iteration cap of each warm-started fit."
+            20, ge=1, le=1000, description="L-BFGS-B iteration cap of each warm-started fit."
         )
 
     def _search(self, stage: ArrayStage, rng: np.random.Generator) -> None:

@@ -14,7 +14,7 @@ import optuna
 from algorithms.array_aligners import ArrayFixGrad, ArrayPeakFit
 from algorithms.array_bo import ArrayBO
 from search_spaces.cross import suggest_seed
-from search_spaces.gradient import suggest_fix_grad
+from search_spaces.gradient import suggest_gradient_common
 
 
 def suggest_compass(trial: optuna.trial.BaseTrial) -> dict[str, Any]:
@@ -49,8 +49,17 @@ def suggest_array_peak_fit(trial: optuna.trial.BaseTrial) -> ArrayPeakFit.Params
 
 
 def suggest_array_fix_grad(trial: optuna.trial.BaseTrial) -> ArrayFixGrad.Params:
-    """The Fix-Grad baseline: Fix-Grad's own space (:func:`suggest_fix_grad`)."""
-    return ArrayFixGrad.Params(**suggest_fix_grad(trial).model_dump())
+    """The Fix-Grad baseline: Fix-Grad's space (:func:`suggest_fix_grad`) with
+    ``max_iterations`` 25-350: two compass climbs run, so the cap binds twice
+    (at most 13 + 2 x 1401 steps)."""
+    values = suggest_gradient_common(trial)
+    min_v = trial.suggest_float("min_step_v", 0.1, 4.0, log=True)
+    values["min_step_v"] = min_v
+    values["initial_step_v"] = trial.suggest_float("initial_step_v", min_v, 30.0, log=True)
+    values["step_reduction"] = trial.suggest_float("step_reduction", 0.2, 0.8)
+    values["max_iterations"] = trial.suggest_int("max_iterations", 25, 350, log=True)
+    values["out_of_bounds"] = trial.suggest_categorical("out_of_bounds", ["skip", "clip"])
+    return ArrayFixGrad.Params(**values)
 
 
 def suggest_array_bo(trial: optuna.trial.BaseTrial) -> ArrayBO.Params:
