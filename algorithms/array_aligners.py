@@ -10,9 +10,11 @@ They search in the pose ``(x_v, y_v, d_v)``, ``d_v = y2_v - y1_v``: channel
   at zero tilt, then a small stencil around the best point; a log-quadratic fit
   of every channel's readings in its own frame gives each channel's peak, and
   the rigid-pose solve (:func:`solve_pose`) is the least-squares ``(x, y, d)``
-  putting every channel on its peak. A second stencil at the solved pose
-  refits; then a compass refinement in 3-D on the worst channel (power
-  relative to its best estimate) ends the run.
+  putting every channel on its peak. Each further round (``fit_iterations``
+  in all) measures the stencil at the solved pose and refits on every reading;
+  then a compass refinement in 3-D on the worst channel (power relative to
+  its best reading) ends the run. Defaults were chosen on the bench's dies
+  (``bench/bench_arrays.py``): three rounds and a 1 V compass.
 * ``array_fix_grad`` (:class:`ArrayFixGrad`): the paper-style baseline. Fix-Grad
   (cross seed + compass) on the first end channel at zero tilt, a compass
   search on the last end channel from there, then the tilt and height that put
@@ -36,6 +38,7 @@ from algorithms.array_stage import (
     pose_d_to_actuators,
 )
 from algorithms.base import Aligner, AlignerParams, register
+from algorithms.errors import AlignmentError
 from algorithms.cross import PAPER_SEED_GRID_V, CrossSeedParams
 from algorithms.gradient import FixGrad
 
@@ -50,7 +53,17 @@ class ArrayAligner(Aligner):
     stage_kind: ClassVar[str] = "array"
 
     def run(self, stage: ArrayStage, seed: int | None = 0) -> ArrayTrace:  # type: ignore[override]
-        """Align the array on ``stage`` and return every move and reading."""
+        """Align the array on ``stage`` and return every move and reading.
+
+        Raises:
+            AlignmentError: ``stage`` is not an :class:`ArrayStage` (a
+                single-channel stage has no ``channels`` or ``geometry``).
+        """
+        if not isinstance(stage, ArrayStage):
+            raise AlignmentError(
+                f"{self.name} drives an ArrayStage (stage_kind='array'), got "
+                f"{type(stage).__name__}; a single-channel Stage needs a single-channel aligner"
+            )
         tracing = TracingArrayStage(stage)
         try:
             self._search(tracing, np.random.default_rng(seed))  # type: ignore[arg-type]
@@ -193,10 +206,10 @@ class CompassParams(AlignerParams):
     """A compass (Fix-Grad-like) refinement in ``(x, y, d)`` on the worst channel."""
 
     refine_step_v: float = Field(
-        2.0, gt=0.0, le=30.0, description="Initial compass step (V) in x and y."
+        1.0, gt=0.0, le=30.0, description="Initial compass step (V) in x and y."
     )
     refine_min_step_v: float = Field(
-        0.5, gt=0.0, le=30.0, description="Smallest compass step (V) still tried."
+        1.0, gt=0.0, le=30.0, description="Smallest compass step (V) still tried."
     )
     refine_d_ratio: float = Field(
         2.0, gt=0.0, le=10.0, description="Step in d = y2 - y1 over the step in x and y."
@@ -254,7 +267,7 @@ class ArrayPeakFit(ArrayAligner):
             6.0, gt=0.0, le=30.0, description="Half spacing (V) of the fit stencil in x and y."
         )
         fit_iterations: int = Field(
-            2, ge=1, le=10, description="Stencil + fit + pose solve rounds."
+            3, ge=1, le=10, description="Stencil + fit + pose solve rounds."
         )
         fit_radius_v: float = Field(
             24.0, gt=0.0, le=120.0,

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from botorch.acquisition.analytic import _ei_helper
 from botorch.exceptions.errors import ModelFittingError
-from botorch.exceptions.warnings import InputDataWarning
+from botorch.exceptions.warnings import InputDataWarning, OptimizationWarning
 from botorch.fit import fit_gpytorch_mll
 from botorch.models import SingleTaskGP
 from botorch.models.transforms.outcome import Standardize
@@ -76,6 +76,7 @@ class _Surrogate3D:
         train_y = torch.as_tensor(targets, dtype=DTYPE).unsqueeze(-1)
         with lean_fitting(), warnings.catch_warnings():
             warnings.simplefilter("ignore", InputDataWarning)
+            warnings.simplefilter("ignore", OptimizationWarning)  # capped warm-started fits
             model = SingleTaskGP(train_x, train_y, outcome_transform=Standardize(m=1))
             options = {}
             if self._state is not None:
@@ -134,7 +135,7 @@ class ArrayBO(ArrayAligner):
         )
         max_iterations: int = Field(60, ge=0, le=500, description="Maximum EI iterations.")
         patience: int = Field(
-            10, ge=1, le=200, description="Stop after this many iterations without improvement."
+            15, ge=1, le=200, description="Stop after this many iterations without improvement."
         )
         candidate_step_v: float = Field(
             2.0, gt=0.0, le=30.0, description="Candidate grid spacing (V) in x and y."

@@ -125,7 +125,7 @@ def plot_paths(paths: dict, die_seed: int, path: str) -> None:
     fig = Figure(figsize=(15, 4.6))
     axes = fig.subplots(1, 4)
     best_x, best_y, best_d = truth.best_pose_v
-    for name, trace in paths.items():
+    for name, trace in sorted(paths.items(), key=lambda item: item[0] != "array_bo"):
         moves = trace.moves_array_v()
         x, y, d = moves[:, 0], 0.5 * (moves[:, 1] + moves[:, 2]), moves[:, 2] - moves[:, 1]
         tilt = np.array([geometry.tilt_rad(v) * 1e3 for v in d])

@@ -20,8 +20,8 @@ from search_spaces.gradient import suggest_gradient_common
 def suggest_compass(trial: optuna.trial.BaseTrial) -> dict[str, Any]:
     """The worst-channel compass refinement.
 
-    - ``refine_min_step_v`` 0.1-2 V (log; default 0.5) and ``refine_step_v``
-      from it to 8 V (log; default 2): suggested in that order so min <= start.
+    - ``refine_min_step_v`` 0.1-2 V (log; default 1) and ``refine_step_v``
+      from it to 8 V (log; default 1): suggested in that order so min <= start.
     - ``refine_d_ratio`` 0.5-4 (default 2): the d step over the x/y step; the
       outer channels of an 8-channel array move 0.44 V per V of d.
     - ``refine_reduction`` 0.2-0.8 (default 0.5); ``refine_max_iterations``
@@ -38,7 +38,7 @@ def suggest_compass(trial: optuna.trial.BaseTrial) -> dict[str, Any]:
 
 
 def suggest_array_peak_fit(trial: optuna.trial.BaseTrial) -> ArrayPeakFit.Params:
-    """Array peak-fit space: seed, stencil 2-12 V (default 6), 1-3 fit rounds (2),
+    """Array peak-fit space: seed, stencil 2-12 V (default 6), 1-3 fit rounds (3),
     fit radius 10-48 V (24), and the compass refinement."""
     values = suggest_seed(trial)
     values["stencil_half_v"] = trial.suggest_float("stencil_half_v", 2.0, 12.0)
@@ -68,7 +68,7 @@ def suggest_array_bo(trial: optuna.trial.BaseTrial) -> ArrayBO.Params:
     - ``objective``: worst channel or sum of logs with ``uniformity_weight`` 0-2.
     - ``box_half_width_v`` 8-30 V (default 16), ``max_tilt_mrad`` 3-10 (6: the
       die rotation range plus margin).
-    - ``n_initial`` 4-20 (10), ``max_iterations`` 10-80 (60), ``patience`` 4-16 (10).
+    - ``n_initial`` 4-20 (10), ``max_iterations`` 10-80 (60), ``patience`` 4-16 (15).
     - ``candidate_step_v`` 1-4 V (2), ``candidate_d_step_v`` 2-8 V (4).
     """
     values = suggest_seed(trial)

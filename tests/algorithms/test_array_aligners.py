@@ -168,3 +168,11 @@ def test_fix_grad_baseline_on_one_channel_is_fix_grad() -> None:
     assert [(x, y1) for x, y1, _ in array_trace.moves_v] == single_trace.moves_v
     assert all(y1 == y2 for _, y1, y2 in array_trace.moves_v)
     assert [p[0] for p in array_trace.powers_w] == pytest.approx(single_trace.powers_w, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", ARRAY_NAMES)
+def test_a_single_channel_stage_is_refused_by_name(name: str, gaussian_stage) -> None:
+    from algorithms.errors import AlignmentError
+
+    with pytest.raises(AlignmentError, match="ArrayStage.*GaussianStage"):
+        make_aligner(name).run(gaussian_stage)

@@ -44,7 +44,7 @@ from functools import cached_property, lru_cache
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy.optimize import minimize
 
 from algorithms.array_stage import ArrayGeometry, channel_u_um, feasible_pose_d
@@ -54,8 +54,9 @@ from tuner.probe_card import BOUNDS_TOLERANCE_V, MeterNoise
 from tuner.scans import BUNDLED_SPECS, clean_power_w
 from tuner.surfaces import Scenario
 
-#: Channel-frame Y range (V) of a generated landscape: covers every reachable
-#: channel position for |tilt - die rotation| up to 9 mrad on a 1016 um-wide array.
+#: Channel-frame Y range (V) of a generated landscape. A fibre with |u_k| <= baseline / 2
+#: stays within the actuators' 0-120 V whatever the tilt; the die rotation (<= 8 mrad)
+#: adds at most |u_k| * 8 mrad * 8 V/um, 32 V on a 1000 um baseline: 80 V covers it.
 GRID_Y_RANGE_V = (-80, 200)
 _NORMALS_PER_BLOCK = 4096
 
@@ -84,6 +85,23 @@ class ArrayDieSpec(BaseModel):
     power_spread_rel: float = Field(0.1, ge=0.0, lt=1.0, description="Per-channel peak +-.")
     mfd_spread_um: float = Field(0.3, ge=0.0, le=3.0, description="Per-channel MFD +- (um).")
     core_jitter_um: float = Field(0.2, ge=0.0, le=2.0, description="Core position +- (um).")
+
+    @model_validator(mode="after")
+    def _geometry_fits(self) -> ArrayDieSpec:
+        span_um = (self.channels - 1) * self.pitch_um
+        if span_um > self.baseline_um:
+            raise ValueError(
+                f"the array spans {span_um:g} um, wider than baseline_um={self.baseline_um:g}; "
+                "expected the Y1/Y2 actuators at or beyond the outer fibres"
+            )
+        for pair in self.pairs or ():
+            if len(pair) != 2 or pair[0] == pair[1] or not all(
+                0 <= i < self.channels for i in pair
+            ):
+                raise ValueError(
+                    f"loopback pair {pair} is not two distinct fibres in 0-{self.channels - 1}"
+                )
+        return self
 
 
 @dataclass(frozen=True, eq=False)
@@ -318,9 +336,6 @@ def make_die(seed: int, spec: ArrayDieSpec = ArrayDieSpec()) -> ArrayDie:
     pairs = None
     if spec.loopback == "pairs":
         pairs = spec.pairs or tuple((k, k + 1) for k in range(0, spec.channels - 1, 2))
-        bad = [p for p in pairs if not all(0 <= i < spec.channels for i in p) or p[0] == p[1]]
-        if bad:
-            raise ValueError(f"loopback pairs {bad} are not distinct fibres in 0-{spec.channels - 1}")
     return ArrayDie(
         die_id=f"die_{seed:04d}",
         landscapes=tuple(landscapes),

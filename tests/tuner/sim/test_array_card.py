@@ -138,3 +138,12 @@ def test_array_fix_grad_on_one_channel_is_fix_grad_on_the_single_card() -> None:
     assert [(x, y1) for x, y1, _ in trace.moves_v] == single.moves_v
     assert all(y1 == y2 for _, y1, y2 in trace.moves_v)
     assert [p[0] for p in trace.powers_w] == single.powers_w
+
+
+def test_spec_refuses_an_array_wider_than_its_actuators_and_bad_pairs() -> None:
+    with pytest.raises(ValueError, match="wider than baseline_um=500"):
+        ArrayDieSpec(baseline_um=500.0)
+    with pytest.raises(ValueError, match=r"pair \(1, 1\)"):
+        ArrayDieSpec(loopback="pairs", pairs=((0, 1), (1, 1)))
+    die = make_die(2, ArrayDieSpec(loopback="pairs"))
+    assert die.pairs == ((0, 1), (2, 3), (4, 5), (6, 7)) and die.geometry.channels == 4
