@@ -99,7 +99,8 @@ class ArraySampler:
 
     def move(self, x_v: float, y_v: float, d_v: float) -> None:
         """Move to the feasible pose nearest ``(x_v, y_v, d_v)`` without reading."""
-        self.stage.move_to(*pose_d_to_actuators(*feasible_pose_d(x_v, y_v, d_v, self.stage.bounds_v)))
+        pose = feasible_pose_d(x_v, y_v, d_v, self.stage.bounds_v)
+        self.stage.move_to(*pose_d_to_actuators(*pose))
 
     @property
     def poses_v(self) -> np.ndarray:
@@ -233,7 +234,8 @@ def compass_refine(
     step = params.refine_step_v
     iterations = 0
     bounds = measure.stage.bounds_v
-    while step >= params.refine_min_step_v - _STEP_TOL_V and iterations < params.refine_max_iterations:
+    min_step, cap = params.refine_min_step_v - _STEP_TOL_V, params.refine_max_iterations
+    while step >= min_step and iterations < cap:
         iterations += 1
         x, y, d = pose_v
         sd = step * params.refine_d_ratio
@@ -271,7 +273,8 @@ class ArrayPeakFit(ArrayAligner):
         )
         fit_radius_v: float = Field(
             24.0, gt=0.0, le=120.0,
-            description="Points farther than this (V) from a channel's best reading are not fitted.",
+            description="Points farther than this (V) from a channel's best reading "
+            "are not fitted.",
         )
 
     def _search(self, stage: ArrayStage, rng: np.random.Generator) -> None:
@@ -363,7 +366,9 @@ class ArrayFixGrad(ArrayAligner):
         return p.seed_steps() + 2 * (int(p.remeasure_start) + 4 * p.max_iterations)
 
 
-def _compass_2d(view: ChannelView, x_v: float, y_v: float, p: FixGrad.Params) -> tuple[float, float]:
+def _compass_2d(
+    view: ChannelView, x_v: float, y_v: float, p: FixGrad.Params
+) -> tuple[float, float]:
     """Fix-Grad's loop (Algorithm 7 lines 11-20) on one channel from a known start."""
     from algorithms.raster import in_bounds
     from algorithms.stage import best_of, sample

@@ -51,7 +51,8 @@ class GaussianArrayStage:
 
     def true_powers_w(self, x_v: float, y1_v: float, y2_v: float) -> np.ndarray:
         u = np.asarray(self.geometry.channel_u_um)
-        y_k = 0.5 * (y1_v + y2_v) + self.geometry.levers() * (y2_v - y1_v) - u * self.rotation_rad * 8
+        y_k = 0.5 * (y1_v + y2_v) + self.geometry.levers() * (y2_v - y1_v)
+        y_k = y_k - u * self.rotation_rad * 8
         r2 = (x_v - self.peaks_v[:, 0]) ** 2 + (y_k - self.peaks_v[:, 1]) ** 2
         return 5e-5 * np.exp(-r2 / (2 * self.sigma_v**2))
 

@@ -114,7 +114,8 @@ def _scenario() -> Scenario:
     grid = clean_power_w(spec, xs, ys) + spec.noise_floor_w
     grid.flags.writeable = False
     ix, iy = np.unravel_index(int(np.argmax(grid)), grid.shape)
-    return Scenario("synthetic_07", "scan_07", 0, 0, grid, float(grid[ix, iy]), float(ix), float(iy))
+    peak_w = float(grid[ix, iy])
+    return Scenario("synthetic_07", "scan_07", 0, 0, grid, peak_w, float(ix), float(iy))
 
 
 @pytest.mark.parametrize("name", ["fix_grad", "var_grad", "cross", "local_bo"])
