@@ -53,6 +53,10 @@ class Aligner(ABC):
             ignore the motion model and one run serves every regime.
         display_name: the name tables and figures show (the paper's, for its seven).
         paper_order: rank in the paper's Tables 2-5 (0 first); None beyond the paper.
+        stage_kind: the stage contract :meth:`run` drives: ``"single"`` (a
+            :class:`~algorithms.stage.Stage`) or ``"array"`` (an
+            :class:`~algorithms.array_stage.ArrayStage`, returning an
+            :class:`~algorithms.array_stage.ArrayTrace`).
     """
 
     name: ClassVar[str]
@@ -63,6 +67,7 @@ class Aligner(ABC):
     regime_aware: ClassVar[bool] = False
     display_name: ClassVar[str]
     paper_order: ClassVar[int | None] = None
+    stage_kind: ClassVar[str] = "single"
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -153,6 +158,10 @@ class Registry(Mapping[str, type[Aligner]]):
 
     def __len__(self) -> int:
         return len(self._classes)
+
+    def of_kind(self, stage_kind: str = "single") -> list[str]:
+        """Names of the aligners that drive a ``stage_kind`` stage, in registration order."""
+        return [name for name, cls in self._classes.items() if cls.stage_kind == stage_kind]
 
 
 REGISTRY = Registry()

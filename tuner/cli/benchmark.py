@@ -14,7 +14,7 @@ from tuner.errors import CliError
 def _resolve_algorithms(names: list[str] | None) -> list[str]:
     from algorithms import REGISTRY
 
-    names = names or list(REGISTRY)
+    names = names or REGISTRY.of_kind("single")
     for name in names:
         REGISTRY[name]  # raises ConfigError naming the value and the choices
     return names

@@ -169,7 +169,7 @@ def cmd_tune_all(args: argparse.Namespace) -> int:
     from algorithms import REGISTRY
     from tuner.eval.regimes import PAPER_REGIMES, get_regime
 
-    algorithms = args.algorithms or list(REGISTRY)
+    algorithms = args.algorithms or REGISTRY.of_kind("single")
     regimes = args.regimes or list(PAPER_REGIMES)
     for name in algorithms:
         REGISTRY[name]
