@@ -15,10 +15,11 @@ import math
 import statistics
 import sys
 import time
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
+from algorithms.errors import AligntuneError
 from tuner.cli.args import int_at_least, non_negative_float
 from tuner.errors import CliError
 

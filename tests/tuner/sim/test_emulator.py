@@ -162,6 +162,20 @@ def test_dry_run_prints_the_plan_and_moves_nothing(
     assert plan["bounds_v"] == [0.0, 120.0]
 
 
+def test_dry_run_reports_a_plan_beyond_the_bench_limit_and_moves_nothing(
+    scenario: Any, config: Path, tmp_path: Path
+) -> None:
+    axes = {"x": {"channel": "x", "max_v": 100.0}, "y": {"channel": "y", "max_v": 100.0}}
+    with CardEmulator(scenario) as emulator:
+        bench = bench_file(tmp_path, emulator, axes=axes)
+        code, out, err = run_cli("align", "--config", str(config), "--dry-run",
+                                 "--bench", str(bench))
+        assert emulator.log == []
+    assert code == 0, err
+    plan = json.loads(out)
+    assert plan["within_limits"] is False  # move 7 is x = 120 V, the bench stops at 100 V
+
+
 @pytest.mark.parametrize("argv, expected", [
     (["emulate", "--scenario", SCENARIO, "--fault", "explode:1"], "unknown kind 'explode'"),
     (["emulate", "--scenario", SCENARIO, "--fault", "drop:0"], "expected an integer >= 1"),
