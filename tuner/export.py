@@ -43,7 +43,7 @@ _TRIAL_METRICS = (
 _STUDY_ATTRS = (
     "objectives", "train_datasets", "holdout_datasets", "scans_dir", "seeds", "compute",
     "score_bounds_au", "regime_constants", "mlflow_experiment", "tracking_uri",
-    "aligntune_version",
+    "aligntune_version", "physics",
 )
 _COMPLETE = optuna.trial.TrialState.COMPLETE
 

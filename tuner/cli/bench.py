@@ -42,8 +42,10 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         raise CliError(f"--fault: {exc}") from None
     scenario = get_scenario(args.scenario, args.scans)
     noise = MeterNoise(relative=args.noise_relative) if args.noise_relative else None
+    physics, motion = _emulate_physics(args)
     emulator = CardEmulator(scenario, host=args.host, port=args.port, faults=faults,
-                            controller_max_v=args.controller_max_v, noise=noise, seed=args.seed)
+                            controller_max_v=args.controller_max_v, noise=noise, seed=args.seed,
+                            physics=physics, motion=motion)
     try:
         emulator.start()
     except OSError as exc:
@@ -53,7 +55,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         ) from None
     print(f"emulating {scenario.scenario_id} at {emulator.resource} (piezo controller and "
           f"power meter on one port); faults: {', '.join(args.fault or []) or 'none'}; "
-          "Ctrl-C stops", flush=True)
+          f"physics: {physics.name} ({args.regime}); Ctrl-C stops", flush=True)
     try:
         deadline = None if args.duration_s is None else time.monotonic() + args.duration_s
         while deadline is None or time.monotonic() < deadline:
@@ -66,6 +68,15 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     print(f"stopped after {len(emulator.log)} commands; stage at x={x_v:.3f} V, y={y_v:.3f} V",
           flush=True)
     return 0
+
+
+def _emulate_physics(args: argparse.Namespace) -> tuple[Any, Any]:
+    """``--physics`` and the emulated controller's strategy (``--regime``)."""
+    from tuner.eval.regimes import get_regime
+    from tuner.sim.physics import load_physics
+
+    physics = load_physics(args.physics)  # PhysicsConfigError: one line, exit 2
+    return physics, get_regime(args.regime).motion
 
 
 # --- align --bench ---------------------------------------------------------------
@@ -87,8 +98,10 @@ def _latency_stats(values_s: list[float]) -> dict[str, Any]:
 
 
 def _check_bench_args(args: argparse.Namespace) -> None:
+    physics = getattr(args, "physics", "ideal")
     for flag, value in (("--plot", args.plot), ("--window", args.window),
-                        ("--scans", args.scans)):
+                        ("--scans", args.scans),
+                        ("--physics", None if physics == "ideal" else physics)):
         if value is not None:
             raise CliError(
                 f"{flag} needs a simulated scenario; expected it without --bench"
@@ -174,6 +187,12 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int_at_least(0), default=0, help="noise seed")
     p.add_argument("--duration-s", type=non_negative_float,
                    help="stop after this many seconds (default: at Ctrl-C)")
+    p.add_argument("--physics", default="ideal",
+                   help="piezo physics of the emulated card: ideal (default), realistic or "
+                        "FILE.yaml")
+    p.add_argument("--regime", default="HS-NH",
+                   help="with --physics: the emulated controller's hysteresis strategy and "
+                        "clock, HS-NH (default, inverse-P-I feedforward), HS-H, HS-A[@M], LS-*")
     p.set_defaults(func=cmd_emulate)
 
 

@@ -73,11 +73,13 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     """Run the benchmark, print its summary and log it to MLflow (unless ``--no-tracking``)."""
     from tuner.eval.evaluate import EvaluationSettings, default_jobs
     from tuner.report.benchmark import run_benchmark
+    from tuner.sim.physics import load_physics
     from tuner.sim.scenarios import build_suite
 
     algorithms = _resolve_algorithms(args.algorithms)
     regimes = _resolve_regimes(args.regimes)
     configs = read_config_file(args.config, algorithms)
+    physics = load_physics(args.physics)  # PhysicsConfigError: one line, exit 2
     out_dir = args.out or Path("runs/benchmarks") / datetime.now().strftime("%Y%m%d-%H%M%S")
     if out_dir.exists() and not out_dir.is_dir():
         raise CliError(f"--out {str(out_dir)!r} is a file; expected a folder (new or existing)")
@@ -92,6 +94,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         regimes=tuple(regimes),
         compute=args.compute,
         compute_s_per_move=args.compute_s_per_move,
+        physics=None if physics.is_ideal else physics,
     )
     output = run_benchmark(
         configs,
@@ -118,7 +121,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
             params={"algorithms": ",".join(algorithms), "regimes": ",".join(regimes),
                     "seeds": args.seeds, "compute": args.compute,
                     "scans": str(args.scans) if args.scans else "bundled",
-                    "scenarios": len(scenarios)},
+                    "scenarios": len(scenarios), "physics": physics.name},
         )
         print(f"MLflow run {run_id} in experiment 'benchmark' at {mask_uri(tracking_uri)}")
     return 0
@@ -150,4 +153,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
     p.add_argument("--no-tracking", action="store_true", help="do not log the run to MLflow")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--physics", default="ideal",
+                   help="piezo physics of the card: ideal (default), realistic or FILE.yaml")
     p.set_defaults(func=cmd_benchmark)

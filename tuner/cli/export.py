@@ -99,11 +99,44 @@ def align_summary(config_path: Path, row: dict[str, Any], regime: str) -> dict[s
         "algorithm", "scenario_id", "dataset", "offset_x", "offset_y", "seed", "final_x",
         "final_y", "measured_power_w", "final_power_w", "max_power_w", "accuracy", "success",
         "steps", "time_s", "time_au", "motion_s", "compute_s", "error",
+        "actual_final_x", "actual_final_y", "position_error_v",
     )
     summary = {"config": str(config_path), "regime": regime}
-    summary.update({key: plain(row[key], finite=True) for key in keys})
+    summary.update({key: plain(row[key], finite=True) for key in keys if key in row})
     summary["error"] = summary["error"] or None
     return summary
+
+
+def physics_mismatch(recorded: Any, physics: Any) -> str | None:
+    """Why the run's physics differs from the config's recorded one (None: the same).
+
+    A config without a recorded physics was tuned on the ideal card (every study
+    before ``--physics`` existed, and every ``--physics ideal`` study).
+    """
+    from tuner.sim.physics import IDEAL
+
+    recorded = IDEAL.model_dump(mode="json") if recorded is None else recorded
+    current = physics.model_dump(mode="json")
+    if not isinstance(recorded, dict):
+        return f"the config records physics {recorded!r}, not a physics mapping"
+    if {k: v for k, v in recorded.items() if k != "name"} == {
+            k: v for k, v in current.items() if k != "name"}:
+        return None
+    differs = sorted(k for k in current if k != "name" and recorded.get(k) != current[k])
+    return (f"the config was tuned under physics {recorded.get('name', '?')!r}, this run uses "
+            f"{physics.name!r} (differs in {', '.join(differs) or 'fields'})")
+
+
+def _align_physics(args: argparse.Namespace, config: Any) -> Any:
+    """The run's physics (``--physics``); warn on stderr when the config's differs."""
+    from tuner.sim.physics import load_physics
+
+    physics = load_physics(args.physics)  # PhysicsConfigError: one line, exit 2
+    why = physics_mismatch(config.provenance.get("physics"), physics)
+    if why is not None:
+        print(f"aligntune: warning: {why}; results may not match the tuned ones",
+              file=sys.stderr)
+    return physics
 
 
 def cmd_align(args: argparse.Namespace) -> int:
@@ -116,10 +149,14 @@ def cmd_align(args: argparse.Namespace) -> int:
         raise CliError(f"--plot {str(args.plot)!r}: expected a .png file name")
     config = read_config(args.config)
     regime = get_regime(args.regime or config.regime or DEFAULT_REGIME).name
+    physics = _align_physics(args, config)
     aligner = config.make_aligner()
     scenario = load_stage_scenario(args)
-    outcome = run_one(aligner, scenario, args.seed, EvaluationSettings(regimes=(regime,)))
+    settings = EvaluationSettings(regimes=(regime,),
+                                  physics=None if physics.is_ideal else physics)
+    outcome = run_one(aligner, scenario, args.seed, settings)
     summary = align_summary(args.config, outcome.rows[0], regime)
+    summary["physics"] = physics.name
     if args.plot is not None:
         from tuner.report.plots import plot_search_paths
 
@@ -161,6 +198,9 @@ def _add_align(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--regime", help=f"timing regime (default: the config's, else {DEFAULT_REGIME})")
     p.add_argument("--seed", type=non_negative_int, default=0, help="run seed (default 0)")
     p.add_argument("--plot", type=Path, help="write the search path over the window to PNG")
+    p.add_argument("--physics", default="ideal",
+                   help="piezo physics of the simulated card: ideal (default), realistic or "
+                        "FILE.yaml; warns when the config was tuned under other physics")
     bench.add_align_options(p, where)
     p.set_defaults(func=bench.align_dispatch(cmd_align))
 

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from tuner.cli.args import DEFAULT_STORAGE, comma_list, positive_int
+from tuner.cli.args import DEFAULT_STORAGE, comma_list, non_negative_float, positive_int
 from tuner.errors import StudyError
 from tuner.tracking.uris import mask_uri, sqlite_file
 
@@ -43,13 +43,20 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
     p.add_argument("--no-tracking", action="store_true", help="do not log to MLflow")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--physics", default="ideal",
+                   help="piezo physics of the simulated card: ideal (default), realistic "
+                        "or FILE.yaml; recorded in the study and its export")
+    p.add_argument("--margin-v", type=non_negative_float, default=None,
+                   help="approach margin in V for HS-A/LS-A (default the regime's, 111); "
+                        "the study's regime becomes e.g. HS-A@24")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``tune`` and ``tune-all``."""
     p = sub.add_parser("tune", help="tune one aligner for one regime with Optuna")
     p.add_argument("--algorithm", required=True, help="aligner name, e.g. fix_grad")
-    p.add_argument("--regime", required=True, help="HS-H, HS-NH, LS-H or LS-NH")
+    p.add_argument("--regime", required=True,
+                   help="HS-H, HS-NH, LS-H, LS-NH, HS-A or LS-A (HS-A@M: margin M V)")
     p.add_argument("--study-name", help="default <algorithm>-<regime>; an existing study resumes")
     _add_common(p)
     p.set_defaults(func=cmd_tune)
@@ -61,15 +68,33 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_tune_all)
 
 
+def _physics_and_margin(args: argparse.Namespace, regime: str) -> dict[str, Any]:
+    """``physics`` and, under ``--margin-v`` or ``HS-A@M``, the regime and its score bounds."""
+    from tuner.eval.profiles import DEFAULT_SCORE_BOUNDS_AU
+    from tuner.eval.regimes import base_regime_name, get_regime, with_margin
+
+    extra: dict[str, Any] = {"physics": args.physics}
+    if args.margin_v is not None and get_regime(regime).hysteresis == "approach":
+        regime = with_margin(regime, args.margin_v)
+    base = base_regime_name(regime)
+    if base != regime:  # an approach margin override: score with the base regime's bounds
+        extra["regime"] = get_regime(regime).name
+        extra["score_bounds_au"] = DEFAULT_SCORE_BOUNDS_AU.get(base)
+    return extra
+
+
 def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | None):
     from tuner.optimize.config import StudyConfig
 
+    extra = _physics_and_margin(args, regime)
+    regime = extra.pop("regime", regime)
     return StudyConfig(
         algorithm=algorithm, regime=regime, storage=args.storage, study_name=name,
         sampler=args.sampler, seed=args.seed, scans_dir=args.scans, holdout=args.holdout,
         seeds=args.seeds, objectives=tuple(args.objectives), pruner=args.pruner,
         compute=args.compute,
         **({"heartbeat_s": args.heartbeat_s} if args.heartbeat_s is not None else {}),
+        **extra,
     )
 
 
@@ -161,6 +186,14 @@ def _run(args: argparse.Namespace, config: Any) -> None:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """``aligntune tune``: one study; bad input fails before anything is written."""
+    if args.margin_v is not None:
+        from tuner.eval.regimes import APPROACH_REGIMES, base_regime_name
+
+        if base_regime_name(args.regime) not in APPROACH_REGIMES:
+            raise StudyError(
+                f"--margin-v {args.margin_v:g} is for an approach regime; got --regime "
+                f"{args.regime!r}, expected one of {', '.join(APPROACH_REGIMES)}"
+            )
     _run(args, _config(args, args.algorithm, args.regime, args.study_name))
     return 0
 

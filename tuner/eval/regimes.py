@@ -103,22 +103,68 @@ REGIMES: dict[str, Regime] = {
     )
 }
 
+#: The regimes that approach from below (take a ``@M`` margin override).
+APPROACH_REGIMES: tuple[str, ...] = tuple(
+    name for name, r in REGIMES.items() if r.hysteresis == "approach"
+)
+
 #: The paper's four regimes: the default of the benchmark, its tables and tune-all.
 PAPER_REGIMES: tuple[str, ...] = ("HS-H", "HS-NH", "LS-H", "LS-NH")
 
 
-def get_regime(name: str) -> Regime:
-    """Return the regime called ``name``.
+#: Separates an approach regime's name from a margin override: ``HS-A@24`` is HS-A
+#: with ``margin_v = 24`` V (the way ``--regime``, ``--regimes`` and exported configs
+#: tune or pin the margin; ``aligntune tune --margin-v`` writes it).
+MARGIN_SEP = "@"
+
+
+def base_regime_name(name: str) -> str:
+    """``HS-A@24`` -> ``HS-A``; any other name unchanged."""
+    return name.split(MARGIN_SEP, 1)[0]
+
+
+def with_margin(name: str, margin_v: float) -> str:
+    """The regime name of approach regime ``name`` with margin ``margin_v`` V.
 
     Raises:
-        UnknownRegimeError: ``name`` is not a known regime.
+        UnknownRegimeError: ``name`` is not an approach regime or the margin is bad.
     """
+    return get_regime(f"{base_regime_name(name)}{MARGIN_SEP}{float(margin_v):g}").name
+
+
+def get_regime(name: str) -> Regime:
+    """Return the regime called ``name`` (``HS-A@M``: HS-A with ``margin_v = M`` V).
+
+    Raises:
+        UnknownRegimeError: ``name`` is not a known regime, or a margin is given for
+            a regime that does not approach, or it is not a number in 0-120 V.
+    """
+    base, sep, margin_text = name.partition(MARGIN_SEP)
     try:
-        return REGIMES[name]
+        regime = REGIMES[base]
     except KeyError:
         raise UnknownRegimeError(
             f"unknown regime {name!r}; expected one of {', '.join(REGIMES)}"
+            f" (an approach regime may take a margin, e.g. HS-A{MARGIN_SEP}24)"
         ) from None
+    if not sep:
+        return regime
+    if regime.hysteresis != "approach":
+        raise UnknownRegimeError(
+            f"regime {name!r}: {base} does not approach (hysteresis {regime.hysteresis!r}); "
+            f"a margin {MARGIN_SEP}M V is for {', '.join(APPROACH_REGIMES)}"
+        )
+    try:
+        margin_v = float(margin_text)
+    except ValueError:
+        margin_v = float("nan")
+    if not 0.0 <= margin_v <= 120.0:  # also NaN
+        raise UnknownRegimeError(
+            f"regime {name!r}: margin {margin_text!r} V; expected a number in 0-120 V "
+            f"after {MARGIN_SEP!r}, e.g. {base}{MARGIN_SEP}24"
+        )
+    return Regime(f"{base}{MARGIN_SEP}{margin_v:g}", regime.slew_v_per_s, regime.settle_s,
+                  regime.hysteresis, margin_v)
 
 
 def move_times_s(

@@ -21,8 +21,18 @@ Power meter (SCPI, short forms, case-insensitive):
 - ``*IDN?``, ``*RST``, ``*CLS``, ``SYST:ERR?``. An unknown command gets no reply
   (as SCPI: the client times out) and queues ``-113,"Undefined header"``.
 
-For tests: ``EMU:POS?`` answers the stage's ``x,y`` in volts (repr precision),
+For tests: ``EMU:POS?`` answers the stage's commanded ``x,y`` in volts (repr
+precision), ``EMU:ACT?`` where the flexure really is (the same on the ideal card),
 and :attr:`CardEmulator.log` holds every command received.
+
+Physics (``physics=``, ``aligntune emulate --physics``): the emulated card gets the
+piezo of :mod:`tuner.sim.physics`. The emulator stands for the controller *and* its
+firmware, so the hysteresis strategy is the emulator's, not the client's: ``motion``
+(``aligntune emulate --regime``, default HS-NH: the controller's inverse-P-I
+feedforward) says whether each setpoint is compensated, reached through a reset to
+0 V or approached from ``margin_v`` below, and runs the creep and drift clock. A bench
+file only addresses the instruments; the client (``align --bench``) sends plain
+setpoints, one channel at a time, and each is a move of the card.
 
 Faults (:class:`Fault`, parsed from ``KIND:VALUE[:PREFIX]``): ``delay:S`` delays
 every reply by S seconds; ``drop:N`` withholds the N-th reply; ``garble:N``
@@ -40,7 +50,9 @@ import threading
 from dataclasses import dataclass
 from typing import Literal
 
+from algorithms.motion import MotionModel
 from algorithms.stage import STAGE_MAX_V, STAGE_MIN_V
+from tuner.sim.physics import PhysicsConfig
 from tuner.sim.probe_card import MeterNoise, SimulatedStage
 from tuner.sim.scenarios import Scenario
 
@@ -168,6 +180,9 @@ class CardEmulator:
         terminator: appended to every reply.
         max_commands: commands one connection may send before it is closed.
         idle_timeout_s: an idle connection is closed after this long (s).
+        physics: piezo physics of the card (None or ideal: the exact card).
+        motion: the emulated controller's hysteresis strategy and clock; needed
+            with non-ideal physics (e.g. ``get_regime("HS-NH").motion``).
 
     Attributes:
         stage: the simulated card.
@@ -189,9 +204,12 @@ class CardEmulator:
         terminator: str = "\n",
         max_commands: int = 1_000_000,
         idle_timeout_s: float = 600.0,
+        physics: PhysicsConfig | str | None = None,
+        motion: MotionModel | None = None,
     ) -> None:
         self.scenario = scenario
-        self.stage = SimulatedStage(scenario, noise=noise, seed=seed)
+        self.stage = SimulatedStage(scenario, noise=noise, seed=seed, physics=physics,
+                                    motion=motion)
         self.host = host
         self.port = port
         self.faults = tuple(faults)
@@ -345,6 +363,7 @@ class CardEmulator:
             "ID?": lambda: f"aligntune card emulator (MDT693-style), {self.scenario.scenario_id}",
             "VLIMIT?": lambda: f"[{self.controller_max_v:g}]",
             "EMU:POS?": lambda: "{!r},{!r}".format(*self.stage.position_v),
+            "EMU:ACT?": lambda: "{!r},{!r}".format(*self.stage.actual_position_v),
             "SYST:ERR?": lambda: self._errors.pop(0) if self._errors else '+0,"No error"',
         }
         if upper in replies:
