@@ -363,7 +363,7 @@ class CardEmulator:
             "ID?": lambda: f"aligntune card emulator (MDT693-style), {self.scenario.scenario_id}",
             "VLIMIT?": lambda: f"[{self.controller_max_v:g}]",
             "EMU:POS?": lambda: "{!r},{!r}".format(*self.stage.position_v),
-            "EMU:ACT?": lambda: "{!r},{!r}".format(*self.stage.actual_position_v),
+            "EMU:ACT?": lambda: "{!r},{!r}".format(*map(float, self.stage.actual_position_v)),
             "SYST:ERR?": lambda: self._errors.pop(0) if self._errors else '+0,"No error"',
         }
         if upper in replies:
