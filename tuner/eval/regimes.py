@@ -88,7 +88,8 @@ _LS = {"slew_v_per_s": 100.0, "settle_s": 0.1071}
 #: on the bundled suite (docs/physics.md, ``bench/physics_margin.py``): 1.52-1.67x
 #: the NH time for the gradient aligners against 2.1-2.4x for the reset. Smaller
 #: margins are cheaper but leave the large-threshold operators' memory (8 V RMS
-#: final error at 12 V); tunable per regime.
+#: final error at 12 V, 2.6 V at 48 V; peak_fit's success falls to 86 % at 12 V:
+#: docs/physics.md, "Choosing the default margin"); tunable by name (``HS-A@24``).
 APPROACH_MARGIN_V = 111.0
 
 REGIMES: dict[str, Regime] = {
