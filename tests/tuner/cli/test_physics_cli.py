@@ -150,6 +150,7 @@ def _benchmark(scans: Path, out: Path, *extra: str) -> pd.DataFrame:
     return pd.read_csv(out / "results.csv")
 
 
+@pytest.mark.slow
 def test_benchmark_ideal_physics_is_the_run_without_the_flag_and_realistic_is_not(
     scans: Path, tmp_path: Path
 ) -> None:
