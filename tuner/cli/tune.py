@@ -208,6 +208,12 @@ def cmd_tune_all(args: argparse.Namespace) -> int:
         REGISTRY[name]
     for regime in regimes:
         get_regime(regime)
+    if args.margin_v is not None and not any(
+            get_regime(r).hysteresis == "approach" for r in regimes):
+        raise StudyError(
+            f"--margin-v {args.margin_v:g} is for the approach regimes; --regimes "
+            f"{','.join(regimes)} has none (add HS-A or LS-A)"
+        )
     configs = [_config(args, name, regime, None) for name in algorithms for regime in regimes]
     for config in configs:  # every study's values, before the first one starts
         preflight(config, args.tracking_uri, not args.no_tracking)

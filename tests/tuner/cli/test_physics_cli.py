@@ -79,6 +79,9 @@ def test_margins_on_the_command_line_are_checked(config: Path, tmp_path: Path) -
         "tune", "--algorithm", "fix_grad", "--regime", "HS-H", "--margin-v", "24",
         "--trials", "1", "--no-tracking", "--storage", storage), "is for an approach regime")
     assert_one_line_exit_2(*run_cli(
+        "tune-all", "--algorithms", "fix_grad", "--margin-v", "24", "--trials", "1",
+        "--no-tracking", "--storage", storage), "has none (add HS-A or LS-A)")
+    assert_one_line_exit_2(*run_cli(
         "align", "--config", str(config), "--scenario", SCENARIO, "--regime", "HS-NH@5"),
         "does not approach")
     assert_one_line_exit_2(*run_cli(
