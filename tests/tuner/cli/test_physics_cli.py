@@ -197,3 +197,20 @@ def test_tune_records_physics_and_margin_and_the_export_carries_them(
     code, _, err = run_cli("align", "--config", str(exported), "--scenario", SCENARIO)
     assert code == 0 and err.startswith("aligntune: warning: the config was tuned under "
                                         "physics 'realistic', this run uses 'ideal'")
+
+
+def test_tune_all_applies_the_margin_to_the_approach_regimes_only() -> None:
+    import argparse
+
+    from tuner.cli.tune import _config
+
+    args = argparse.Namespace(
+        storage="sqlite:///unused.db", sampler="tpe", seed=0, scans=None, holdout=2, seeds=1,
+        objectives=["score"], pruner="median", compute="excluded", heartbeat_s=None,
+        physics="realistic", margin_v=24.0)
+    nh, approach = (_config(args, "fix_grad", r, None) for r in ("HS-NH", "LS-A"))
+    assert (nh.regime, nh.score_bounds_au, nh.physics) == ("HS-NH", None, "realistic")
+    assert approach.regime == "LS-A@24" and approach.name == "fix_grad-LS-A@24"
+    from tuner.eval.profiles import DEFAULT_SCORE_BOUNDS_AU
+
+    assert approach.bounds_au == DEFAULT_SCORE_BOUNDS_AU["LS-A"]
