@@ -54,10 +54,10 @@ def cmd_emulate(args: argparse.Namespace) -> int:
             f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}; "
             "expected a free local port (--port)"
         ) from None
-    print(f"emulating {scenario.scenario_id} at {emulator.resource} (piezo controller and "
-          f"power meter on one port); faults: {', '.join(args.fault or []) or 'none'}; "
-          f"physics: {physics.name} ({args.regime}); Ctrl-C stops", flush=True)
-    try:
+    try:  # the banner inside: a Ctrl-C right after a client read it still stops cleanly
+        print(f"emulating {scenario.scenario_id} at {emulator.resource} (piezo controller and "
+              f"power meter on one port); faults: {', '.join(args.fault or []) or 'none'}; "
+              f"physics: {physics.name} ({args.regime}); Ctrl-C stops", flush=True)
         deadline = None if args.duration_s is None else time.monotonic() + args.duration_s
         while deadline is None or time.monotonic() < deadline:
             time.sleep(0.2)
