@@ -297,6 +297,7 @@ class PeakFit(Aligner):
     """
 
     name = "peak_fit"
+    display_name = "Peak-Fit"
     regime_aware = True
     Params = PeakFitParams
 

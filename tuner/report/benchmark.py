@@ -7,7 +7,9 @@ Writes, into one output folder:
 * ``summary.csv`` and ``summary.md``: the paper's Tables 2-5 (steps, time, accuracy,
   success with a bootstrap 95 % interval), beside the paper's own numbers;
 * ``data_profiles_steps.png``, ``data_profiles_time.png``: data profiles per regime (Figure 10);
-* ``search_paths.png``: every aligner's path on one scenario (Figure 8).
+* ``search_paths.png``: every aligner's path on one scenario (Figure 8); a regime-aware
+  aligner's path differs per regime (``paths.jsonl`` holds one per regime, with a
+  ``"regime"`` key), and the figure draws its :data:`PATHS_REGIME` path.
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ from tuner.sim.scenarios import Scenario
 #: Scenario whose search paths are drawn (paper Figure 8 uses a window centred
 #: on the peak); the first dataset's centre window.
 PATHS_OFFSET = (60, 60)
+#: Regime whose path a regime-aware aligner shows in ``search_paths.png`` (its first
+#: path when the run lacks this regime).
+PATHS_REGIME = "HS-H"
 
 
 def paper_tables() -> dict[str, Any]:
@@ -99,10 +104,7 @@ def write_outputs(
     files.append(plot_data_profiles(results, out_dir / "data_profiles_steps.png", by="steps"))
     files.append(plot_data_profiles(results, out_dir / "data_profiles_time.png", by="time_au"))
     scenario = _paths_scenario(scenarios)
-    paths: dict[str, list[tuple[float, float]]] = {}
-    for p in sorted(evaluation.paths, key=lambda p: p["seed"]):  # each aligner's first seed
-        if p["scenario_id"] == scenario.scenario_id:
-            paths.setdefault(p["algorithm"], [tuple(m) for m in p["moves"]])
+    paths = figure_paths(evaluation.paths, scenario.scenario_id)
     files.append(
         plot_search_paths(
             scenario.grid_w,
@@ -112,6 +114,26 @@ def write_outputs(
         )
     )
     return [Path(f) for f in files]
+
+
+def figure_paths(
+    paths: Sequence[Mapping[str, Any]], scenario_id: str, regime: str = PATHS_REGIME
+) -> dict[str, list[tuple[float, ...]]]:
+    """Each aligner's path on ``scenario_id`` for the search-paths figure.
+
+    The first seed's path; for a regime-aware aligner (paths carrying ``"regime"``)
+    the path of ``regime`` when present, else its first path.
+    """
+    chosen: dict[str, Mapping[str, Any]] = {}
+    for p in sorted(paths, key=lambda p: p["seed"]):
+        if p["scenario_id"] != scenario_id:
+            continue
+        held = chosen.get(p["algorithm"])
+        better = (held is not None and held["seed"] == p["seed"]
+                  and held.get("regime") != regime and p.get("regime") == regime)
+        if held is None or better:
+            chosen[p["algorithm"]] = p
+    return {name: [tuple(m) for m in p["moves"]] for name, p in chosen.items()}
 
 
 def _paths_scenario(scenarios: Sequence[Scenario]) -> Scenario:

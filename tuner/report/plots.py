@@ -41,7 +41,8 @@ _BUDGET_LABELS = {
     "time_s": "Alignment time (s)",
     "time_au": "Alignment time (a.u.)",
 }
-_MAX_PANELS = 8
+#: At most this many aligners in one search-paths figure (a 3 x 4 grid: nine and more).
+_MAX_PANELS = 12
 
 
 def algorithm_colour(algorithm: str) -> tuple[float, float, float, float]:
@@ -212,7 +213,7 @@ def plot_search_paths(
             ``grid[ix, iy]`` with x first, grid points evenly spread over
             ``window_v`` (121 x 121 at 1 V for the default window).
         paths: ``{aligner: [(x_v, y_v), ...]}`` in order, the final point last;
-            at most 8 aligners (a 2 x 4 grid).
+            at most 12 aligners (up to 4 per row).
         path: PNG file to write.
         measured_powers: optional ``{aligner: [power_w, ...]}``, one per point;
             those aligners' points are coloured by power, the others by order.

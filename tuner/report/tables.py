@@ -8,8 +8,24 @@ from typing import Any
 
 import pandas as pd
 
-from tuner.eval.profiles import REGIME_ORDER, display_name, order_algorithms, order_regimes
+from tuner.eval.profiles import (
+    PAPER_ORDER,
+    REGIME_ORDER,
+    display_name,
+    order_algorithms,
+    order_regimes,
+)
 from tuner.eval.regimes import PAPER_REGIMES
+
+#: Mark after the name of an aligner beyond the paper's seven.
+BEYOND_MARK = "†"
+#: Stands for the paper's figure where the paper has none (a beyond-paper aligner).
+NO_PAPER_FIGURE = "—"
+#: The note under the tables explaining both marks.
+BEYOND_NOTE = (
+    f"{BEYOND_MARK} beyond the paper: aligntune's own aligner; "
+    f"({NO_PAPER_FIGURE}) the paper has no figure for it."
+)
 
 #: Markdown sections: title, summary column, number format, paper table (or None).
 _SECTIONS: tuple[tuple[str, str, str, str | None], ...] = (
@@ -45,9 +61,20 @@ def _paper_value(
     return float(paper[table][algorithm][regimes.index(regime)])
 
 
+def is_beyond_paper(algorithm: str) -> bool:
+    """True for an aligner outside the paper's seven (no ``paper_order``)."""
+    return algorithm not in PAPER_ORDER
+
+
+def row_label(algorithm: str) -> str:
+    """The table's name for ``algorithm``: its display name, ``†`` if beyond the paper."""
+    name = display_name(algorithm)
+    return f"{name} {BEYOND_MARK}" if is_beyond_paper(algorithm) else name
+
+
 def _cell(
     row: pd.Series | None, column: str, fmt: str, paper_value: float | None,
-    interval: bool = False,
+    interval: bool = False, no_paper: bool = False,
 ) -> str:
     text = "-" if row is None else _fmt(float(row[column]), fmt)
     if row is not None and interval:
@@ -56,6 +83,8 @@ def _cell(
         text += f" [{low}, {high}]"
     if paper_value is not None:
         text += f" ({_fmt(paper_value, fmt)})"
+    elif no_paper:
+        text += f" ({NO_PAPER_FIGURE})"
     return text
 
 
@@ -69,13 +98,15 @@ def _table(
     if paper is not None and table in paper:
         names += list(paper[table])
     algorithms = order_algorithms(names)
+    beside_paper = paper is not None and table is not None
     body = []
     for algorithm in algorithms:
-        cells = [display_name(algorithm)]
+        cells = [row_label(algorithm)]
+        no_paper = beside_paper and is_beyond_paper(algorithm)
         for regime in regimes:
             row = index.loc[(algorithm, regime)] if (algorithm, regime) in index.index else None
             ref = _paper_value(paper, table, algorithm, regime) if table else None
-            cells.append(_cell(row, column, fmt, ref, interval))
+            cells.append(_cell(row, column, fmt, ref, interval, no_paper))
         body.append(cells)
     return _markdown_grid(["Algorithm", *regimes], body)
 
@@ -88,7 +119,10 @@ def paper_tables_markdown(
     Rows are the algorithms under the paper's display names, columns the regimes
     HS-H, HS-NH, LS-H, LS-NH. With ``paper`` (the dict of ``paper_tables.json``)
     each cell reads ``ours (paper)`` and the paper's algorithms appear even when
-    our summary lacks them; a missing figure is ``-``.
+    our summary lacks them; a missing figure is ``-``. Rows follow the paper's
+    order (``paper_order``), then the aligners beyond the paper, whose names
+    carry ``†`` and whose paper figure reads ``(—)``; a note under the tables
+    says so when any such row is present.
 
     Args:
         summary: output of :func:`summary_table`.
@@ -105,4 +139,6 @@ def paper_tables_markdown(
         heading = f"### {title}{suffix if table else ''}"
         interval = column == "success_pct"
         parts.append(f"{heading}\n\n" + _table(summary, column, fmt, table, paper, interval))
+    if any(is_beyond_paper(name) for name in summary["algorithm"]):
+        parts.append(BEYOND_NOTE)
     return "\n\n".join(parts) + "\n"

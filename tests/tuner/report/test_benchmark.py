@@ -81,3 +81,20 @@ def test_summary_has_the_paper_tables(one_scan_run: Path) -> None:
     assert {"mean_steps", "success_pct", "success_low_pct", "success_high_pct", "score"} <= set(
         summary.columns
     )
+
+
+def test_figure_paths_pick_one_regime_of_a_regime_aware_aligner() -> None:
+    from tuner.report.benchmark import figure_paths
+
+    paths = [
+        {"algorithm": "peak_fit", "scenario_id": "s", "seed": 0, "regime": "HS-NH",
+         "moves": [[1.0, 1.0]]},
+        {"algorithm": "peak_fit", "scenario_id": "s", "seed": 0, "regime": "HS-H",
+         "moves": [[2.0, 2.0]]},
+        {"algorithm": "cross", "scenario_id": "s", "seed": 1, "moves": [[4.0, 4.0]]},
+        {"algorithm": "cross", "scenario_id": "s", "seed": 0, "moves": [[3.0, 3.0]]},
+        {"algorithm": "cross", "scenario_id": "other", "seed": 0, "moves": [[9.0, 9.0]]},
+    ]
+    assert figure_paths(paths, "s") == {"peak_fit": [(2.0, 2.0)], "cross": [(3.0, 3.0)]}
+    # a run without HS-H: the regime-aware aligner's first path
+    assert figure_paths(paths[:1], "s", regime="HS-H") == {"peak_fit": [(1.0, 1.0)]}

@@ -73,14 +73,21 @@ def test_plot_search_paths_writes_png(tmp_path: Path) -> None:
     assert _read_png(out).std() > 0.01
 
 
+def test_plot_search_paths_draws_all_nine(tmp_path: Path) -> None:
+    rng = np.random.default_rng(2)
+    names = [*PAPER_ORDER, "peak_fit", "cost_aware_bo"]
+    paths = {a: [tuple(p) for p in rng.uniform(0, 120, (6, 2))] for a in names}
+    assert _read_png(plot_search_paths(_surface(), paths, tmp_path / "nine.png")).std() > 0.01
+
+
 def test_plot_search_paths_validates(tmp_path: Path) -> None:
     paths = {"cross": [(0.0, 0.0), (60.0, 60.0)]}
     with pytest.raises(ValueError, match="expected 2"):
         plot_search_paths(_surface(), paths, tmp_path / "p.png", measured_powers={"cross": [1.0]})
     with pytest.raises(ValueError, match="2-D"):
         plot_search_paths(np.zeros(5), paths, tmp_path / "p.png")
-    too_many = {f"a{i}": [(1.0, 1.0)] for i in range(9)}
-    with pytest.raises(ValueError, match="9 aligners"):
+    too_many = {f"a{i}": [(1.0, 1.0)] for i in range(13)}
+    with pytest.raises(ValueError, match="13 aligners"):
         plot_search_paths(_surface(), too_many, tmp_path / "p.png")
 
 
