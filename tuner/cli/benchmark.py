@@ -11,13 +11,76 @@ from tuner.cli.args import comma_list, non_negative_float, positive_int
 from tuner.errors import CliError
 
 
-def _resolve_algorithms(names: list[str] | None) -> list[str]:
+def _resolve_algorithms(names: list[str] | None, channels: int | None = None) -> list[str]:
     from algorithms import REGISTRY
 
-    names = names or REGISTRY.of_kind("single")
+    names = names or REGISTRY.of_kind("single" if channels is None else "array")
     for name in names:
         REGISTRY[name]  # raises ConfigError naming the value and the choices
+    check_stage_kinds(names, channels)
     return names
+
+
+def check_stage_kinds(names: list[str], channels: int | None) -> None:
+    """Refuse a single-stage aligner on an array of ``channels`` > 1, and an array
+    aligner without ``--channels`` (one line naming the value).
+
+    Raises:
+        CliError: the first aligner that cannot drive the requested card.
+    """
+    from algorithms import REGISTRY
+
+    arrays = REGISTRY.of_kind("array")
+    for name in names:
+        kind = REGISTRY[name].stage_kind
+        if channels is not None and channels > 1 and kind != "array":
+            raise CliError(
+                f"--channels {channels}: aligner {name!r} is single-stage; expected an array "
+                f"aligner ({', '.join(arrays)})"
+            )
+        if channels is None and kind == "array":
+            raise CliError(
+                f"aligner {name!r} drives a fiber array; give --channels N (N >= 1)"
+            )
+
+
+def array_spec(args: argparse.Namespace) -> Any:
+    """The :class:`~tuner.sim.array_card.ArrayDieSpec` of ``--channels``,
+    ``--die-rotation-mrad`` and ``--loopback``."""
+    from pydantic import ValidationError
+
+    from tuner.sim.array_card import ArrayDieSpec
+
+    try:
+        return ArrayDieSpec(channels=args.channels, max_rotation_mrad=args.die_rotation_mrad,
+                            loopback=args.loopback)
+    except ValidationError as exc:
+        problem = exc.errors()[0]
+        raise CliError(
+            f"array options (--channels {args.channels}, --die-rotation-mrad "
+            f"{args.die_rotation_mrad}, --loopback {args.loopback}): {problem['msg']}"
+        ) from None
+
+
+def die_seeds(text: str) -> list[int]:
+    """argparse type of ``--dies``: a count K (dies 0..K-1) or a range A-B."""
+    from tuner.eval.arrays import parse_die_seeds
+
+    try:
+        return parse_die_seeds(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_array_options(p: argparse.ArgumentParser, dies_default: str, dies_help: str) -> None:
+    """``--channels``, ``--die-rotation-mrad``, ``--dies``, ``--loopback`` (issue 18)."""
+    p.add_argument("--channels", type=positive_int,
+                   help="fiber array of N channels on the simulated array card (array aligners)")
+    p.add_argument("--die-rotation-mrad", type=non_negative_float, default=5.0,
+                   help="die rotation drawn uniformly in +-R mrad (with --channels; default 5)")
+    p.add_argument("--dies", type=die_seeds, default=die_seeds(dies_default), help=dies_help)
+    p.add_argument("--loopback", choices=["per_channel", "pairs"], default="per_channel",
+                   help="one reading per fibre, or per loopback pair (with --channels)")
 
 
 def _resolve_regimes(names: list[str] | None) -> list[str]:
@@ -75,7 +138,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     from tuner.report.benchmark import run_benchmark
     from tuner.sim.scenarios import build_suite
 
-    algorithms = _resolve_algorithms(args.algorithms)
+    algorithms = _resolve_algorithms(args.algorithms, args.channels)
     regimes = _resolve_regimes(args.regimes)
     configs = read_config_file(args.config, algorithms)
     out_dir = args.out or Path("runs/benchmarks") / datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -87,7 +150,15 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 
         tracking_uri = resolve_tracking_uri(args.tracking_uri)
         check_tracking_uri(tracking_uri)  # before the run: an unreachable store fails fast
-    scenarios = build_suite(args.scans)
+    if args.channels is not None:
+        from tuner.eval.arrays import array_problems
+
+        if args.scans is not None:
+            raise CliError(f"--scans {str(args.scans)!r} does not apply with --channels; "
+                           "the array card's dies are seeded (--dies)")
+        scenarios = array_problems(args.dies, array_spec(args))
+    else:
+        scenarios = build_suite(args.scans)
     settings = EvaluationSettings(
         regimes=tuple(regimes),
         compute=args.compute,
@@ -118,7 +189,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
             params={"algorithms": ",".join(algorithms), "regimes": ",".join(regimes),
                     "seeds": args.seeds, "compute": args.compute,
                     "scans": str(args.scans) if args.scans else "bundled",
-                    "scenarios": len(scenarios)},
+                    "scenarios": len(scenarios), "channels": args.channels or 0},
         )
         print(f"MLflow run {run_id} in experiment 'benchmark' at {mask_uri(tracking_uri)}")
     return 0
@@ -150,4 +221,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
     p.add_argument("--no-tracking", action="store_true", help="do not log the run to MLflow")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_array_options(p, "36", "with --channels: dies, a count K (seeds 0..K-1, default 36) "
+                      "or a seed range A-B")
     p.set_defaults(func=cmd_benchmark)

@@ -37,8 +37,6 @@ RESULT_COLUMNS = [
     "final_power_w", "measured_power_w", "max_power_w", "accuracy", "success", "error",
     "actual_final_x", "actual_final_y", "position_error_v",
 ]
-
-
 @dataclass(frozen=True)
 class RunTask:
     """One aligner x scenario x seed to run."""
@@ -107,6 +105,10 @@ def run_one(
     its trace is timed under every regime.
     """
     regimes = regimes or [get_regime(name) for name in settings.regimes]
+    from tuner.eval.arrays import ArrayProblem, run_array
+
+    if isinstance(scenario, ArrayProblem):  # a die of the fiber-array card (issue 18)
+        return run_array(aligner, scenario, seed, settings, regimes)
     physical = settings.physics is not None and not settings.physics.is_ideal
     if not (aligner.regime_aware or physical):
         return _run_scored(aligner, scenario, seed, settings, regimes)
@@ -317,7 +319,9 @@ def evaluate(
         paths += outcome.extra_paths
         if progress is not None:
             progress(1)
-    results = pd.DataFrame(rows, columns=RESULT_COLUMNS)
+    from tuner.eval.arrays import result_columns
+
+    results = pd.DataFrame(rows, columns=result_columns(rows))
     sort_keys = ["algorithm", "regime", "scenario_id", "seed"]
     order = {name: i for i, name in enumerate(configs)}
     results = results.sort_values(

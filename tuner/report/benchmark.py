@@ -7,7 +7,8 @@ Writes, into one output folder:
 * ``summary.csv`` and ``summary.md``: the paper's Tables 2-5 (steps, time, accuracy,
   success with a bootstrap 95 % interval), beside the paper's own numbers;
 * ``data_profiles_steps.png``, ``data_profiles_time.png``: data profiles per regime (Figure 10);
-* ``search_paths.png``: every aligner's path on one scenario (Figure 8); a regime-aware
+* ``search_paths.png``: every aligner's path on one scenario (Figure 8; for a fiber
+  array, the first die's paths in x, y and tilt); a regime-aware
   aligner's path differs per regime (``paths.jsonl`` holds one per regime, with a
   ``"regime"`` key), and the figure draws its :data:`PATHS_REGIME` path.
 """
@@ -99,10 +100,21 @@ def write_outputs(
         files.append(atomic_write_text(out_dir / "paths.jsonl", lines))
     summary = summary_table(results)
     files.append(atomic_write_text(out_dir / "summary.csv", summary.to_csv(index=False)))
-    markdown = paper_tables_markdown(summary, paper=paper_tables())
+    from tuner.eval.arrays import ArrayProblem
+
+    array_run = bool(scenarios) and isinstance(scenarios[0], ArrayProblem)
+    # the paper has no fiber-array figures: array tables stand alone
+    markdown = paper_tables_markdown(summary, paper=None if array_run else paper_tables())
     files.append(atomic_write_text(out_dir / "summary.md", markdown))
     files.append(plot_data_profiles(results, out_dir / "data_profiles_steps.png", by="steps"))
     files.append(plot_data_profiles(results, out_dir / "data_profiles_time.png", by="time_au"))
+    if array_run:  # fiber array: paths in x, y and tilt
+        from tuner.report.plots import plot_array_paths
+
+        problem = scenarios[0]
+        moves = figure_paths(evaluation.paths, problem.scenario_id)
+        files.append(plot_array_paths(problem.die(), moves, out_dir / "search_paths.png"))
+        return [Path(f) for f in files]
     scenario = _paths_scenario(scenarios)
     paths = figure_paths(evaluation.paths, scenario.scenario_id)
     files.append(

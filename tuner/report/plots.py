@@ -244,3 +244,64 @@ def plot_search_paths(
         ax.set_visible(False)
     fig.suptitle(title)
     return save_png(fig, path)
+
+
+# ----------------------------------------------------------------------------- array paths
+
+
+def plot_array_paths(
+    die: object,
+    paths: Mapping[str, Sequence[Sequence[float]]],
+    path: str | os.PathLike[str],
+    title: str | None = None,
+) -> Path:
+    """Each array aligner's path on one die in x, y and tilt, and its worst channel.
+
+    Panels: x-y (y the mean of Y1 and Y2), y-tilt, x-tilt, with the pose that
+    maximises the worst channel starred, and the worst channel's true power (%
+    of its own maximum) after each move.
+
+    Args:
+        die: the :class:`tuner.sim.array_card.ArrayDie` the paths ran on.
+        paths: ``{aligner: [(x_v, y1_v, y2_v), ...]}`` in order.
+        path: PNG file to write.
+        title: figure title; default names the die, its design and rotation.
+
+    Returns:
+        The written path.
+    """
+    if not paths:
+        raise ValueError("paths is empty; expected at least one aligner's moves")
+    truth = die.truth  # type: ignore[attr-defined]
+    geometry = die.geometry  # type: ignore[attr-defined]
+    fig = Figure(figsize=(15, 4.6), layout="constrained")
+    axes = fig.subplots(1, 4)
+    best_x, best_y, best_d = truth.best_pose_v
+    for name in order_algorithms(paths):
+        moves = np.asarray(paths[name], dtype=float).reshape(-1, 3)
+        x, y, d = moves[:, 0], 0.5 * (moves[:, 1] + moves[:, 2]), moves[:, 2] - moves[:, 1]
+        tilt = np.array([geometry.tilt_rad(v) * 1e3 for v in d])
+        colour = algorithm_colour(name)
+        axes[0].plot(x, y, "-o", ms=2.5, lw=0.8, color=colour,
+                     label=f"{display_name(name)} ({len(moves)} moves)")
+        axes[1].plot(y, tilt, "-o", ms=2.5, lw=0.8, color=colour)
+        axes[2].plot(x, tilt, "-o", ms=2.5, lw=0.8, color=colour)
+        poses = np.column_stack([x, y, d])
+        worst = (die.readings_at_poses_w(poses)  # type: ignore[attr-defined]
+                 / np.asarray(truth.own_max_w)).min(axis=1)
+        axes[3].plot(np.arange(1, len(moves) + 1), 100 * worst, "-", lw=1.0, color=colour)
+    best_tilt = geometry.tilt_rad(best_d) * 1e3
+    for ax, (a, b) in zip(axes[:3], [(best_x, best_y), (best_y, best_tilt), (best_x, best_tilt)]):
+        ax.plot([a], [b], "k*", ms=12, label="best worst-channel pose")
+    axes[0].set(xlabel="x (V)", ylabel="y = (y1 + y2) / 2 (V)", title="x-y")
+    axes[1].set(xlabel="y (V)", ylabel="tilt (mrad)", title="y-tilt")
+    axes[2].set(xlabel="x (V)", ylabel="tilt (mrad)", title="x-tilt")
+    axes[3].set(xlabel="move", ylabel="worst channel (% of own max)", ylim=(0, 102),
+                title="worst channel after each move")
+    axes[3].axhline(95, color="grey", lw=0.8, ls="--")
+    axes[0].legend(fontsize=7, loc="best")
+    rotation_mrad = die.die_rotation_rad * 1e3  # type: ignore[attr-defined]
+    fig.suptitle(title or (
+        f"{die.die_id} ({die.design}, die rotation {rotation_mrad:+.2f} mrad, "  # type: ignore[attr-defined]
+        f"{geometry.channels} readings): search paths in x, y and tilt"), fontsize=10)
+    return save_png(fig, path)

@@ -1,0 +1,172 @@
+"""Fiber-array runs (issue 18): an aligner on one die of the simulated array card.
+
+:func:`tuner.eval.evaluate.run_one` hands a run here when its problem is an
+:class:`ArrayProblem` (a die seed and the array's spec) rather than a
+:class:`~tuner.sim.scenarios.Scenario`; the pool, the tasks and the results frame
+are the single-stage ones, with the :data:`ARRAY_COLUMNS` added.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from algorithms.base import Aligner
+from algorithms.stage import Trace
+from tuner.eval.evaluate import (
+    RESULT_COLUMNS,
+    SUCCESS_RATIO,
+    EvaluationSettings,
+    RunOutcome,
+    _for_regime,
+    describe_error,
+)
+from tuner.eval.regimes import Regime, time_trace
+
+#: Extra columns of a fiber-array run (issue 18), after :data:`RESULT_COLUMNS`.
+ARRAY_COLUMNS = [
+    "channels", "min_accuracy", "uniformity_db", "final_y1", "final_y2", "final_tilt_mrad",
+    "die_rotation_mrad",
+]
+
+
+@dataclass(frozen=True)
+class ArrayProblem:
+    """One seeded die of the simulated array card: a problem for an array aligner.
+
+    Passed where a :class:`Scenario` goes (light to pickle: the die is built, and
+    cached, in the process that runs it).
+
+    Attributes:
+        die_seed: seed of :func:`tuner.sim.array_card.make_die`.
+        spec: the array and how dies vary (channels, rotation range, loopback).
+    """
+
+    die_seed: int
+    spec: Any = None  # tuner.sim.array_card.ArrayDieSpec (None: its defaults)
+
+    @property
+    def scenario_id(self) -> str:
+        return f"die_{self.die_seed:04d}"
+
+    @property
+    def dataset(self) -> str:
+        """Each die is its own "scan": studies hold out whole dies by this name."""
+        return self.scenario_id
+
+    def die(self) -> Any:
+        """The placed die (:class:`tuner.sim.array_card.ArrayDie`)."""
+        from tuner.sim.array_card import ArrayDieSpec, make_die
+
+        return make_die(self.die_seed, self.spec if self.spec is not None else ArrayDieSpec())
+
+
+def array_problems(die_seeds: Iterable[int], spec: Any = None) -> list[ArrayProblem]:
+    """One :class:`ArrayProblem` per die seed, all of ``spec``."""
+    return [ArrayProblem(int(seed), spec) for seed in die_seeds]
+
+
+def run_array(
+    aligner: Aligner,
+    problem: ArrayProblem,
+    seed: int,
+    settings: EvaluationSettings,
+    regimes: Sequence[Regime],
+) -> RunOutcome:
+    """Run ``aligner`` on one die of the array card, scored by the die's ground truth.
+
+    An array aligner (``stage_kind == "array"``) drives the
+    :class:`~tuner.sim.array_card.SimulatedArrayStage`; a single-stage aligner
+    is accepted on a one-channel die only, through
+    :class:`~algorithms.array_stage.ChannelView` (zero tilt). ``accuracy`` is
+    the worst channel's power over its own maximum (``min_accuracy``),
+    ``success`` that every channel reaches :data:`SUCCESS_RATIO`; the trace,
+    its moves ``(x, y1, y2)``, is timed under each regime (a reset when any
+    actuator lowers in the H regimes). The card's physics is ideal (the
+    ``physics`` setting does not apply); ``noise`` is each reading's.
+    A regime-aware aligner runs once per regime, as in :func:`run_one`.
+    """
+    if aligner.regime_aware and len(regimes) > 1:
+        outcomes = [run_array(_for_regime(aligner, r), problem, seed, settings, [r])
+                    for r in regimes]
+        for outcome, regime in zip(outcomes, regimes):
+            outcome.path["regime"] = regime.name
+        return RunOutcome([row for o in outcomes for row in o.rows], outcomes[0].path,
+                          [o.path for o in outcomes[1:]])
+    from algorithms.array_stage import ArrayTrace, ChannelView
+    from tuner.sim.array_card import SimulatedArrayStage
+
+    die = problem.die()
+    stage = SimulatedArrayStage(die, noise=settings.noise, seed=seed)
+    single = aligner.stage_kind != "array"
+    if single and stage.channels != 1:
+        raise ValueError(
+            f"aligner {aligner.name!r} is single-stage; a die of {stage.channels} channels "
+            "needs an array aligner"
+        )
+    error = ""
+    try:
+        trace = aligner.run(ChannelView(stage, 0) if single else stage, seed=seed)
+    except Exception as exc:  # noqa: BLE001 - one bad die must not kill a study
+        trace = getattr(exc, "partial_trace", None) or (Trace() if single else ArrayTrace())
+        error = describe_error(exc)
+    x_v, y1_v, y2_v = stage.position_v if (error or single) else trace.final_v
+    score = die.score(x_v, y1_v, y2_v)
+    worst = int(np.argmin(score["accuracies"]))
+    readings = np.asarray(trace.powers_w, dtype=float).reshape(len(trace.powers_w), -1)
+    moves = [[m[0], m[1], m[1]] if single else list(m) for m in trace.moves_v]
+    base = {
+        "algorithm": aligner.name, "scenario_id": problem.scenario_id, "dataset": die.design,
+        "offset_x": die.centre_v[0], "offset_y": die.centre_v[1], "seed": seed,
+        "steps": trace.steps, "final_x": x_v, "final_y": 0.5 * (y1_v + y2_v),
+        "final_power_w": score["powers_w"][worst],
+        "measured_power_w": float(readings.min(axis=1).max()) if readings.size else math.nan,
+        "max_power_w": die.truth.own_max_w[worst],
+        "accuracy": score["min_accuracy"],
+        "success": (not error) and score["min_accuracy"] >= SUCCESS_RATIO,
+        "error": error,
+        "actual_final_x": x_v, "actual_final_y": 0.5 * (y1_v + y2_v), "position_error_v": 0.0,
+        "channels": stage.channels, "min_accuracy": score["min_accuracy"],
+        "uniformity_db": score["uniformity_db"], "final_y1": y1_v, "final_y2": y2_v,
+        "final_tilt_mrad": die.geometry.tilt_rad(y2_v - y1_v) * 1e3,
+        "die_rotation_mrad": die.die_rotation_rad * 1e3,
+    }
+    rows = []
+    for regime in regimes:
+        timing = time_trace(trace, regime, settings.compute, settings.compute_s_per_move)
+        rows.append({**base, "regime": regime.name, "motion_s": timing.motion_s,
+                     "compute_s": timing.compute_s, "time_s": timing.time_s,
+                     "time_au": timing.time_au})
+    path = {"algorithm": aligner.name, "scenario_id": problem.scenario_id, "seed": seed,
+            "moves": moves}
+    return RunOutcome(rows=rows, path=path)
+
+
+def result_columns(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """:data:`RESULT_COLUMNS`, plus :data:`ARRAY_COLUMNS` when any row is an array run."""
+    if any("channels" in row for row in rows):
+        return RESULT_COLUMNS + ARRAY_COLUMNS
+    return list(RESULT_COLUMNS)
+
+
+def parse_die_seeds(text: str) -> list[int]:
+    """Die seeds from ``"K"`` (dies 0 to K-1) or ``"A-B"`` (dies A to B, inclusive).
+
+    Raises:
+        ValueError: anything else, naming the text and the expected forms.
+    """
+    value = text.strip()
+    try:
+        if "-" in value:
+            low, high = (int(part) for part in value.split("-", 1))
+            if 0 <= low <= high:
+                return list(range(low, high + 1))
+        elif int(value) >= 1:
+            return list(range(int(value)))
+    except ValueError:
+        pass
+    raise ValueError(f"dies {text!r}: expected a count K >= 1 or a seed range A-B with 0 <= A <= B")
