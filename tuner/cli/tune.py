@@ -43,6 +43,12 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
     p.add_argument("--no-tracking", action="store_true", help="do not log to MLflow")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from tuner.cli.benchmark import add_array_options, die_seeds
+
+    add_array_options(p, "0-35", "with --channels: training dies, a seed range A-B "
+                      "(default 0-35) or a count K")
+    p.add_argument("--heldout-dies", type=die_seeds, default=die_seeds("1000-1035"),
+                   help="with --channels: held-out dies, a seed range A-B (default 1000-1035)")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -69,8 +75,18 @@ def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | N
         sampler=args.sampler, seed=args.seed, scans_dir=args.scans, holdout=args.holdout,
         seeds=args.seeds, objectives=tuple(args.objectives), pruner=args.pruner,
         compute=args.compute,
+        **_array_fields(args),
         **({"heartbeat_s": args.heartbeat_s} if args.heartbeat_s is not None else {}),
     )
+
+
+def _array_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """StudyConfig fields of ``--channels`` and its options (empty without it)."""
+    if args.channels is None:
+        return {}
+    return {"channels": args.channels, "die_rotation_mrad": args.die_rotation_mrad,
+            "loopback": args.loopback, "train_dies": (args.dies[0], args.dies[-1]),
+            "heldout_dies": (args.heldout_dies[0], args.heldout_dies[-1])}
 
 
 def _check_storage(url: str) -> None:
@@ -169,7 +185,8 @@ def cmd_tune_all(args: argparse.Namespace) -> int:
     from algorithms import REGISTRY
     from tuner.eval.regimes import PAPER_REGIMES, get_regime
 
-    algorithms = args.algorithms or REGISTRY.of_kind("single")
+    kind = "single" if args.channels is None else "array"
+    algorithms = args.algorithms or REGISTRY.of_kind(kind)
     regimes = args.regimes or list(PAPER_REGIMES)
     for name in algorithms:
         REGISTRY[name]

@@ -48,6 +48,14 @@ class StudyConfig:
             stale. Default :func:`default_heartbeat_s`.
         physics: piezo physics of the simulated card: ``ideal`` (the paper's),
             ``realistic`` or a YAML file (:func:`tuner.sim.physics.load_physics`).
+        channels: fiber array of this many channels (issue 18; None: single fibre,
+            the scan suite). With it the problems are seeded dies of the array card:
+            ``train_dies`` to train on, ``heldout_dies`` held out (the hold-out is
+            those dies, whatever ``holdout`` says).
+        die_rotation_mrad: with ``channels``: die rotation range (+- mrad).
+        loopback: with ``channels``: ``per_channel`` or ``pairs`` readings.
+        train_dies: with ``channels``: die seeds ``(first, last)``, inclusive.
+        heldout_dies: with ``channels``: held-out die seeds ``(first, last)``, inclusive.
     """
 
     algorithm: str
@@ -66,6 +74,25 @@ class StudyConfig:
     score_bounds_au: tuple[float, float] | None = None
     heartbeat_s: int = field(default_factory=default_heartbeat_s)
     physics: str = "ideal"
+    channels: int | None = None
+    die_rotation_mrad: float = 5.0
+    loopback: str = "per_channel"
+    train_dies: tuple[int, int] = (0, 35)
+    heldout_dies: tuple[int, int] = (1000, 1035)
+
+    def __post_init__(self) -> None:
+        if self.channels is not None:  # the held-out dies are the hold-out
+            first, last = self.heldout_dies
+            object.__setattr__(
+                self, "holdout", tuple(f"die_{seed:04d}" for seed in range(first, last + 1))
+            )
+
+    def array_spec(self) -> object:
+        """The :class:`~tuner.sim.array_card.ArrayDieSpec` of an array study."""
+        from tuner.sim.array_card import ArrayDieSpec
+
+        return ArrayDieSpec(channels=self.channels, max_rotation_mrad=self.die_rotation_mrad,
+                            loopback=self.loopback)
 
     @property
     def name(self) -> str:
@@ -93,6 +120,38 @@ class StudyConfig:
         if self.heartbeat_s < 1:
             raise StudyError(f"heartbeat_s={self.heartbeat_s}; expected an integer >= 1")
         load_physics(self.physics)  # PhysicsConfigError names the value
+        self._validate_array()
+
+    def _validate_array(self) -> None:
+        from algorithms import REGISTRY
+
+        kind = REGISTRY[self.algorithm].stage_kind
+        if self.channels is None:
+            if kind == "array":
+                raise StudyError(f"aligner {self.algorithm!r} drives a fiber array; "
+                                 "give --channels N (N >= 1)")
+            return
+        if self.channels > 1 and kind != "array":
+            raise StudyError(f"--channels {self.channels}: aligner {self.algorithm!r} is "
+                             f"single-stage; expected an array aligner "
+                             f"({', '.join(REGISTRY.of_kind('array'))})")
+        for label, (first, last) in (("train", self.train_dies), ("held-out", self.heldout_dies)):
+            if not 0 <= first <= last:
+                raise StudyError(f"{label} dies {first}-{last}; expected a seed range A-B "
+                                 "with 0 <= A <= B")
+        if max(self.train_dies[0], self.heldout_dies[0]) <= min(self.train_dies[1],
+                                                                 self.heldout_dies[1]):
+            raise StudyError(f"train dies {self.train_dies[0]}-{self.train_dies[1]} overlap "
+                             f"held-out dies {self.heldout_dies[0]}-{self.heldout_dies[1]}; "
+                             "expected disjoint ranges")
+        from pydantic import ValidationError
+
+        try:
+            self.array_spec()
+        except ValidationError as exc:
+            raise StudyError(f"array options (channels {self.channels}, die rotation "
+                             f"{self.die_rotation_mrad} mrad, loopback {self.loopback!r}): "
+                             f"{exc.errors()[0]['msg']}") from None
 
 
 @dataclass(frozen=True)
@@ -144,7 +203,13 @@ def training_order(scenarios: Sequence[Scenario], seed: int) -> list[Scenario]:
 
 
 def load_scenarios(config: StudyConfig) -> list[Scenario]:
-    """The suite the study tunes on."""
+    """The suite the study tunes on (an array study: its training and held-out dies)."""
+    if config.channels is not None:
+        from tuner.eval.arrays import array_problems
+
+        seeds = [seed for first, last in (config.train_dies, config.heldout_dies)
+                 for seed in range(first, last + 1)]
+        return array_problems(seeds, config.array_spec())  # type: ignore[return-value]
     scenarios = build_suite(config.scans_dir)
     if not scenarios:
         raise ConfigError(f"no scenarios in {config.scans_dir}")
