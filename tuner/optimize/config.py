@@ -135,6 +135,9 @@ class StudyConfig:
             raise StudyError(f"--channels {self.channels}: aligner {self.algorithm!r} is "
                              f"single-stage; expected an array aligner "
                              f"({', '.join(REGISTRY.of_kind('array'))})")
+        if not load_physics(self.physics).is_ideal:
+            raise StudyError(f"physics {self.physics!r} with --channels {self.channels}: the "
+                             "array card has ideal physics only; expected 'ideal'")
         for label, (first, last) in (("train", self.train_dies), ("held-out", self.heldout_dies)):
             if not 0 <= first <= last:
                 raise StudyError(f"{label} dies {first}-{last}; expected a seed range A-B "

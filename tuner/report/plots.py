@@ -301,7 +301,8 @@ def plot_array_paths(
     axes[3].axhline(95, color="grey", lw=0.8, ls="--")
     axes[0].legend(fontsize=7, loc="best")
     rotation_mrad = die.die_rotation_rad * 1e3  # type: ignore[attr-defined]
+    name = f"{die.die_id} ({die.design}"  # type: ignore[attr-defined]
     fig.suptitle(title or (
-        f"{die.die_id} ({die.design}, die rotation {rotation_mrad:+.2f} mrad, "  # type: ignore[attr-defined]
+        f"{name}, die rotation {rotation_mrad:+.2f} mrad, "
         f"{geometry.channels} readings): search paths in x, y and tilt"), fontsize=10)
     return save_png(fig, path)

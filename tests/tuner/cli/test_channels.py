@@ -75,6 +75,7 @@ def test_array_study_trains_and_holds_out_die_ranges() -> None:
     ({"algorithm": "array_bo"}, "--channels N"),
     ({"algorithm": "array_bo", "channels": 8, "train_dies": (0, 10), "heldout_dies": (5, 20)},
      "overlap"),
+    ({"algorithm": "array_bo", "channels": 8, "physics": "realistic"}, "ideal physics only"),
 ])
 def test_array_study_refuses_bad_settings(fields: dict, needle: str) -> None:
     config = StudyConfig(regime="HS-NH", storage="sqlite://", **fields)
