@@ -110,3 +110,14 @@ def test_algorithm_colours_are_stable_and_distinct() -> None:
 
     expected = colormaps["tab20"](zlib.crc32(b"my_new_aligner") % 20)
     assert tuple(algorithm_colour("my_new_aligner")) == tuple(expected)
+
+
+def test_plot_array_paths_writes_png_and_validates(tmp_path: Path) -> None:
+    from tuner.report.plots import plot_array_paths
+    from tuner.sim.array_card import ArrayDieSpec, make_die
+
+    die = make_die(0, ArrayDieSpec(channels=2))
+    paths = {"array_fix_grad": [(10.0, 20.0, 20.0), (40.0, 50.0, 52.0), (60.0, 60.0, 61.0)]}
+    assert _read_png(plot_array_paths(die, paths, tmp_path / "a.png")).std() > 0.01
+    with pytest.raises(ValueError, match="empty"):
+        plot_array_paths(die, {}, tmp_path / "b.png")
