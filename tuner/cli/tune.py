@@ -49,6 +49,12 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--margin-v", type=non_negative_float, default=None,
                    help="approach margin in V for HS-A/LS-A (default the regime's, 111); "
                         "the study's regime becomes e.g. HS-A@24")
+    from tuner.cli.benchmark import add_array_options, die_seeds
+
+    add_array_options(p, "0-35", "with --channels: training dies, a seed range A-B "
+                      "(default 0-35) or a count K")
+    p.add_argument("--heldout-dies", type=die_seeds, default=die_seeds("1000-1035"),
+                   help="with --channels: held-out dies, a seed range A-B (default 1000-1035)")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -93,9 +99,19 @@ def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | N
         sampler=args.sampler, seed=args.seed, scans_dir=args.scans, holdout=args.holdout,
         seeds=args.seeds, objectives=tuple(args.objectives), pruner=args.pruner,
         compute=args.compute,
+        **_array_fields(args),
         **({"heartbeat_s": args.heartbeat_s} if args.heartbeat_s is not None else {}),
         **extra,
     )
+
+
+def _array_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """StudyConfig fields of ``--channels`` and its options (empty without it)."""
+    if args.channels is None:
+        return {}
+    return {"channels": args.channels, "die_rotation_mrad": args.die_rotation_mrad,
+            "loopback": args.loopback, "train_dies": (args.dies[0], args.dies[-1]),
+            "heldout_dies": (args.heldout_dies[0], args.heldout_dies[-1])}
 
 
 def _check_storage(url: str) -> None:
@@ -202,7 +218,8 @@ def cmd_tune_all(args: argparse.Namespace) -> int:
     from algorithms import REGISTRY
     from tuner.eval.regimes import PAPER_REGIMES, get_regime
 
-    algorithms = args.algorithms or REGISTRY.of_kind("single")
+    kind = "single" if args.channels is None else "array"
+    algorithms = args.algorithms or REGISTRY.of_kind(kind)
     regimes = args.regimes or list(PAPER_REGIMES)
     for name in algorithms:
         REGISTRY[name]

@@ -200,14 +200,12 @@ def test_tune_records_physics_and_margin_and_the_export_carries_them(
 
 
 def test_tune_all_applies_the_margin_to_the_approach_regimes_only() -> None:
-    import argparse
-
+    from tuner.cli.main import build_parser
     from tuner.cli.tune import _config
 
-    args = argparse.Namespace(
-        storage="sqlite:///unused.db", sampler="tpe", seed=0, scans=None, holdout=2, seeds=1,
-        objectives=["score"], pruner="median", compute="excluded", heartbeat_s=None,
-        physics="realistic", margin_v=24.0)
+    args = build_parser().parse_args(
+        ["tune-all", "--trials", "1", "--storage", "sqlite:///unused.db", "--objectives", "score",
+         "--compute", "excluded", "--physics", "realistic", "--margin-v", "24"])
     nh, approach = (_config(args, "fix_grad", r, None) for r in ("HS-NH", "LS-A"))
     assert (nh.regime, nh.score_bounds_au, nh.physics) == ("HS-NH", None, "realistic")
     assert approach.regime == "LS-A@24" and approach.name == "fix_grad-LS-A@24"
