@@ -41,3 +41,7 @@ class CliError(TunerError, ValueError):
 
 class UnknownRegimeError(TunerError, ValueError):
     """A regime name (or hysteresis strategy) that is not one of the known ones."""
+
+
+class ClusterError(TunerError):
+    """A Dask cluster that cannot be used: unreachable, without workers, or running other code."""

@@ -72,6 +72,7 @@ def read_config_file(path: Path | None, algorithms: list[str]) -> dict[str, dict
 def cmd_benchmark(args: argparse.Namespace) -> int:
     """Run the benchmark, print its summary and log it to MLflow (unless ``--no-tracking``)."""
     from tuner.eval.evaluate import EvaluationSettings, default_jobs
+    from tuner.eval.executors import open_executor
     from tuner.report.benchmark import run_benchmark
     from tuner.sim.scenarios import build_suite
 
@@ -87,6 +88,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 
         tracking_uri = resolve_tracking_uri(args.tracking_uri)
         check_tracking_uri(tracking_uri)  # before the run: an unreachable store fails fast
+    executor = open_executor(args.jobs or default_jobs(), args.scheduler)  # fails fast
     scenarios = build_suite(args.scans)
     settings = EvaluationSettings(
         regimes=tuple(regimes),
@@ -99,10 +101,11 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         out_dir,
         settings,
         seeds=list(range(args.seeds)),
-        jobs=args.jobs or default_jobs(),
         save_paths=args.save_paths,
         progress=not args.quiet,
+        executor=executor,
     )
+    executor.close()
     print((out_dir / "summary.md").read_text())
     n_runs = len(output.evaluation.paths)
     print(f"{n_runs} runs, {len(output.evaluation.results)} rows in {output.wall_s:.1f} s wall")
@@ -133,6 +136,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", type=positive_int, default=1, help="seeds per scenario")
     p.add_argument("--config", type=Path, help="YAML parameter overrides per aligner")
     p.add_argument("--jobs", type=positive_int, help="worker processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:8786",
+                   help="run on this Dask scheduler's workers instead (ignores --jobs)")
     p.add_argument("--out", type=Path, help="output folder (default runs/benchmarks/<time>)")
     p.add_argument("--save-paths", action="store_true", help="also write paths.jsonl")
     p.add_argument(

@@ -2,27 +2,27 @@
 
 One run is one aligner x scenario x seed; its trace is timed under every
 requested regime (Eq. 2-3 is a pure function of the trace), so a run yields
-one results row per regime. Runs go through a process pool with one torch
-thread per worker; ``jobs=1`` runs in-process (tests, the tuner's inner loop).
+one results row per regime. Runs go through an executor
+(:mod:`tuner.eval.executors`): a local process pool with one torch thread per
+worker (``jobs=1`` runs in-process: tests, the tuner's inner loop), or Dask.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import traceback
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from algorithms.base import REGISTRY, Aligner, make_aligner
+from algorithms.base import Aligner, make_aligner
 from algorithms.errors import AligntuneError, StageFaultError
 from algorithms.stage import Trace
+from tuner.eval.executors import Executor, iter_outcomes
+from tuner.eval.executors import default_jobs  # noqa: F401 - re-exported for callers
 from tuner.eval.regimes import PAPER_REGIMES, ComputeMode, Regime, get_regime, time_trace
 from tuner.sim.physics import PhysicsConfig
 from tuner.sim.probe_card import MeterNoise, SimulatedStage
@@ -216,35 +216,6 @@ def describe_error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc} ({os.path.basename(last.filename)}:{last.lineno})"
 
 
-# --- process pool -------------------------------------------------------------
-
-_WORKER_STATE: dict[str, Any] = {}
-
-
-def _init_worker(scenarios: Sequence[Scenario], settings: EvaluationSettings) -> None:
-    import torch
-
-    torch.set_num_threads(1)
-    _WORKER_STATE["scenarios"] = scenarios
-    _WORKER_STATE["settings"] = settings
-    _WORKER_STATE["regimes"] = [get_regime(name) for name in settings.regimes]
-    _WORKER_STATE["aligners"] = {}
-
-
-def _run_task(task: RunTask) -> RunOutcome:
-    key = (task.algorithm, json.dumps(task.params, sort_keys=True))  # params may hold lists
-    aligners = _WORKER_STATE["aligners"]
-    if key not in aligners:
-        aligners[key] = make_aligner(task.algorithm, task.params)
-    return run_one(
-        aligners[key],
-        _WORKER_STATE["scenarios"][task.scenario_index],
-        task.seed,
-        _WORKER_STATE["settings"],
-        _WORKER_STATE["regimes"],
-    )
-
-
 def make_tasks(
     configs: Mapping[str, Mapping[str, Any]],
     n_scenarios: int,
@@ -260,32 +231,6 @@ def make_tasks(
     return tasks
 
 
-def iter_outcomes(
-    tasks: Sequence[RunTask],
-    scenarios: Sequence[Scenario],
-    settings: EvaluationSettings,
-    jobs: int = 1,
-) -> Iterator[RunOutcome]:
-    """Yield each task's outcome as it completes (in-process when ``jobs == 1``)."""
-    if jobs <= 1:
-        _init_worker(scenarios, settings)
-        for task in tasks:
-            yield _run_task(task)
-        return
-    # Heavy tasks (BO) first keeps both cores busy to the end.
-    heavy = {name for name in {t.algorithm for t in tasks} if REGISTRY[name].expensive}
-    order = sorted(range(len(tasks)), key=lambda i: tasks[i].algorithm not in heavy)
-    with ProcessPoolExecutor(
-        max_workers=jobs,
-        mp_context=get_context("spawn"),
-        initializer=_init_worker,
-        initargs=(scenarios, settings),
-    ) as pool:
-        futures = [pool.submit(_run_task, tasks[i]) for i in order]
-        for future in as_completed(futures):
-            yield future.result()
-
-
 def evaluate(
     configs: Mapping[str, Mapping[str, Any]],
     scenarios: Sequence[Scenario],
@@ -293,6 +238,7 @@ def evaluate(
     seeds: Iterable[int] = (0,),
     jobs: int = 1,
     progress: Callable[[int], None] | None = None,
+    executor: Executor | None = None,
 ) -> Evaluation:
     """Run every aligner of ``configs`` on every scenario and seed.
 
@@ -301,8 +247,10 @@ def evaluate(
         scenarios: the problems.
         settings: regimes, compute mode, noise.
         seeds: seeds for stochastic aligners (deterministic ones run once).
-        jobs: worker processes (1: in-process).
+        jobs: worker processes (1: in-process) when no ``executor`` is given.
         progress: called with the number of runs just completed.
+        executor: where the runs execute (default: ``LocalExecutor(jobs)``;
+            :class:`tuner.eval.executors.DaskExecutor` for a cluster).
 
     Returns:
         One results row per aligner x regime x scenario x seed, and the paths.
@@ -311,7 +259,7 @@ def evaluate(
     tasks = make_tasks(configs, len(scenarios), seeds)
     rows: list[dict[str, Any]] = []
     paths: list[dict[str, Any]] = []
-    for outcome in iter_outcomes(tasks, scenarios, settings, jobs):
+    for outcome in iter_outcomes(tasks, scenarios, settings, jobs, executor):
         rows += outcome.rows
         paths.append(outcome.path)
         paths += outcome.extra_paths
@@ -325,11 +273,3 @@ def evaluate(
     ).reset_index(drop=True)
     paths.sort(key=lambda p: (order[p["algorithm"]], p["scenario_id"], p["seed"]))
     return Evaluation(results=results, paths=paths)
-
-
-def default_jobs() -> int:
-    """All cores this process may use."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1

@@ -23,6 +23,7 @@ from typing import Any
 import pandas as pd
 
 from tuner.eval.evaluate import Evaluation, EvaluationSettings, evaluate
+from tuner.eval.executors import Executor
 from algorithms.files import atomic_write_text
 from tuner.sim.scenarios import Scenario
 
@@ -57,8 +58,9 @@ def run_benchmark(
     jobs: int = 1,
     save_paths: bool = False,
     progress: bool = True,
+    executor: Executor | None = None,
 ) -> BenchmarkOutput:
-    """Run the benchmark and write every output file into ``out_dir``."""
+    """Run the benchmark (on ``executor``, else ``jobs`` local workers) and write ``out_dir``."""
     from tqdm import tqdm
 
     from tuner.eval.evaluate import make_tasks
@@ -67,7 +69,8 @@ def run_benchmark(
     started = time.perf_counter()
     with tqdm(total=n_runs, desc="benchmark", unit="run", disable=not progress) as bar:
         evaluation = evaluate(
-            configs, scenarios, settings, seeds=seeds, jobs=jobs, progress=bar.update
+            configs, scenarios, settings, seeds=seeds, jobs=jobs, progress=bar.update,
+            executor=executor,
         )
     wall_s = time.perf_counter() - started
     files = write_outputs(evaluation, scenarios, out_dir, save_paths)
