@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 #: Every extra the demo and the tests use (the base install alone is the controller's).
-EXTRAS := tune,hardware,dev
+EXTRAS := tune,hardware,cluster,dev
 
 .PHONY: demo test test-fast bench clean-venv
 

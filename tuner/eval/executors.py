@@ -36,7 +36,6 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from functools import lru_cache
 from multiprocessing import get_context
 from pathlib import Path
-from types import TracebackType
 from typing import TYPE_CHECKING, Any, TypeVar
 from urllib.parse import urlsplit
 
@@ -48,6 +47,10 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 R = TypeVar("R")
+TaskFn = Callable[[Any, Any], Any]  # (worker state, task) -> result
+SetupFn = Callable[[Any], Any]  # shared -> worker state
+KeyFn = Callable[[Any], Hashable]  # task -> its identity
+FirstFn = Callable[[Any], bool]  # task -> start it first?
 
 #: Seconds to wait for a scheduler (and for its first worker) before giving up.
 CONNECT_TIMEOUT_S = 10.0
@@ -70,7 +73,6 @@ def limit_threads() -> None:
 class Executor(ABC):
     """Runs independent tasks and yields ``(task, result)`` as each completes."""
 
-    @abstractmethod
     def map_unordered(
         self,
         run: Callable[[Any, T], R],
@@ -92,9 +94,21 @@ class Executor(ABC):
             first: tasks for which it is true are started first (the long ones,
                 so that all workers stay busy to the end).
 
-        Yields:
-            ``(task, result)`` in completion order, each task once.
+        Returns:
+            An iterator of ``(task, result)`` in completion order, each task once.
+
+        Raises:
+            ValueError: two tasks share a key.
         """
+        _check_unique(tasks, key)
+        return unique_by_key(self._run(run, tasks, shared, setup, key, first), key)
+
+    @abstractmethod
+    def _run(
+        self, run: TaskFn, tasks: Sequence[Any], shared: Any, setup: SetupFn, key: KeyFn,
+        first: FirstFn | None,
+    ) -> Iterator[tuple[Any, Any]]:
+        """The engine's part of :meth:`map_unordered` (keys already checked unique)."""
 
     def close(self) -> None:
         """Release the workers or the connection (a no-op by default)."""
@@ -102,12 +116,7 @@ class Executor(ABC):
     def __enter__(self) -> Executor:
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.close()
 
 
@@ -143,12 +152,12 @@ def unique_by_key(
 _LOCAL_STATE: dict[str, Any] = {}
 
 
-def _init_local(setup: Callable[[Any], Any], shared: Any) -> None:
+def _init_local(setup: SetupFn, shared: Any) -> None:
     limit_threads()
     _LOCAL_STATE["state"] = setup(shared)
 
 
-def _call_local(run: Callable[[Any, T], R], task: T) -> R:
+def _call_local(run: TaskFn, task: Any) -> Any:
     return run(_LOCAL_STATE["state"], task)
 
 
@@ -162,17 +171,10 @@ class LocalExecutor(Executor):
     def __init__(self, jobs: int = 1) -> None:
         self.jobs = jobs
 
-    def map_unordered(
-        self,
-        run: Callable[[Any, T], R],
-        tasks: Sequence[T],
-        *,
-        shared: Any,
-        setup: Callable[[Any], Any] = keep,
-        key: Callable[[T], Hashable] = repr,
-        first: Callable[[T], bool] | None = None,
-    ) -> Iterator[tuple[T, R]]:
-        _check_unique(tasks, key)
+    def _run(
+        self, run: TaskFn, tasks: Sequence[Any], shared: Any, setup: SetupFn, key: KeyFn,
+        first: FirstFn | None,
+    ) -> Iterator[tuple[Any, Any]]:
         if self.jobs <= 1:  # in-process, in the given order (tests, the tuner's inner loop)
             import torch
 
@@ -181,12 +183,8 @@ class LocalExecutor(Executor):
             for task in tasks:
                 yield task, run(state, task)
             return
-        with ProcessPoolExecutor(
-            max_workers=self.jobs,
-            mp_context=get_context("spawn"),
-            initializer=_init_local,
-            initargs=(setup, shared),
-        ) as pool:
+        spawn = get_context("spawn")
+        with ProcessPoolExecutor(self.jobs, spawn, _init_local, (setup, shared)) as pool:
             futures = {pool.submit(_call_local, run, task): task for task in _ordered(tasks, first)}
             for future in as_completed(futures):
                 yield futures[future], future.result()
@@ -200,14 +198,8 @@ _DASK_STATES_KEPT = 4
 _DASK_LOCK = threading.Lock()
 
 
-def _call_dask(
-    run: Callable[[Any, T], R],
-    setup: Callable[[Any], Any],
-    token: str,
-    fingerprint: str,
-    shared: Any,
-    task: T,
-) -> R:
+def _call_dask(run: TaskFn, setup: SetupFn, token: str, fingerprint: str, shared: Any,
+               task: Any) -> Any:
     """On a worker: make this run's state once (``token``), then run one task."""
     with _DASK_LOCK:
         if token not in _DASK_STATES:
@@ -316,19 +308,12 @@ class DaskExecutor(Executor):
         """Workers the scheduler knows now."""
         return len(self.client.scheduler_info(n_workers=-1)["workers"])
 
-    def map_unordered(
-        self,
-        run: Callable[[Any, T], R],
-        tasks: Sequence[T],
-        *,
-        shared: Any,
-        setup: Callable[[Any], Any] = keep,
-        key: Callable[[T], Hashable] = repr,
-        first: Callable[[T], bool] | None = None,
-    ) -> Iterator[tuple[T, R]]:
+    def _run(
+        self, run: TaskFn, tasks: Sequence[Any], shared: Any, setup: SetupFn, key: KeyFn,
+        first: FirstFn | None,
+    ) -> Iterator[tuple[Any, Any]]:
         from distributed import as_completed as dask_as_completed
 
-        _check_unique(tasks, key)
         client = self.client
         token = uuid.uuid4().hex  # per run: keys never collide with another client's
         shared_future = client.scatter(shared, broadcast=True, hash=False)
@@ -356,11 +341,14 @@ class DaskExecutor(Executor):
         try:
             done = dask_as_completed(futures, loop=client.loop, with_results=True,
                                      raise_errors=False)
-            pairs = ((by_key[f.key], _result(f, value)) for f, value in done)
-            yield from unique_by_key(pairs, key)
+            for future, value in done:
+                yield by_key[future.key], _result(future, value)
         finally:
             client.cancel(futures)
             client.cancel(shared_future)
+
+    def __enter__(self) -> DaskExecutor:
+        return self.connect()
 
     def close(self) -> None:
         if self._client is not None:
@@ -426,12 +414,8 @@ def init_run_state(shared: tuple[Sequence[Scenario], EvaluationSettings]) -> dic
     from tuner.eval.regimes import get_regime
 
     scenarios, settings = shared
-    return {
-        "scenarios": scenarios,
-        "settings": settings,
-        "regimes": [get_regime(name) for name in settings.regimes],
-        "aligners": {},
-    }
+    regimes = [get_regime(name) for name in settings.regimes]
+    return {"scenarios": scenarios, "settings": settings, "regimes": regimes, "aligners": {}}
 
 
 def run_task(state: dict[str, Any], task: RunTask) -> RunOutcome:
@@ -443,13 +427,8 @@ def run_task(state: dict[str, Any], task: RunTask) -> RunOutcome:
     config = (task.algorithm, json.dumps(task.params, sort_keys=True))  # params may hold lists
     if config not in aligners:
         aligners[config] = make_aligner(task.algorithm, task.params)
-    return run_one(
-        aligners[config],
-        state["scenarios"][task.scenario_index],
-        task.seed,
-        state["settings"],
-        state["regimes"],
-    )
+    scenario = state["scenarios"][task.scenario_index]
+    return run_one(aligners[config], scenario, task.seed, state["settings"], state["regimes"])
 
 
 def task_key(task: RunTask) -> tuple[str, str, int, int]:
@@ -478,12 +457,9 @@ def iter_outcomes(
 
     executor = executor or LocalExecutor(jobs)
     heavy = {name for name in {t.algorithm for t in tasks} if REGISTRY[name].expensive}
-    for _, outcome in executor.map_unordered(
-        run_task,
-        tasks,
-        shared=(scenarios, settings),
-        setup=init_run_state,
-        key=task_key,
+    pairs = executor.map_unordered(
+        run_task, tasks, shared=(scenarios, settings), setup=init_run_state, key=task_key,
         first=lambda task: task.algorithm in heavy,  # BO first keeps every core busy
-    ):
+    )
+    for _, outcome in pairs:
         yield outcome

@@ -1,4 +1,4 @@
-"""Executors: the local pool and a real Dask cluster give the same rows, and a killed worker loses none.
+"""Executors: the local pool and a real Dask cluster give the same rows; a killed worker loses none.
 
 The cluster tests start ``dask scheduler`` and two ``dask worker`` processes on
 127.0.0.1 (free ports, one thread each), each in its own process group, and kill
@@ -154,10 +154,24 @@ def _stop_groups(procs: list[subprocess.Popen[bytes]]) -> None:
         except ProcessLookupError:
             pass
         proc.wait(timeout=10)
-    time.sleep(0.5)
-    for proc in procs:
-        with pytest.raises(ProcessLookupError):
-            os.killpg(proc.pid, 0)  # the whole group is gone
+    groups = {proc.pid for proc in procs}
+    deadline = time.monotonic() + 20.0
+    while _live_members(groups) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _live_members(groups), "processes outlived the cluster"
+
+
+def _live_members(groups: set[int]) -> list[int]:
+    """Processes (zombies aside) whose process group is one of ``groups``."""
+    live = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # exited meanwhile
+            continue
+        if fields[0] != "Z" and int(fields[2]) in groups:
+            live.append(int(stat.parent.name))
+    return live
 
 
 @pytest.fixture(scope="module")
