@@ -13,6 +13,8 @@ must be module-level functions (they are pickled by reference and imported on
 the worker). A task is the unit of parallelism: a benchmark task is one aligner
 x scenario x seed; a wafer task is a whole wafer, sequential inside (each die's
 hint comes from the dies before it), so wafers run in parallel with each other.
+A self-contained task function ``fn(task)`` (such as ``run_wafer(spec)``) goes
+through :meth:`Executor.map_tasks`.
 
 * :class:`LocalExecutor` (the default): a spawn-context process pool on this
   machine, one torch/BLAS thread per worker; ``jobs=1`` runs in-process.
@@ -31,6 +33,7 @@ import os
 import threading
 import uuid
 from abc import ABC, abstractmethod
+from collections import Counter
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from functools import lru_cache
@@ -103,6 +106,17 @@ class Executor(ABC):
         _check_unique(tasks, key)
         return unique_by_key(self._run(run, tasks, shared, setup, key, first), key)
 
+    def map_tasks(
+        self, fn: Callable[[T], R], tasks: Sequence[T], *, key: Callable[[T], Hashable] = repr,
+        first: Callable[[T], bool] | None = None,
+    ) -> Iterator[tuple[T, R]]:
+        """:meth:`map_unordered` for self-contained tasks, ``fn(task)`` (no shared state).
+
+        For instance ``map_tasks(run_wafer, specs, key=lambda spec: spec.wafer)``:
+        one task per wafer, each sequential inside.
+        """
+        return self.map_unordered(_call_plain, tasks, shared=fn, key=key, first=first)
+
     @abstractmethod
     def _run(
         self, run: TaskFn, tasks: Sequence[Any], shared: Any, setup: SetupFn, key: KeyFn,
@@ -120,6 +134,11 @@ class Executor(ABC):
         self.close()
 
 
+def _call_plain(fn: Callable[[T], R], task: T) -> R:
+    """``run`` of :meth:`Executor.map_tasks`: the shipped state is the task function."""
+    return fn(task)
+
+
 def _ordered(tasks: Sequence[T], first: Callable[[T], bool] | None) -> list[T]:
     """``tasks`` with the ``first`` ones ahead, each group in its given order."""
     if first is None:
@@ -128,10 +147,8 @@ def _ordered(tasks: Sequence[T], first: Callable[[T], bool] | None) -> list[T]:
 
 
 def _check_unique(tasks: Sequence[T], key: Callable[[T], Hashable]) -> None:
-    keys = [key(task) for task in tasks]
-    if len(set(keys)) != len(keys):
-        seen: set[Hashable] = set()
-        dupe = next(k for k in keys if k in seen or seen.add(k))  # type: ignore[func-returns-value]
+    counts = Counter(key(task) for task in tasks)
+    for dupe in (k for k, n in counts.items() if n > 1):
         raise ValueError(f"task keys must be unique, but {dupe!r} occurs more than once")
 
 
@@ -326,17 +343,10 @@ class DaskExecutor(Executor):
                 continue
             keys = [f"aligntune-{token}-{_key_text(key(task))}" for task in group]
             by_key.update(zip(keys, group))
+            n = len(group)
             futures += client.map(
-                _call_dask,
-                [run] * len(group),
-                [setup] * len(group),
-                [token] * len(group),
-                [code_fingerprint()] * len(group),
-                [shared_future] * len(group),
-                group,
-                key=keys,
-                priority=priority,
-                pure=False,
+                _call_dask, [run] * n, [setup] * n, [token] * n, [code_fingerprint()] * n,
+                [shared_future] * n, group, key=keys, priority=priority, pure=False,
             )
         try:
             done = dask_as_completed(futures, loop=client.loop, with_results=True,

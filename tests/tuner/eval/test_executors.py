@@ -18,6 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -67,6 +68,27 @@ def toy_wafer(state: dict[str, Any], wafer: tuple[int, tuple[int, ...]]) -> list
     return rows
 
 
+def wafer_spec(spec: tuple[int, int]) -> list[dict[str, Any]]:
+    """A self-contained wafer ``(wafer, n_dies)``, as ``run_wafer(spec)`` is: Gaussian dies
+    whose peak drifts across the wafer; each die's search starts where the last one ended."""
+    from algorithms.base import make_aligner
+    from tuner.sim.probe_card import SimulatedStage
+
+    wafer, n_dies = spec
+    axis = np.arange(121.0)
+    x, y = np.meshgrid(axis, axis, indexing="ij")
+    aligner, seed, rows = make_aligner("fix_grad"), wafer, []
+    for die in range(n_dies):
+        peak = (40.0 + 6.0 * die + 3.0 * wafer, 70.0 - 4.0 * die)
+        grid = 5e-5 * np.exp(-((x - peak[0]) ** 2 + (y - peak[1]) ** 2) / (2 * 12.0**2))
+        scenario = Scenario(f"w{wafer}d{die}", "toy", 0, 0, grid, float(grid.max()), *peak)
+        trace = aligner.run(SimulatedStage(scenario, seed=seed), seed=seed)
+        rows.append({"wafer": wafer, "die": die, "seed": seed, "steps": trace.steps,
+                     "final_x": trace.final_v[0], "final_y": trace.final_v[1]})
+        seed = int(trace.final_v[0] * 1000) % 9973  # depends on the previous die
+    return rows
+
+
 def _wafer_rows(executor: executors.Executor, suite: list[Scenario]) -> pd.DataFrame:
     wafers = [(0, (0, 1, 2, 3)), (1, (4, 5, 6, 7))]
     pairs = executor.map_unordered(toy_wafer, wafers, shared=(suite, SETTINGS),
@@ -75,7 +97,19 @@ def _wafer_rows(executor: executors.Executor, suite: list[Scenario]) -> pd.DataF
     return pd.DataFrame(rows).sort_values(["wafer", "die"]).reset_index(drop=True)
 
 
+def _spec_rows(executor: executors.Executor) -> pd.DataFrame:
+    pairs = executor.map_tasks(wafer_spec, [(0, 5), (1, 5), (2, 5)], key=lambda spec: spec[0])
+    rows = [row for _, wafer_rows in pairs for row in wafer_rows]
+    return pd.DataFrame(rows).sort_values(["wafer", "die"]).reset_index(drop=True)
+
+
 # --- no cluster -----------------------------------------------------------------
+
+
+def test_self_contained_wafer_tasks_run_in_process() -> None:
+    rows = _spec_rows(LocalExecutor(1))
+    assert len(rows) == 15 and rows["seed"].nunique() > 3
+    assert rows.groupby("wafer")["die"].apply(list).tolist() == [list(range(5))] * 3
 
 
 def test_results_are_deduped_by_task_key() -> None:
@@ -224,6 +258,9 @@ def test_dask_wafers_equal_the_local_pool_row_for_row(
         remote = _wafer_rows(dask, suite)
     assert len(local) == 8 and local["seed"].nunique() > 2  # seeds chain die to die
     pd.testing.assert_frame_equal(local, remote, check_exact=True)
+    with DaskExecutor(cluster) as dask:  # self-contained wafers, as run_wafer(spec) is
+        pd.testing.assert_frame_equal(_spec_rows(LocalExecutor(1)), _spec_rows(dask),
+                                      check_exact=True)
 
 
 @pytest.mark.slow
