@@ -15,10 +15,11 @@ import math
 import statistics
 import sys
 import time
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
+from algorithms.errors import AligntuneError
 from tuner.cli.args import int_at_least, non_negative_float
 from tuner.errors import CliError
 
@@ -42,8 +43,10 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         raise CliError(f"--fault: {exc}") from None
     scenario = get_scenario(args.scenario, args.scans)
     noise = MeterNoise(relative=args.noise_relative) if args.noise_relative else None
+    physics, motion = _emulate_physics(args)
     emulator = CardEmulator(scenario, host=args.host, port=args.port, faults=faults,
-                            controller_max_v=args.controller_max_v, noise=noise, seed=args.seed)
+                            controller_max_v=args.controller_max_v, noise=noise, seed=args.seed,
+                            physics=physics, motion=motion)
     try:
         emulator.start()
     except OSError as exc:
@@ -51,10 +54,10 @@ def cmd_emulate(args: argparse.Namespace) -> int:
             f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}; "
             "expected a free local port (--port)"
         ) from None
-    print(f"emulating {scenario.scenario_id} at {emulator.resource} (piezo controller and "
-          f"power meter on one port); faults: {', '.join(args.fault or []) or 'none'}; "
-          "Ctrl-C stops", flush=True)
-    try:
+    try:  # the banner inside: a Ctrl-C right after a client read it still stops cleanly
+        print(f"emulating {scenario.scenario_id} at {emulator.resource} (piezo controller and "
+              f"power meter on one port); faults: {', '.join(args.fault or []) or 'none'}; "
+              f"physics: {physics.name} ({args.regime}); Ctrl-C stops", flush=True)
         deadline = None if args.duration_s is None else time.monotonic() + args.duration_s
         while deadline is None or time.monotonic() < deadline:
             time.sleep(0.2)
@@ -66,6 +69,15 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     print(f"stopped after {len(emulator.log)} commands; stage at x={x_v:.3f} V, y={y_v:.3f} V",
           flush=True)
     return 0
+
+
+def _emulate_physics(args: argparse.Namespace) -> tuple[Any, Any]:
+    """``--physics`` and the emulated controller's strategy (``--regime``)."""
+    from tuner.eval.regimes import get_regime
+    from tuner.sim.physics import load_physics
+
+    physics = load_physics(args.physics)  # PhysicsConfigError: one line, exit 2
+    return physics, get_regime(args.regime).motion
 
 
 # --- align --bench ---------------------------------------------------------------
@@ -87,8 +99,10 @@ def _latency_stats(values_s: list[float]) -> dict[str, Any]:
 
 
 def _check_bench_args(args: argparse.Namespace) -> None:
+    physics = getattr(args, "physics", "ideal")
     for flag, value in (("--plot", args.plot), ("--window", args.window),
-                        ("--scans", args.scans)):
+                        ("--scans", args.scans),
+                        ("--physics", None if physics == "ideal" else physics)):
         if value is not None:
             raise CliError(
                 f"{flag} needs a simulated scenario; expected it without --bench"
@@ -174,6 +188,12 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int_at_least(0), default=0, help="noise seed")
     p.add_argument("--duration-s", type=non_negative_float,
                    help="stop after this many seconds (default: at Ctrl-C)")
+    p.add_argument("--physics", default="ideal",
+                   help="piezo physics of the emulated card: ideal (default), realistic or "
+                        "FILE.yaml")
+    p.add_argument("--regime", default="HS-NH",
+                   help="with --physics: the emulated controller's hysteresis strategy and "
+                        "clock, HS-NH (default, inverse-P-I feedforward), HS-H, HS-A[@M], LS-*")
     p.set_defaults(func=cmd_emulate)
 
 
