@@ -135,6 +135,7 @@ def read_config_file(path: Path | None, algorithms: list[str]) -> dict[str, dict
 def cmd_benchmark(args: argparse.Namespace) -> int:
     """Run the benchmark, print its summary and log it to MLflow (unless ``--no-tracking``)."""
     from tuner.eval.evaluate import EvaluationSettings, default_jobs
+    from tuner.eval.executors import open_executor
     from tuner.report.benchmark import run_benchmark
     from tuner.sim.physics import load_physics
     from tuner.sim.scenarios import build_suite
@@ -164,22 +165,26 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         scenarios = array_problems(args.dies, array_spec(args))
     else:
         scenarios = build_suite(args.scans)
+    executor = open_executor(args.jobs or default_jobs(), args.scheduler)  # fails fast
     settings = EvaluationSettings(
         regimes=tuple(regimes),
         compute=args.compute,
         compute_s_per_move=args.compute_s_per_move,
         physics=None if physics.is_ideal else physics,
     )
-    output = run_benchmark(
-        configs,
-        scenarios,
-        out_dir,
-        settings,
-        seeds=list(range(args.seeds)),
-        jobs=args.jobs or default_jobs(),
-        save_paths=args.save_paths,
-        progress=not args.quiet,
-    )
+    try:
+        output = run_benchmark(
+            configs,
+            scenarios,
+            out_dir,
+            settings,
+            seeds=list(range(args.seeds)),
+            save_paths=args.save_paths,
+            progress=not args.quiet,
+            executor=executor,
+        )
+    finally:
+        executor.close()
     print((out_dir / "summary.md").read_text())
     n_runs = len(output.evaluation.paths)
     print(f"{n_runs} runs, {len(output.evaluation.results)} rows in {output.wall_s:.1f} s wall")
@@ -211,6 +216,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", type=positive_int, default=1, help="seeds per scenario")
     p.add_argument("--config", type=Path, help="YAML parameter overrides per aligner")
     p.add_argument("--jobs", type=positive_int, help="worker processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:8786",
+                   help="run on this Dask scheduler's workers instead (ignores --jobs)")
     p.add_argument("--out", type=Path, help="output folder (default runs/benchmarks/<time>)")
     p.add_argument("--save-paths", action="store_true", help="also write paths.jsonl")
     p.add_argument(
