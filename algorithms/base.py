@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from algorithms.errors import ConfigError
+from algorithms.hints import SearchHint
 from algorithms.motion import MotionModel
 from algorithms.stage import Stage, Trace, TracingStage
 
@@ -68,6 +69,8 @@ class Aligner(ABC):
     display_name: ClassVar[str]
     paper_order: ClassVar[int | None] = None
     stage_kind: ClassVar[str] = "single"
+    #: Whether :meth:`_search` takes a ``hint`` (others ignore hints: raster, arrays).
+    uses_hint: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -97,12 +100,15 @@ class Aligner(ABC):
         #: The card's motion model, for regime-aware aligners (``None``: unknown).
         self.motion = motion
 
-    def run(self, stage: Stage, seed: int | None = 0) -> Trace:
+    def run(self, stage: Stage, seed: int | None = 0, hint: SearchHint | None = None) -> Trace:
         """Align on ``stage`` and return what was done.
 
         Args:
             stage: the probe card (simulated or real).
             seed: seed of the aligner's random generator (stochastic aligners).
+            hint: a predicted optimum and its uncertainty (:mod:`algorithms.hints`);
+                ``None`` (default): today's search, trace for trace. Aligners
+                without :attr:`uses_hint` ignore it.
 
         Returns:
             The trace: every move (the final one included), every measurement
@@ -110,7 +116,11 @@ class Aligner(ABC):
         """
         tracing = TracingStage(stage)
         try:
-            self._search(tracing, np.random.default_rng(seed))
+            rng = np.random.default_rng(seed)
+            if hint is not None and self.uses_hint:
+                self._search(tracing, rng, hint=hint)  # type: ignore[call-arg]
+            else:
+                self._search(tracing, rng)
         except Exception as exc:
             # Keep what was done so far: the harness reports partial steps.
             exc.partial_trace = tracing.finish()  # type: ignore[attr-defined]
@@ -124,6 +134,10 @@ class Aligner(ABC):
     @abstractmethod
     def max_steps(self) -> int:
         """Upper bound on the measurements one run can take with these params."""
+
+    def hint_steps(self) -> int:
+        """Measurements a hint can add to :meth:`max_steps` (its pattern, when it misses)."""
+        return 0
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.params!r})"

@@ -50,6 +50,11 @@ bench's real scenarios Global BO succeeded in 79 % of runs unmasked against
 take EI's choice as it is, repeats included; a repeat that brings no
 improvement counts toward ``patience`` like any other.
 
+Hints (:mod:`algorithms.hints`): Local BO seeds with the hinted cross; Global
+BO draws its Latin hypercube in the hinted box (the GP's prior region), adds the
+unhinted one over the whole range when those points see no light, and keeps
+the whole range as its search box.
+
 Randomness (random box points, Latin hypercube, BoTorch's fit retries and
 ``optimize_acqf`` restarts) all comes from the ``rng`` given to ``_search``:
 torch is reseeded from it inside a forked RNG state, so a seed reproduces the
@@ -84,6 +89,7 @@ from algorithms.botorch_compat import (
     log_ei_helper,
 )
 from algorithms.cross import CrossSeedParams, seed_cross_scan
+from algorithms.hints import SearchHint, found_light, hint_box_v
 from algorithms.stage import Observation, Stage, best_of, clip_v, sample
 
 DTYPE = torch.float64
@@ -444,9 +450,13 @@ class LocalBO(Aligner):
     expensive = True
     params: LocalBOParams
 
-    def _search(self, stage: Stage, rng: np.random.Generator) -> None:
+    uses_hint = True
+
+    def _search(
+        self, stage: Stage, rng: np.random.Generator, hint: SearchHint | None = None
+    ) -> None:
         p = self.params
-        seed = seed_cross_scan(stage, p)
+        seed = seed_cross_scan(stage, p, hint)
         centre = best_of(seed)
         box = self.search_box(centre, stage.bounds_v)
         observations = [o for o in seed if in_box(o, box)]
@@ -470,6 +480,9 @@ class LocalBO(Aligner):
         p = self.params
         return p.seed_steps() + p.n_initial - 1 + p.max_iterations
 
+    def hint_steps(self) -> int:
+        return 2 * SearchHint(0.0, 0.0, 1.0).points_per_line - 1
+
 
 @register
 class GlobalBO(Aligner):
@@ -483,12 +496,27 @@ class GlobalBO(Aligner):
     expensive = True
     params: GlobalBOParams
 
-    def _search(self, stage: Stage, rng: np.random.Generator) -> None:
+    uses_hint = True
+
+    def _search(
+        self, stage: Stage, rng: np.random.Generator, hint: SearchHint | None = None
+    ) -> None:
         p = self.params
         low_v, high_v = stage.bounds_v
         box: Box = ((low_v, high_v), (low_v, high_v))
+        observations: list[Observation] = []
+        if hint is not None:
+            (x_low, x_high), (y_low, y_high) = hint_box_v(hint, stage.bounds_v)
+            design = qmc.LatinHypercube(d=2, rng=rng).random(p.n_initial)
+            observations = [
+                sample(stage, float(x_v), float(y_v))
+                for x_v, y_v in qmc.scale(design, [x_low, y_low], [x_high, y_high])
+            ]
+            if found_light([o.power_w for o in observations], hint):
+                bayesian_loop(stage, observations, box, p, rng)
+                return
         design = qmc.LatinHypercube(d=2, rng=rng).random(p.n_initial)
-        observations = [
+        observations += [
             sample(stage, float(x_v), float(y_v))
             for x_v, y_v in qmc.scale(design, [low_v, low_v], [high_v, high_v])
         ]
@@ -496,3 +524,6 @@ class GlobalBO(Aligner):
 
     def max_steps(self) -> int:
         return self.params.n_initial + self.params.max_iterations
+
+    def hint_steps(self) -> int:
+        return self.params.n_initial

@@ -40,6 +40,7 @@ from algorithms.bayesian import BayesianLoopParams, Box, Surrogate, in_box
 from algorithms.base import Aligner, register
 from algorithms.botorch_compat import cached_threadpool_limits
 from algorithms.cross import CrossSeedParams, seed_cross_scan
+from algorithms.hints import SearchHint
 from algorithms.motion import MotionModel
 from algorithms.stage import Observation, Stage, best_of, clip_v, sample
 
@@ -126,9 +127,13 @@ class CostAwareBO(Aligner):
             return self.motion
         return MotionModel(self.params.slew_v_per_s, self.params.settle_s, "compensated")
 
-    def _search(self, stage: Stage, rng: np.random.Generator) -> None:
+    uses_hint = True
+
+    def _search(
+        self, stage: Stage, rng: np.random.Generator, hint: SearchHint | None = None
+    ) -> None:
         p = self.params
-        seed = seed_cross_scan(stage, p)
+        seed = seed_cross_scan(stage, p, hint)
         box = self.search_box(best_of(seed), stage.bounds_v)
         observations = [o for o in seed if in_box(o, box)]
         lows, highs = [box[0][0], box[1][0]], [box[0][1], box[1][1]]
@@ -201,4 +206,7 @@ class CostAwareBO(Aligner):
     def max_steps(self) -> int:
         p = self.params
         return p.seed_steps() + p.n_initial - 1 + p.max_iterations
+
+    def hint_steps(self) -> int:
+        return 2 * SearchHint(0.0, 0.0, 1.0).points_per_line - 1
 

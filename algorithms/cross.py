@@ -6,6 +6,10 @@ fine sweeps around the coarse maximum.
 The seed sweeps X along a line at ``y = line_v`` over a coarse grid, then Y at
 the best X over the same grid less the point already measured, and returns the
 best of the 13 observations (paper Algorithm 4 lines 1-9).
+
+With a :class:`~algorithms.hints.SearchHint` both scans start as the same
+cross centred on the prediction and sized by its uncertainty; when it sees no
+light the unhinted scan follows (:mod:`algorithms.hints`).
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from algorithms.base import Aligner, AlignerParams, register
+from algorithms.hints import SearchHint, found_light, hint_axis_v
 from algorithms.raster import ScanRangeParams, axis_grid_v, in_bounds, symmetric_offsets_v
 from algorithms.stage import Observation, Stage, best_of, sample
 
@@ -48,8 +53,31 @@ class CrossSeedParams(AlignerParams):
         return n + n - (1 if self.seed_line_y_v in self.seed_grid_v else 0)
 
 
-def seed_cross_scan(stage: Stage, params: CrossSeedParams) -> list[Observation]:
-    """Run the seed cross-scan; return its observations in measurement order."""
+def hinted_cross(stage: Stage, hint: SearchHint, x_axis_v: list[float],
+                 y_axis_v: list[float]) -> list[Observation]:
+    """X along ``x_axis_v`` at the hinted Y, then Y along ``y_axis_v`` at the best X
+    (the crossing point, when on the Y axis, measured once)."""
+    line_y = min(y_axis_v, key=lambda v: abs(v - hint.y_v))
+    observations = [sample(stage, x, line_y) for x in x_axis_v]
+    x_best = best_of(observations).x_v
+    return observations + [sample(stage, x_best, y) for y in y_axis_v if y != line_y]
+
+
+def seed_cross_scan(
+    stage: Stage, params: CrossSeedParams, hint: SearchHint | None = None
+) -> list[Observation]:
+    """Run the seed cross-scan; return its observations in measurement order.
+
+    With ``hint``: first the hinted cross (``hint.points_per_line`` points per
+    axis around the prediction); the unhinted seed follows only if it saw no light.
+    """
+    if hint is not None:
+        bounds = stage.bounds_v
+        hinted = hinted_cross(stage, hint, hint_axis_v(hint.x_v, hint, bounds),
+                              hint_axis_v(hint.y_v, hint, bounds))
+        if found_light([o[2] for o in hinted], hint):
+            return hinted
+        return hinted + seed_cross_scan(stage, params)
     line_y = params.seed_line_y_v
     observations = [sample(stage, x, line_y) for x in params.seed_grid_v]
     x_best = best_of(observations).x_v
@@ -95,16 +123,25 @@ class Cross(Aligner):
             description="Half-width (V) of the fine sweeps around the coarse maximum.",
         )
 
-    def _search(self, stage: Stage, rng: np.random.Generator) -> None:
+    uses_hint = True
+
+    def _search(
+        self, stage: Stage, rng: np.random.Generator, hint: SearchHint | None = None
+    ) -> None:
         p = self.params
         bounds = stage.bounds_v
         grid = axis_grid_v(p.scan_min_v, p.scan_max_v, p.coarse_step_v)
         offsets = symmetric_offsets_v(p.fine_half_range_v, p.fine_step_v)
-        # Coarse stage.
-        sweep_x = [sample(stage, v_x, p.line_y_v) for v_x in grid]
-        x_max = best_of(sweep_x).x_v
-        sweep_y = [sample(stage, x_max, v_y) for v_y in grid]
-        y_max = best_of(sweep_y).y_v
+        # Coarse stage (with a hint: first the coarse cross around the prediction).
+        hinted = self._hinted_coarse(stage, hint) if hint is not None else []
+        if hinted and found_light([o[2] for o in hinted], hint):
+            sweep_x, sweep_y = hinted, []
+            x_max, y_max, _ = best_of(hinted)
+        else:
+            sweep_x = hinted + [sample(stage, v_x, p.line_y_v) for v_x in grid]
+            x_max = best_of(sweep_x).x_v
+            sweep_y = [sample(stage, x_max, v_y) for v_y in grid]
+            y_max = best_of(sweep_y).y_v
         # Fine refinement stage.
         fine_x = [
             sample(stage, x_max + dv, y_max) for dv in offsets if in_bounds(x_max + dv, bounds)
@@ -116,8 +153,19 @@ class Cross(Aligner):
         x_best, y_best, _ = best_of(sweep_x + sweep_y + fine_x + fine_y)
         stage.move_to(x_best, y_best)
 
+    def _hinted_coarse(self, stage: Stage, hint: SearchHint) -> list[Observation]:
+        """The coarse cross at ``coarse_step_v`` over the hinted span around the prediction."""
+        bounds = stage.bounds_v
+        count = 1 + max(2, round(2.0 * hint.half_span_v / self.params.coarse_step_v))
+        count = min(count, len(axis_grid_v(*bounds, self.params.coarse_step_v)))
+        return hinted_cross(stage, hint, hint_axis_v(hint.x_v, hint, bounds, count),
+                            hint_axis_v(hint.y_v, hint, bounds, count))
+
     def max_steps(self) -> int:
         p = self.params
         coarse = len(axis_grid_v(p.scan_min_v, p.scan_max_v, p.coarse_step_v))
         fine = len(symmetric_offsets_v(p.fine_half_range_v, p.fine_step_v))
         return 2 * coarse + 2 * fine
+
+    def hint_steps(self) -> int:
+        return 2 * len(axis_grid_v(0.0, 120.0, self.params.coarse_step_v))

@@ -8,6 +8,9 @@ Both start with the 7-point cross-scan seed (:func:`~algorithms.cross.seed_cross
   ``alpha * gradient`` with ``alpha = k / max(P, floor)`` (Eq. 5);
 - Fix-Grad moves to the best of the four cardinal neighbours while it
   improves, and shrinks the step when none does.
+
+With a :class:`~algorithms.hints.SearchHint` the seed is the hinted cross
+(:func:`~algorithms.cross.seed_cross_scan`); the climb is unchanged.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from pydantic import Field, model_validator
 
 from algorithms.base import Aligner, register
 from algorithms.cross import CrossSeedParams, seed_cross_scan
+from algorithms.hints import SearchHint
 from algorithms.motion import MotionModel
 from algorithms.planning import plan_order
 from algorithms.raster import in_bounds
@@ -102,17 +106,22 @@ class _Sampler:
 
 
 class _PlanningAligner(Aligner):
-    """A gradient aligner whose trace depends on the motion model only with ``plan_moves``.
+    """A hint-aware gradient aligner whose trace depends on the motion model only with ``plan_moves``.
 
     The class stays regime blind (``regime_aware = False``, the paper's
     behaviour); an instance built with ``plan_moves=True`` is regime aware, so
     the harness gives it each regime's motion model.
     """
 
+    uses_hint = True
+
     def __init__(self, params=None, motion: MotionModel | None = None) -> None:  # noqa: ANN001
         super().__init__(params, motion=motion)
         if self.params.plan_moves:  # type: ignore[attr-defined]
             self.regime_aware = True  # type: ignore[misc]
+
+    def hint_steps(self) -> int:
+        return 2 * SearchHint(0.0, 0.0, 1.0).points_per_line - 1
 
 
 def _slope_w_per_v(high: Observation, low: Observation, axis: int) -> float:
@@ -185,11 +194,13 @@ class VarGrad(_PlanningAligner):
             ),
         )
 
-    def _search(self, stage: Stage, rng: np.random.Generator) -> None:
+    def _search(
+        self, stage: Stage, rng: np.random.Generator, hint: SearchHint | None = None
+    ) -> None:
         p = self.params
         h, k, floor_w, tol = p.h_v, p.k_v2, p.power_floor_w, p.converge_tol_v
         adapt, bounds = p.adapt_alpha, stage.bounds_v
-        measure = _Sampler(stage, seed_cross_scan(stage, p), p.reuse_measurements)
+        measure = _Sampler(stage, seed_cross_scan(stage, p, hint), p.reuse_measurements)
         x, y, p0 = best_of(measure.observations)  # (x0, y0)
         if p.remeasure_start:
             x, y, p0 = measure(x, y)
@@ -260,11 +271,13 @@ class FixGrad(_PlanningAligner):
                 )
             return self
 
-    def _search(self, stage: Stage, rng: np.random.Generator) -> None:
+    def _search(
+        self, stage: Stage, rng: np.random.Generator, hint: SearchHint | None = None
+    ) -> None:
         p = self.params
         delta, min_step, factor = p.initial_step_v, p.min_step_v, p.step_reduction
         skip, bounds = p.out_of_bounds == "skip", stage.bounds_v
-        measure = _Sampler(stage, seed_cross_scan(stage, p), p.reuse_measurements)
+        measure = _Sampler(stage, seed_cross_scan(stage, p, hint), p.reuse_measurements)
         x, y, p_current = best_of(measure.observations)  # (x0, y0)
         if p.remeasure_start:
             x, y, p_current = measure(x, y)

@@ -28,6 +28,10 @@ points replaces most of a hill climb's measurements.
    ``polish_mismatch`` or failed ``polish_failures`` times (ripple, skew), a
    short compass climb from ``polish_step_v`` ends the search.
 
+With a :class:`~algorithms.hints.SearchHint`, first light is the hinted cross
+(:func:`~algorithms.cross.seed_cross_scan`) for every mode size; when it sees
+no light, step 1 follows as without a hint.
+
 The run ends with a move to the best measured point. Batches (seed lines, the
 stencil, the compass neighbours, the grid) are ordered by
 :func:`~algorithms.planning.plan_order` under ``self.motion`` (regime aware);
@@ -44,7 +48,8 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from algorithms.base import Aligner, register
-from algorithms.cross import CrossSeedParams, seed_cross_scan
+from algorithms.cross import CrossSeedParams, hinted_cross, seed_cross_scan
+from algorithms.hints import SearchHint, found_light, hint_axis_v
 from algorithms.planning import plan_order
 from algorithms.raster import in_bounds
 from algorithms.stage import STAGE_MAX_V, STAGE_MIN_V, Observation, Stage, best_of, clip_v, sample
@@ -298,6 +303,7 @@ class PeakFit(Aligner):
 
     name = "peak_fit"
     regime_aware = True
+    uses_hint = True
     Params = PeakFitParams
 
     # -- helpers ------------------------------------------------------------
@@ -335,8 +341,24 @@ class PeakFit(Aligner):
             readings.append(obs[2])
         return found
 
-    def _first_light(self, stage: Stage) -> tuple[list[Observation], float, float]:
+    def _first_light(
+        self, stage: Stage, hint: SearchHint | None = None
+    ) -> tuple[list[Observation], float, float]:
         """First-light observations, the mode diameter (V) used and the floor (W)."""
+        p = self.params
+        hinted: list[Observation] = []
+        if hint is not None:
+            bounds = stage.bounds_v
+            hinted = hinted_cross(stage, hint, hint_axis_v(hint.x_v, hint, bounds),
+                                  hint_axis_v(hint.y_v, hint, bounds))
+            if found_light([o[2] for o in hinted], hint):
+                floor_w = max(min(o[2] for o in hinted), p.min_floor_w)
+                return hinted, p.mode_diameter_v, floor_w
+        seen, mode_v, floor_w = self._unhinted_first_light(stage)
+        return hinted + seen, mode_v, floor_w
+
+    def _unhinted_first_light(self, stage: Stage) -> tuple[list[Observation], float, float]:
+        """Step 1 of the module docstring: the seed (wide modes) or the grid."""
         p = self.params
         if p.uses_cross_seed():
             seen = seed_cross_scan(stage, p)
@@ -378,10 +400,12 @@ class PeakFit(Aligner):
 
     # -- the routine ----------------------------------------------------------
 
-    def _search(self, stage: Stage, rng: np.random.Generator) -> None:
+    def _search(
+        self, stage: Stage, rng: np.random.Generator, hint: SearchHint | None = None
+    ) -> None:
         p = self.params
         bounds = stage.bounds_v
-        observations, mode_v, floor_w = self._first_light(stage)
+        observations, mode_v, floor_w = self._first_light(stage, hint)
         floor_w = min(floor_w, best_of(observations)[2] / p.first_light_ratio)
         budget = p.max_fit_steps
         radius_v = p.trust_radius_per_mode * mode_v
@@ -449,3 +473,6 @@ class PeakFit(Aligner):
         first = p.seed_steps() if p.uses_cross_seed() else 0
         mode_v = p.narrow_mode_diameter_v if p.uses_cross_seed() else p.mode_diameter_v
         return first + self._grid_budget(mode_v) + p.max_fit_steps
+
+    def hint_steps(self) -> int:
+        return 2 * SearchHint(0.0, 0.0, 1.0).points_per_line - 1
