@@ -1,0 +1,1 @@
+"""Wafer campaigns: dies in probe order, a spatial predictor, hinted alignment."""
