@@ -112,7 +112,10 @@ class Predictor:
         leverage = float(f @ np.linalg.pinv(x.T @ x) @ f)
         sigma = math.sqrt(float((residual**2).sum(axis=0).mean()) / dof * (1.0 + leverage))
         if self.prior == "gp" and n >= s.min_fit_dies + 2:
-            gp_mean, gp_sigma = self._gp(x[:, 1:], residual, f[1:])
+            from threadpoolctl import threadpool_limits
+
+            with threadpool_limits(1):  # tiny matrices: threads only contend
+                gp_mean, gp_sigma = self._gp(x[:, 1:], residual, f[1:])
             mean, sigma = mean + gp_mean, gp_sigma
         return self._hint(mean, sigma, power_w)
 
