@@ -106,7 +106,9 @@ class _Sampler:
 
 
 class _PlanningAligner(Aligner):
-    """A hint-aware gradient aligner whose trace depends on the motion model only with ``plan_moves``.
+    """A gradient aligner whose trace depends on the motion model only with ``plan_moves``.
+
+    Hint aware: the seed is the hinted cross (:func:`~algorithms.cross.seed_cross_scan`).
 
     The class stays regime blind (``regime_aware = False``, the paper's
     behaviour); an instance built with ``plan_moves=True`` is regime aware, so

@@ -1,4 +1,4 @@
-"""Search hints: absent, they change nothing; good, they cut steps; wrong, they are recovered from."""
+"""Search hints: absent they change nothing, good they cut steps, wrong they are recovered from."""
 
 from __future__ import annotations
 
@@ -67,7 +67,8 @@ def test_no_hint_gives_the_pre_hint_trace(name: str, motion: str) -> None:
 def test_aligners_without_hints_ignore_them(name: str) -> None:
     aligner = make_aligner(name)
     hint = SearchHint(37.0, 78.0, 3.0, power_w=5e-5)
-    assert _digest(aligner.run(_pinned_stage(), 4, hint)) == _digest(aligner.run(_pinned_stage(), 4))
+    hinted = aligner.run(_pinned_stage(), 4, hint)
+    assert _digest(hinted) == _digest(aligner.run(_pinned_stage(), 4))
 
 
 def _true_accuracy(stage: GaussianStage, trace: Trace) -> float:

@@ -3,7 +3,9 @@
 :func:`run_wafer` is a pure top-level function of a :class:`WaferRun` (picklable,
 no shared state), so an executor can run wafers in parallel (sequential inside a
 wafer: the predictor learns die by die). :func:`run_campaign` runs them in a
-plain loop; :func:`summarise` gives one row per wafer.
+plain loop; :func:`summarise` gives one row per wafer;
+:func:`expected_seconds_per_wafer` is the production objective of a wafer run
+(for tuning an aligner for wafers).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 
 from algorithms import make_aligner
 from algorithms.stage import Trace
+from tuner.eval.cost import DEFAULT_FAILURE_COST_S
 from tuner.eval.evaluate import SUCCESS_RATIO, describe_error
 from tuner.eval.regimes import ComputeMode, get_regime, time_trace
 from tuner.sim.probe_card import SimulatedStage
@@ -157,3 +160,21 @@ def summarise(dies: Any) -> Any:
             "hinted_dies": int(group["hinted"].sum()),
         })
     return pd.DataFrame(out)
+
+
+def expected_seconds_per_wafer(
+    rows: Sequence[Mapping[str, Any]], failure_cost_s: float = DEFAULT_FAILURE_COST_S
+) -> float:
+    """Mean over wafers of (alignment seconds + failed dies x ``failure_cost_s``).
+
+    Args:
+        rows: die rows of :func:`run_wafer` (one or more wafers).
+        failure_cost_s: seconds charged per failed die (operator intervention).
+    """
+    totals: dict[Any, float] = {}
+    for row in rows:
+        cost = row["time_s"] + (0.0 if row["success"] else failure_cost_s)
+        totals[row["wafer"]] = totals.get(row["wafer"], 0.0) + cost
+    if not totals:
+        raise ValueError("no die rows; expected the rows of at least one wafer")
+    return math.fsum(totals.values()) / len(totals)

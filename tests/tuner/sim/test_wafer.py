@@ -1,4 +1,4 @@
-"""The simulated wafer: die map, probe order, a reproducible field with the documented statistics."""
+"""The simulated wafer: die map, probe order, a reproducible field with its documented spread."""
 
 from __future__ import annotations
 

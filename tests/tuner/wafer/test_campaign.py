@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from tuner.cli.main import main
-from tuner.wafer.campaign import DIE_COLUMNS, WaferRun, run_wafer
+from tuner.wafer.campaign import DIE_COLUMNS, WaferRun, expected_seconds_per_wafer, run_wafer
 
 CONTRACT_COLUMNS = ["wafer", "die", "col", "row", "order", "algorithm", "regime", "steps",
                     "time_s", "time_au", "accuracy", "success", "pred_x", "pred_y",
@@ -39,6 +39,17 @@ def test_run_wafer_is_reproducible_and_the_prior_cuts_steps() -> None:
     late = slice(8, None)
     assert sum(r["steps"] for r in rows[late]) < sum(r["steps"] for r in plain[late])
     assert all(r["success"] for r in rows)
+
+
+def test_expected_seconds_per_wafer_charges_failures_by_hand() -> None:
+    rows = [{"wafer": 0, "time_s": 1.0, "success": True},
+            {"wafer": 0, "time_s": 2.0, "success": False},
+            {"wafer": 1, "time_s": 3.0, "success": True}]
+    # wafer 0: 1 + 2 + 60 = 63 s; wafer 1: 3 s; mean 33 s.
+    assert expected_seconds_per_wafer(rows) == pytest.approx(33.0)
+    assert expected_seconds_per_wafer(rows, failure_cost_s=10.0) == pytest.approx(8.0)
+    with pytest.raises(ValueError, match="no die rows"):
+        expected_seconds_per_wafer([])
 
 
 def test_wafer_cli_writes_dies_summary_and_maps(
