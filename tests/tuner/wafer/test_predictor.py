@@ -50,7 +50,7 @@ def test_none_never_hints_and_too_little_data_falls_back() -> None:
     assert hint.power_w == pytest.approx(2e-5)
 
 
-@pytest.mark.parametrize("prior", ["affine", "gp"])
+@pytest.mark.parametrize("prior", ["affine", pytest.param("gp", marks=pytest.mark.slow)])
 def test_the_error_shrinks_as_dies_accumulate_on_an_affine_field(prior: str) -> None:
     errors, sigmas = _run(prior, 80)
     early, late = np.mean(errors[4:12]), np.mean(errors[-30:])
