@@ -32,8 +32,12 @@ def cmd_wafer(args: argparse.Namespace) -> int:
     from tuner.sim.wafer import WaferParams, die_map
     from tuner.wafer.campaign import DIE_COLUMNS, WaferRun, run_campaign, summarise
 
+    from tuner.eval.executors import open_executor
+    from tuner.sim.physics import load_physics
+
     _check_algorithm(args.algorithm)
     get_regime(args.regime)
+    load_physics(args.physics)  # PhysicsConfigError: one line, exit 2
     available = len(die_map(WaferParams()))
     if args.dies > available:
         raise CliError(f"--dies {args.dies} exceeds the wafer's {available} dies; "
@@ -50,7 +54,7 @@ def cmd_wafer(args: argparse.Namespace) -> int:
         check_tracking_uri(tracking_uri)
     specs = [
         WaferRun(args.algorithm, params, args.regime, wafer, args.seed, args.prior,
-                 args.dies, compute=args.compute, physics=getattr(args, "physics", None))
+                 args.dies, compute=args.compute, physics=args.physics)
         for wafer in range(args.wafers)
     ]
 
@@ -58,7 +62,9 @@ def cmd_wafer(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"wafer {done}/{total} done", flush=True)
 
-    dies = pd.DataFrame(run_campaign(specs, progress), columns=list(DIE_COLUMNS))
+    with open_executor(args.jobs or 1, args.scheduler) as executor:
+        rows = run_campaign(specs, progress, executor if args.wafers > 1 else None)
+    dies = pd.DataFrame(rows, columns=list(DIE_COLUMNS))
     summary = summarise(dies)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_dir / "dies.csv", dies.to_csv(index=False))
@@ -104,4 +110,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
     p.add_argument("--no-tracking", action="store_true", help="do not log the run to MLflow")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--physics", default="ideal",
+                   help="piezo physics of the card: ideal (default), realistic or FILE.yaml")
+    p.add_argument("--jobs", type=positive_int,
+                   help="worker processes running wafers in parallel (default 1)")
+    p.add_argument("--scheduler", help="Dask scheduler tcp://HOST:8786 running the wafers")
     p.set_defaults(func=cmd_wafer)

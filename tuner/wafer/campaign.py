@@ -128,14 +128,26 @@ def run_wafer(spec: WaferRun) -> list[dict[str, Any]]:
 def run_campaign(
     specs: Sequence[WaferRun],
     progress: Callable[[int, int], None] | None = None,
+    executor: Any = None,
 ) -> list[dict[str, Any]]:
-    """Run every wafer in order (in-process); all die rows, wafer after wafer."""
-    rows: list[dict[str, Any]] = []
-    for k, spec in enumerate(specs):
-        rows += run_wafer(spec)
+    """Run every wafer; all die rows, wafer after wafer.
+
+    Args:
+        specs: one :class:`WaferRun` per wafer (each sequential inside).
+        progress: called with (wafers done, wafers) after each wafer.
+        executor: a :class:`tuner.eval.executors.Executor` running wafers in
+            parallel (local pool or Dask); None runs them in order in-process.
+    """
+    if executor is None:
+        done = ((spec, run_wafer(spec)) for spec in specs)
+    else:
+        done = executor.map_tasks(run_wafer, specs, key=lambda spec: spec.wafer)
+    by_wafer: dict[int, list[dict[str, Any]]] = {}
+    for k, (spec, rows) in enumerate(done):
+        by_wafer[spec.wafer] = rows
         if progress is not None:
             progress(k + 1, len(specs))
-    return rows
+    return [row for wafer in sorted(by_wafer) for row in by_wafer[wafer]]
 
 
 def summarise(dies: Any) -> Any:

@@ -307,3 +307,16 @@ def test_a_worker_killed_mid_run_loses_and_duplicates_nothing(
     assert set(counts) == set(local) and set(counts.values()) == {1}
     for key, rows in got:
         assert pd.DataFrame(rows).equals(pd.DataFrame(local[key])), key
+
+
+@pytest.mark.slow
+def test_a_two_wafer_campaign_on_dask_equals_the_in_process_campaign(cluster: str) -> None:
+    from tuner.wafer.campaign import WaferRun, run_campaign
+
+    specs = [WaferRun("fix_grad", {}, "HS-NH", wafer, 3, "affine", 12, compute="excluded")
+             for wafer in range(2)]
+    local = pd.DataFrame(run_campaign(specs))
+    with DaskExecutor(cluster) as dask:
+        remote = pd.DataFrame(run_campaign(specs, executor=dask))
+    assert sorted(local["wafer"].unique()) == [0, 1] and len(local) == 24
+    pd.testing.assert_frame_equal(local, remote, check_exact=True)
