@@ -1,28 +1,47 @@
 """What a study is asked to do: :class:`StudyConfig`, and the training / held-out split.
 
 A study is one aligner x one regime. The split holds out whole scans (the nine
-windows of one scan are correlated), chosen with the study's seed or by name.
+windows of one scan are correlated), chosen with the study's seed or by name;
+on a suite with a ``manifest.yaml`` (:mod:`tuner.sim.world`) it first holds out
+whole *families* of dies (:func:`tuner.sim.world_files.split_by_family`), so the
+held-out figure measures kinds of die the tuner never saw.
+
+The dataclass defaults are the paper-faithful study (score objective, noiseless
+card, the bundled eight scans); ``aligntune tune``'s defaults are the production
+ones (:mod:`tuner.cli.tune`: expected seconds per die, 1 % + 1 nW noise, two
+seeds, the default tuning suite with two families held out).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from algorithms.errors import ConfigError
 from tuner.errors import StudyError
+from tuner.eval.cost import DEFAULT_FAILURE_COST_S
 from tuner.eval.profiles import DEFAULT_SCORE_BOUNDS_AU
 from tuner.eval.regimes import ComputeMode, get_regime
 from tuner.optimize.samplers import PRUNERS, SAMPLERS, check_choice
 from tuner.optimize.storage import default_heartbeat_s
 from tuner.sim.scenarios import Scenario, build_suite
 from tuner.sim.physics import load_physics
+from tuner.sim.probe_card import MeterNoise
 
 
-OBJECTIVES = {("score",): ["maximize"], ("success", "time"): ["maximize", "minimize"]}
+OBJECTIVES = {
+    ("score",): ["maximize"],
+    ("expected_s",): ["minimize"],
+    ("success", "time"): ["maximize", "minimize"],
+}
+#: Samplers that use Optuna's constraints (``Trial.set_constraint``; ``constraints_func``
+#: is deprecated since Optuna 5.0) to steer the search away from infeasible configs.
+CONSTRAINED_SAMPLERS = ("tpe", "nsga2", "gp")
 
 
 @dataclass(frozen=True)
@@ -48,6 +67,16 @@ class StudyConfig:
             stale. Default :func:`default_heartbeat_s`.
         physics: piezo physics of the simulated card: ``ideal`` (the paper's),
             ``realistic`` or a YAML file (:func:`tuner.sim.physics.load_physics`).
+        failure_cost_s: seconds charged per failed alignment in the expected
+            seconds per die (:mod:`tuner.eval.cost`).
+        min_success: when set, configs whose success lower bound (95 %) is below
+            this fraction are infeasible (samplers of :data:`CONSTRAINED_SAMPLERS`).
+        noise: meter noise ``(relative, absolute_w)`` on every measurement
+            (:class:`tuner.sim.probe_card.MeterNoise`); ``(0, 0)`` is noiseless.
+            Under noise every aligner runs ``seeds`` seeds (deterministic ones too).
+        holdout_families: on a suite with a manifest, families held out whole:
+            a count (chosen with ``seed`` among the generated families) or names.
+            Ignored (count) or refused (names) on a folder without a manifest.
     """
 
     algorithm: str
@@ -66,6 +95,23 @@ class StudyConfig:
     score_bounds_au: tuple[float, float] | None = None
     heartbeat_s: int = field(default_factory=default_heartbeat_s)
     physics: str = "ideal"
+    failure_cost_s: float = DEFAULT_FAILURE_COST_S
+    min_success: float | None = None
+    noise: tuple[float, float] = (0.0, 0.0)
+    holdout_families: int | tuple[str, ...] = 0
+
+    @property
+    def noisy(self) -> bool:
+        """True when the meter adds noise to measurements."""
+        return any(v > 0.0 for v in self.noise)
+
+    def meter_noise(self) -> MeterNoise | None:
+        """The stage's :class:`MeterNoise` (None when noiseless)."""
+        return MeterNoise(*self.noise) if self.noisy else None
+
+    def run_seeds(self, stochastic: bool) -> range:
+        """Seeds each scenario runs: all ``seeds`` when stochastic or noisy, else seed 0."""
+        return range(self.seeds) if (stochastic or self.noisy) else range(1)
 
     @property
     def name(self) -> str:
@@ -86,21 +132,34 @@ class StudyConfig:
         if tuple(self.objectives) not in OBJECTIVES:
             raise StudyError(
                 f"objectives {','.join(self.objectives)!r} are not supported; "
-                "expected 'score' or 'success,time'"
+                "expected 'expected_s', 'score' or 'success,time'"
             )
         if self.seeds < 1:
             raise StudyError(f"seeds={self.seeds}; expected an integer >= 1")
         if self.heartbeat_s < 1:
             raise StudyError(f"heartbeat_s={self.heartbeat_s}; expected an integer >= 1")
         load_physics(self.physics)  # PhysicsConfigError names the value
+        if not (math.isfinite(self.failure_cost_s) and self.failure_cost_s >= 0.0):
+            raise StudyError(f"failure_cost_s={self.failure_cost_s!r}; expected seconds >= 0")
+        if len(self.noise) != 2 or not all(math.isfinite(v) and v >= 0.0 for v in self.noise):
+            raise StudyError(f"noise={self.noise!r}; expected REL,ABS_W, both >= 0")
+        if self.min_success is not None:
+            if not (math.isfinite(self.min_success) and 0.0 <= self.min_success <= 1.0):
+                raise StudyError(f"min_success={self.min_success!r}; expected a fraction in [0, 1]")
+            if self.sampler not in CONSTRAINED_SAMPLERS:
+                raise StudyError(
+                    f"--min-success needs a sampler that handles constraints; sampler "
+                    f"{self.sampler!r} does not, expected one of {', '.join(CONSTRAINED_SAMPLERS)}"
+                )
 
 
 @dataclass(frozen=True)
 class Split:
-    """Training and held-out scenarios, split by whole scans."""
+    """Training and held-out scenarios, split by whole scans (and whole families)."""
 
     train: list[Scenario]
     heldout: list[Scenario]
+    heldout_families: list[str] = field(default_factory=list)
 
     @property
     def train_datasets(self) -> list[str]:
@@ -112,6 +171,72 @@ class Split:
 
 
 def split_scenarios(
+    scenarios: Sequence[Scenario], holdout: int | Sequence[str], seed: int,
+    holdout_families: int | Sequence[str] = 0, scans_dir: Path | None = None,
+) -> Split:
+    """Hold out whole families (suites with a manifest), then whole scans.
+
+    Args:
+        scenarios: the suite.
+        holdout: scans to hold out besides the families: a count chosen with
+            ``seed``, or dataset names.
+        seed: seed of both choices.
+        holdout_families: families held out whole: a count chosen with ``seed``
+            among the generated families (never ``bundled``), or names. Needs
+            ``scans_dir`` with a ``manifest.yaml``; without one a count is ignored
+            (today's scan split) and names are refused.
+        scans_dir: the suite's folder (None: the bundled scans, no manifest).
+    """
+    manifest = _manifest(scans_dir)
+    if manifest is None:
+        if not isinstance(holdout_families, int) and holdout_families:
+            raise StudyError(
+                f"--holdout-families {','.join(holdout_families)}: {scans_dir or 'the bundled scans'}"
+                " has no manifest.yaml naming families; expected a folder written by "
+                "'aligntune scans generate' (or the default tuning suite)"
+            )
+        return _split_scans(scenarios, holdout, seed)
+    return _split_families(scenarios, manifest, holdout, seed, holdout_families)
+
+
+def _manifest(scans_dir: Path | None) -> list[dict[str, Any]] | None:
+    from tuner.sim.world_files import MANIFEST_NAME, read_manifest
+
+    if scans_dir is None or not (Path(scans_dir) / MANIFEST_NAME).is_file():
+        return None
+    return read_manifest(scans_dir)
+
+
+def _split_families(scenarios: Sequence[Scenario], manifest: list[dict[str, Any]],
+                    holdout: int | Sequence[str], seed: int,
+                    holdout_families: int | Sequence[str]) -> Split:
+    from tuner.sim.world import WorldError
+    from tuner.sim.world_files import split_by_family
+
+    present = {s.dataset for s in scenarios}
+    rows = [r for r in manifest if str(r["dataset"]) in present]
+    if isinstance(holdout_families, int):
+        generated = sorted({str(r["family"]) for r in rows} - {"bundled"})
+        if not 0 <= holdout_families < max(len(generated), 1):
+            raise StudyError(
+                f"holdout_families={holdout_families}; expected 0 to {max(len(generated) - 1, 0)} "
+                f"(the suite has {len(generated)} generated families)"
+            )
+        families = sorted(np.random.default_rng([seed, 7]).choice(
+            generated, holdout_families, replace=False)) if holdout_families else []
+    else:
+        families = list(holdout_families)
+    try:
+        split = split_by_family(rows, families, holdout, seed)
+    except WorldError as exc:
+        raise StudyError(str(exc)) from None
+    chosen = set(split.heldout)
+    return Split(train=[s for s in scenarios if s.dataset not in chosen],
+                 heldout=[s for s in scenarios if s.dataset in chosen],
+                 heldout_families=[str(f) for f in split.heldout_families])
+
+
+def _split_scans(
     scenarios: Sequence[Scenario], holdout: int | Sequence[str], seed: int
 ) -> Split:
     """Hold out whole scans: ``holdout`` of them chosen with ``seed``, or by name."""
