@@ -67,3 +67,19 @@ def non_negative_float(text: str) -> float:
 def comma_list(text: str) -> list[str]:
     """An argparse type: ``a, b,c`` -> ``["a", "b", "c"]`` (empty items dropped)."""
     return [item.strip() for item in text.split(",") if item.strip()]
+
+
+def noise_pair(text: str) -> tuple[float, float]:
+    """An argparse type: ``REL,ABS_W`` meter noise (``0.01,1e-9``: 1 % plus 1 nW), both >= 0."""
+    parts = text.split(",")
+    try:
+        relative, absolute_w = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected REL,ABS_W, two numbers such as 0.01,1e-9 (1 % plus 1 nW)"
+        ) from None
+    if not (relative >= 0.0 and absolute_w >= 0.0) or not all(
+        v < float("inf") for v in (relative, absolute_w)
+    ):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected REL,ABS_W both finite and >= 0")
+    return relative, absolute_w

@@ -8,9 +8,25 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from tuner.cli.args import DEFAULT_STORAGE, comma_list, positive_int
+from tuner.cli.args import DEFAULT_STORAGE, comma_list, noise_pair, non_negative_float, positive_int
 from tuner.errors import StudyError
 from tuner.tracking.uris import mask_uri, sqlite_file
+
+
+#: ``tune``'s meter noise: 1 % relative plus a 1 nW floor (the bundled scans' dark
+#: readings are 0.2-0.9 nW, the generated world's dark floor 0.5-2 nW).
+DEFAULT_TUNE_NOISE = (0.01, 1e-9)
+#: Runs per scenario under noise (every aligner: noise makes deterministic ones vary).
+DEFAULT_TUNE_SEEDS = 2
+#: Generated families held out whole from the default tuning suite.
+DEFAULT_HOLDOUT_FAMILIES = 2
+
+
+def _fraction(text: str) -> float:
+    value = non_negative_float(text)
+    if value > 1.0:
+        raise argparse.ArgumentTypeError(f"got {value}; expected a fraction in [0, 1]")
+    return value
 
 
 def _holdout(text: str) -> int | tuple[str, ...]:
@@ -27,15 +43,31 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sampler", default="tpe", help="tpe, gp, cmaes, random or nsga2")
     p.add_argument("--pruner", default="median", help="median, halving or none")
     p.add_argument("--seed", type=int, default=0, help="sampler and hold-out seed")
-    p.add_argument("--scans", type=Path, help="folder of scan CSVs (default: bundled)")
+    p.add_argument("--scans", type=Path,
+                   help="folder of scan CSVs (default: the tuning suite, the bundled eight "
+                        "plus 18 generated scans, written once under $ALIGNTUNE_CACHE_DIR)")
     p.add_argument("--holdout", type=_holdout, default=2,
                    help="number of whole scans to hold out, or their names (default 2)")
-    p.add_argument("--seeds", type=positive_int, default=1,
-                   help="runs per scenario for stochastic aligners")
+    p.add_argument("--seeds", type=positive_int, default=DEFAULT_TUNE_SEEDS,
+                   help="runs per scenario (every aligner under noise, else stochastic ones; "
+                        f"default {DEFAULT_TUNE_SEEDS})")
     p.add_argument("--n-workers", type=positive_int, default=1,
                    help="worker processes on the same storage")
-    p.add_argument("--objectives", type=comma_list, default=["score"],
-                   help="'score' (default) or 'success,time' for a Pareto front")
+    p.add_argument("--objective", choices=["expected_s", "score"], default="expected_s",
+                   help="expected_s (default: minimise expected seconds per die) or score "
+                        "(the paper's data-profile score)")
+    p.add_argument("--objectives", type=comma_list, default=None,
+                   help="'success,time' for a Pareto front (overrides --objective)")
+    p.add_argument("--failure-cost-s", type=non_negative_float, default=60.0,
+                   help="seconds charged per failed alignment (default 60: one operator rescue)")
+    p.add_argument("--min-success", type=_fraction, default=None,
+                   help="configs whose 95 %% success lower bound is below P are infeasible "
+                        "(samplers tpe, nsga2, gp)")
+    p.add_argument("--noise", type=noise_pair, default=DEFAULT_TUNE_NOISE,
+                   help="meter noise REL,ABS_W on measurements (default 0.01,1e-9; 0,0: none)")
+    p.add_argument("--holdout-families", type=_holdout, default=DEFAULT_HOLDOUT_FAMILIES,
+                   help="generated families held out whole, a count or names (default "
+                        f"{DEFAULT_HOLDOUT_FAMILIES}; needs a suite with manifest.yaml)")
     p.add_argument("--compute", choices=["measured", "excluded", "fixed"], default="measured")
     p.add_argument("--heartbeat-s", type=positive_int, default=None,
                    help="database heartbeat (s): a trial silent for twice this is failed on "
@@ -64,11 +96,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | None):
     from tuner.optimize.config import StudyConfig
 
+    scans = args.scans
+    if scans is None:
+        from tuner.sim.world_files import default_suite_dir
+
+        scans = default_suite_dir()  # written on first use (load_scenarios), after the checks
+    objectives = tuple(args.objectives) if args.objectives else (args.objective,)
     return StudyConfig(
         algorithm=algorithm, regime=regime, storage=args.storage, study_name=name,
-        sampler=args.sampler, seed=args.seed, scans_dir=args.scans, holdout=args.holdout,
-        seeds=args.seeds, objectives=tuple(args.objectives), pruner=args.pruner,
-        compute=args.compute,
+        sampler=args.sampler, seed=args.seed, scans_dir=scans, holdout=args.holdout,
+        seeds=args.seeds, objectives=objectives, pruner=args.pruner,
+        compute=args.compute, failure_cost_s=args.failure_cost_s,
+        min_success=args.min_success, noise=tuple(args.noise),
+        holdout_families=args.holdout_families,
         **({"heartbeat_s": args.heartbeat_s} if args.heartbeat_s is not None else {}),
     )
 
@@ -131,7 +171,8 @@ def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
     if tracking:
         check_tracking_uri(resolve_tracking_uri(tracking_uri))
     _check_storage(config.storage)
-    split_scenarios(load_scenarios(config), config.holdout, config.seed)
+    split_scenarios(load_scenarios(config), config.holdout, config.seed,
+                    config.holdout_families, config.scans_dir)
 
 
 def _run(args: argparse.Namespace, config: Any) -> None:
@@ -214,15 +255,27 @@ def report(outcome: Any) -> str:
                          f"picks): trial {best.number}")
         return "\n".join(lines)
     rows = [("paper default", paper_default_trial(study)), ("tuned (best)", best_trial(study))]
-    lines.append("| | trial | train score | held-out score | success | median time (s) | steps |")
-    lines.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    attrs = study.user_attrs
+    families = ", ".join(attrs.get("holdout_families") or []) or "none"
+    noise = attrs.get("noise") or [0.0, 0.0]
+    lines.append(f"held-out families: {families}; objective {','.join(attrs.get('objectives', []))}"
+                 f"; failure cost {_fmt(attrs.get('failure_cost_s'), 'g')} s; noise "
+                 f"{noise[0]:g} rel + {noise[1]:g} W; seeds {attrs.get('seeds', '-')}")
+    lines.append("| | trial | expected s/die [95 % CI] | held-out s/die | train score | "
+                 "held-out score | success | median time (s) | steps |")
+    lines.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for label, trial in rows:
         if trial is None:
-            lines.append(f"| {label} | - | - | - | - | - | - |")
+            lines.append(f"| {label} | - | - | - | - | - | - | - | - |")
             continue
         a = trial.user_attrs
+        expected = (f"{_fmt(a.get('expected_s_per_die'), '.2f')} "
+                    f"[{_fmt(a.get('expected_s_per_die_ci95_low'), '.2f')}, "
+                    f"{_fmt(a.get('expected_s_per_die_ci95_high'), '.2f')}]")
         lines.append(
-            f"| {label} | {trial.number} | {_fmt(a.get('train_score'), '.4f')} | "
+            f"| {label} | {trial.number} | {expected} | "
+            f"{_fmt(a.get('heldout_expected_s_per_die'), '.2f')} | "
+            f"{_fmt(a.get('train_score'), '.4f')} | "
             f"{_fmt(a.get('heldout_score'), '.4f')} | {_fmt(a.get('success_rate'), '.1%')} | "
             f"{_fmt(a.get('median_time_s'), '.3f')} | {_fmt(a.get('mean_steps'), '.1f')} |"
         )

@@ -269,7 +269,11 @@ def training_order(scenarios: Sequence[Scenario], seed: int) -> list[Scenario]:
 
 
 def load_scenarios(config: StudyConfig) -> list[Scenario]:
-    """The suite the study tunes on."""
+    """The suite the study tunes on (the default tuning suite is written on first use)."""
+    from tuner.sim.world_files import default_suite_dir, ensure_tuning_suite
+
+    if config.scans_dir is not None and Path(config.scans_dir) == default_suite_dir():
+        ensure_tuning_suite()
     scenarios = build_suite(config.scans_dir)
     if not scenarios:
         raise ConfigError(f"no scenarios in {config.scans_dir}")

@@ -2,8 +2,13 @@
 
 Each trial suggests parameters (the aligner family's module in
 :mod:`search_spaces`), runs the aligner on the *training* scenarios and returns
-the data-profile score of :mod:`tuner.eval.profiles`; the held-out scenarios are
-scored too and recorded beside it, never optimised. Intermediate scores are
+its objective: expected seconds per die (:mod:`tuner.eval.cost`, minimised; the
+production default of ``aligntune tune``), the data-profile score of
+:mod:`tuner.eval.profiles` (maximised, paper-faithful) or (success, time); every
+trial records all of them, with intervals. The held-out scenarios are scored
+too and recorded beside it, never optimised. With ``min_success`` the trial
+sets an Optuna constraint (``Trial.set_constraint``): ``min_success`` minus the
+success rate's lower bound, feasible when <= 0. Intermediate scores are
 reported every ``report_every`` scenarios, on a fixed shuffled order, so the
 pruner can stop a hopeless trial early. Every trial is logged as an MLflow run
 nested under the invocation's parent run (:mod:`tuner.tracking.tracker`).
@@ -21,10 +26,11 @@ import pandas as pd
 
 from algorithms import make_aligner
 from algorithms.config import plain
+from tuner.eval.cost import DEFAULT_FAILURE_COST_S, expected_cost, min_success_constraint
 from tuner.eval.evaluate import EvaluationSettings, run_one
 from tuner.eval.profiles import score_runs, solved, success_interval
 from tuner.eval.regimes import get_regime
-from tuner.optimize.config import Split, StudyConfig, training_order
+from tuner.optimize.config import OBJECTIVES, Split, StudyConfig, training_order
 from tuner.tracking import tags as T
 from tuner.sim.physics import load_physics
 
@@ -33,8 +39,24 @@ from tuner.sim.physics import load_physics
 STALE_FAILURE = "its worker stopped beating (killed or lost) mid-trial; failed by the heartbeat"
 
 
-def trial_metrics(rows: pd.DataFrame, bounds_au: tuple[float, float]) -> dict[str, float]:
-    """Score and summary metrics of one trial's runs under one regime."""
+def cost_metrics(rows: pd.DataFrame, failure_cost_s: float) -> dict[str, float]:
+    """Expected seconds (and a.u.) per die with its 95 % bootstrap interval (seed 0)."""
+    cost = expected_cost(rows, failure_cost_s) if len(rows) else {}
+    nan = math.nan
+    return {
+        "expected_s_per_die": cost.get("expected_s_per_die", nan),
+        "expected_s_per_die_ci95_low": cost.get("expected_s_low", nan),
+        "expected_s_per_die_ci95_high": cost.get("expected_s_high", nan),
+        "expected_au_per_die": cost.get("expected_au_per_die", nan),
+        "expected_au_per_die_ci95_low": cost.get("expected_au_low", nan),
+        "expected_au_per_die_ci95_high": cost.get("expected_au_high", nan),
+        "failure_rate": cost.get("failure_rate", nan),
+    }
+
+
+def trial_metrics(rows: pd.DataFrame, bounds_au: tuple[float, float],
+                  failure_cost_s: float = DEFAULT_FAILURE_COST_S) -> dict[str, float]:
+    """Score, expected seconds per die and summary metrics of one trial's runs under one regime."""
     done = solved(rows)
     low, high = success_interval(done) if len(rows) else (math.nan, math.nan)
     ok = rows[rows["error"] == ""]
@@ -50,6 +72,7 @@ def trial_metrics(rows: pd.DataFrame, bounds_au: tuple[float, float]) -> dict[st
         "mean_steps": float(ok["steps"].mean()),
         "mean_accuracy": float(ok["accuracy"].mean()),
         "n_errors": int((rows["error"] != "").sum()),
+        **cost_metrics(rows, failure_cost_s),
     }
 
 
@@ -72,7 +95,8 @@ class Objective:
     def __post_init__(self) -> None:
         self._settings = EvaluationSettings(regimes=(self.config.regime,),
                                             compute=self.config.compute,
-                                            physics=load_physics(self.config.physics))
+                                            physics=load_physics(self.config.physics),
+                                            noise=self.config.meter_noise())
         self._regimes = [get_regime(self.config.regime)]
         self._train = training_order(self.split.train, self.config.seed)
         self._provenance: dict[str, str] = {}
@@ -93,13 +117,15 @@ class Objective:
         done: list[dict[str, Any]] = []  # filled as scenarios finish: a pruned trial keeps them
         try:
             rows = self._run_training(trial, aligner, done)
-            metrics = trial_metrics(rows, self.config.bounds_au)
+            metrics = trial_metrics(rows, self.config.bounds_au, self.config.failure_cost_s)
             metrics.update(self._heldout_metrics(aligner))
             for key, value in metrics.items():
                 trial.set_user_attr("train_score" if key == "score" else key, plain(value, finite=True))
+            self._constrain(trial, rows)
             state = "COMPLETE"
             return self._objective_values(metrics)
         except optuna.TrialPruned:
+            self._constrain(trial, pd.DataFrame(done))
             state = "PRUNED"
             raise
         finally:
@@ -108,40 +134,60 @@ class Objective:
     def _run_training(self, trial: optuna.Trial, aligner: Any,
                       rows: list[dict[str, Any]]) -> pd.DataFrame:
         """Run the training scenarios in order, appending to ``rows``; report and prune."""
-        seeds = range(self.config.seeds) if aligner.stochastic else range(1)
+        seeds = self.config.run_seeds(aligner.stochastic)
         single = len(self.config.objectives) == 1
         for index, scenario in enumerate(self._train, start=1):
             for seed in seeds:
                 rows += run_one(aligner, scenario, seed, self._settings, self._regimes).rows
             if single and index % self.config.report_every == 0 and index < len(self._train):
-                partial = pd.DataFrame(rows)
-                trial.report(score_runs(partial["time_au"].to_numpy(float), solved(partial),
-                                        *self.config.bounds_au), step=index)
+                trial.report(self._partial_value(pd.DataFrame(rows)), step=index)
                 if trial.should_prune():
                     raise optuna.TrialPruned(f"pruned after {index} scenarios")
         return pd.DataFrame(rows)
 
+    def _partial_value(self, partial: pd.DataFrame) -> float:
+        """The objective on the scenarios run so far (what the pruner compares)."""
+        if tuple(self.config.objectives) == ("expected_s",):
+            return cost_metrics(partial, self.config.failure_cost_s)["expected_s_per_die"]
+        return score_runs(partial["time_au"].to_numpy(float), solved(partial),
+                          *self.config.bounds_au)
+
+    def _constrain(self, trial: optuna.Trial, rows: pd.DataFrame) -> None:
+        """``--min-success``: the constraint ``min_success - success lower bound`` (<= 0 feasible)."""
+        if self.config.min_success is None or not len(rows):
+            return
+        value = min_success_constraint(rows, self.config.min_success)
+        trial.set_user_attr("min_success_violation", float(value))
+        trial.set_constraint("min_success", value)
+
     def _heldout_metrics(self, aligner: Any) -> dict[str, float]:
         if not self.split.heldout:
             return {"heldout_score": None, "heldout_success_rate": None,
-                    "heldout_median_time_s": None}
-        seeds = range(self.config.seeds) if aligner.stochastic else range(1)
+                    "heldout_median_time_s": None, "heldout_expected_s_per_die": None}
+        seeds = self.config.run_seeds(aligner.stochastic)
         rows = [
             row
             for scenario in self.split.heldout
             for seed in seeds
             for row in run_one(aligner, scenario, seed, self._settings, self._regimes).rows
         ]
-        metrics = trial_metrics(pd.DataFrame(rows), self.config.bounds_au)
+        metrics = trial_metrics(pd.DataFrame(rows), self.config.bounds_au,
+                                self.config.failure_cost_s)
         return {
             "heldout_score": metrics["score"],
             "heldout_success_rate": metrics["success_rate"],
             "heldout_median_time_s": metrics["median_time_s"],
+            "heldout_expected_s_per_die": metrics["expected_s_per_die"],
+            "heldout_expected_s_per_die_ci95_low": metrics["expected_s_per_die_ci95_low"],
+            "heldout_expected_s_per_die_ci95_high": metrics["expected_s_per_die_ci95_high"],
+            "heldout_expected_au_per_die": metrics["expected_au_per_die"],
         }
 
     def _objective_values(self, metrics: dict[str, float]) -> float | tuple[float, float]:
         if tuple(self.config.objectives) == ("score",):
             return metrics["score"]
+        if tuple(self.config.objectives) == ("expected_s",):
+            return metrics["expected_s_per_die"]
         return metrics["success_rate"], metrics["median_time_s"]
 
     def _log(self, trial: optuna.Trial, rows: pd.DataFrame, state: str,
@@ -152,8 +198,9 @@ class Objective:
             key: value for key, value in trial.user_attrs.items()
             if isinstance(value, (int, float)) and not isinstance(value, bool)
         }
-        if "train_score" in metrics:
-            metrics["objective"] = metrics["train_score"]
+        key = {"expected_s": "expected_s_per_die"}.get(self.config.objectives[0], "train_score")
+        if key in metrics:
+            metrics["objective"] = metrics[key]
         run_id = self.tracker.log_trial_run(
             self.parent_run_id, trial.number, params, metrics, self._tags(trial, state), state,
             results=rows if len(rows) else None,
@@ -189,5 +236,6 @@ class Objective:
             T.STUDY: self.config.name,
             T.SAMPLER: self.config.sampler,
             T.STATE: state,
+            T.DIRECTION: OBJECTIVES[tuple(self.config.objectives)][0],
             **self._provenance,
         }

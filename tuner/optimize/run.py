@@ -78,7 +78,8 @@ def run_study(
     # Check everything before writing anything: bad input leaves no study, no run.
     config.validate()
     scenarios = load_scenarios(config)
-    fresh_split = split_scenarios(scenarios, config.holdout, config.seed)
+    fresh_split = split_scenarios(scenarios, config.holdout, config.seed,
+                                  config.holdout_families, config.scans_dir)
     if tracking:
         tracking_uri = resolve_tracking_uri(tracking_uri)
         check_tracking_uri(tracking_uri)
@@ -104,6 +105,10 @@ def run_study(
                 "pruner": config.pruner, "seed": config.seed, "seeds": config.seeds,
                 "objectives": ",".join(config.objectives), "compute": config.compute,
                 "holdout": ",".join(split.heldout_datasets),
+                "holdout_families": ",".join(split.heldout_families),
+                "failure_cost_s": config.failure_cost_s,
+                "noise": ",".join(f"{v:g}" for v in config.noise),
+                "min_success": config.min_success if config.min_success is not None else "none",
                 "train_datasets": ",".join(split.train_datasets),
             },
         )
@@ -271,7 +276,7 @@ def _close_parent(tracker: Any, run_id: str, study: optuna.Study, split: Split,
             tags[T.BEST_TRIAL] = str(best.number)
             tags[T.BEST_RUN_ID] = str(best.user_attrs.get("mlflow_run_id", ""))
             for key in ("train_score", "heldout_score", "success_rate", "median_time_s",
-                        "mean_steps"):
+                        "mean_steps", "expected_s_per_die", "heldout_expected_s_per_die"):
                 value = best.user_attrs.get(key)
                 if isinstance(value, (int, float)) and math.isfinite(value):
                     metrics[f"best_{key}"] = float(value)

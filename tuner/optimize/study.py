@@ -40,7 +40,8 @@ from tuner.sim.physics import load_physics
 STUDY_ATTRS = (
     "algorithm", "regime", "objectives", "holdout_datasets", "train_datasets", "scans_dir",
     "seeds", "compute", "regime_constants", "score_bounds_au", "aligntune_version",
-    "mlflow_experiment", "tracking_uri", "physics",
+    "mlflow_experiment", "tracking_uri", "physics", "failure_cost_s", "noise", "min_success",
+    "holdout_families",
 )
 #: Written last by the creating process: a study that has it is initialised.
 INIT_MARKER = "algorithm"
@@ -71,6 +72,10 @@ def study_attrs(config: StudyConfig, split: Split, tracking_uri: str | None) -> 
         "mlflow_experiment": config.name,
         "tracking_uri": mask_uri(tracking_uri) if tracking_uri else None,
         "physics": load_physics(config.physics).model_dump(mode="json"),
+        "failure_cost_s": float(config.failure_cost_s),
+        "noise": [float(v) for v in config.noise],
+        "min_success": config.min_success,
+        "holdout_families": list(split.heldout_families),
     }
 
 
@@ -153,6 +158,9 @@ def _check_same_study(config: StudyConfig, attrs: dict[str, Any]) -> None:
         "objectives": list(config.objectives), "compute": config.compute,
         "seeds": config.seeds, "score_bounds_au": list(config.bounds_au),
         "physics": load_physics(config.physics).model_dump(mode="json"),
+        "failure_cost_s": float(config.failure_cost_s),
+        "noise": [float(v) for v in config.noise],
+        "min_success": config.min_success,
     }
     for key, expected in expected_attrs.items():
         if attrs.get(key, expected) != expected:
@@ -166,9 +174,11 @@ def _check_same_study(config: StudyConfig, attrs: dict[str, Any]) -> None:
 def resumed_split(study: optuna.Study, scenarios: Sequence[Scenario]) -> Split:
     """The split the study was created with (resumes keep their hold-out)."""
     heldout = study.user_attrs.get("holdout_datasets", [])
-    return split_scenarios(scenarios, tuple(heldout), seed=0) if heldout else Split(
-        list(scenarios), []
-    )
+    families = list(study.user_attrs.get("holdout_families") or [])
+    if not heldout:
+        return Split(list(scenarios), [])
+    split = split_scenarios(scenarios, tuple(heldout), seed=0)
+    return Split(split.train, split.heldout, families)
 
 
 def paper_default_trial(study: optuna.Study) -> optuna.trial.FrozenTrial | None:
@@ -180,7 +190,7 @@ def paper_default_trial(study: optuna.Study) -> optuna.trial.FrozenTrial | None:
 
 
 def best_trial(study: optuna.Study) -> optuna.trial.FrozenTrial | None:
-    """The study's best COMPLETE trial, or None when it has none.
+    """The study's best COMPLETE (and, under ``--min-success``, feasible) trial, or None.
 
     Single objective: Optuna's best trial. Several objectives: of the Pareto
     front, the trial best on the first objective, ties broken by the next (in
@@ -191,6 +201,12 @@ def best_trial(study: optuna.Study) -> optuna.trial.FrozenTrial | None:
     if not complete:
         return None
     if len(study.directions) == 1:
-        return study.best_trial
+        try:
+            return study.best_trial  # the best feasible one under --min-success
+        except ValueError:  # every complete trial violates the constraint
+            return None
     signs = [1.0 if d == optuna.study.StudyDirection.MAXIMIZE else -1.0 for d in study.directions]
-    return max(study.best_trials, key=lambda t: tuple(s * v for s, v in zip(signs, t.values)))
+    front = study.best_trials
+    if not front:
+        return None
+    return max(front, key=lambda t: tuple(s * v for s, v in zip(signs, t.values)))

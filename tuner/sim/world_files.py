@@ -188,3 +188,47 @@ def split_by_family(
         raise WorldError("the hold-out leaves no scan to train on; hold out fewer")
     heldout = sorted(d for d in family_of if d not in train)
     return FamilySplit(train=train, heldout=heldout, heldout_families=held_families)
+
+
+def default_suite_dir(cache_dir: str | Path | None = None) -> Path:
+    """Where the default tuning suite lives: ``<cache>/tuning-suite-<version>-s<seed>-n<n>``.
+
+    ``cache_dir`` defaults to ``$ALIGNTUNE_CACHE_DIR`` or ``runs/cache``
+    (:func:`tuner.sim.surfaces.default_cache_dir`).
+    """
+    from tuner.sim.surfaces import default_cache_dir
+
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    return root / f"tuning-suite-{WORLD_VERSION}-s{DEFAULT_SUITE_SEED}-n{DEFAULT_SUITE_SIZE}"
+
+
+def ensure_tuning_suite(cache_dir: str | Path | None = None) -> Path:
+    """The default tuning suite's folder, written once (atomically) when missing.
+
+    The suite is written into a private temporary folder beside the target and
+    renamed into place, so concurrent ``tune`` invocations never see half a
+    suite: the first rename wins, the others discard their copy.
+
+    Returns:
+        The folder (``manifest.yaml``, the bundled eight and the generated scans).
+    """
+    import os
+    import shutil
+    import tempfile
+
+    target = default_suite_dir(cache_dir)
+    if (target / MANIFEST_NAME).is_file():
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        write_tuning_suite(scratch)
+        try:
+            os.rename(scratch, target)
+        except OSError:  # another process got there first (or a stale, empty folder)
+            if not (target / MANIFEST_NAME).is_file():
+                raise
+    finally:
+        if scratch.exists():
+            shutil.rmtree(scratch, ignore_errors=True)
+    return target
