@@ -7,7 +7,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from tuner.cli.args import comma_list, non_negative_float, positive_int
+from tuner.cli.args import comma_list, noise_pair, non_negative_float, positive_int
 from tuner.errors import CliError
 
 
@@ -69,6 +69,13 @@ def read_config_file(path: Path | None, algorithms: list[str]) -> dict[str, dict
     return configs
 
 
+def _meter_noise(noise: tuple[float, float]) -> Any:
+    """``REL,ABS_W`` -> :class:`MeterNoise` (None for ``0,0``: the paper's noiseless card)."""
+    from tuner.sim.probe_card import MeterNoise
+
+    return MeterNoise(*noise) if any(v > 0.0 for v in noise) else None
+
+
 def cmd_benchmark(args: argparse.Namespace) -> int:
     """Run the benchmark, print its summary and log it to MLflow (unless ``--no-tracking``)."""
     from tuner.eval.evaluate import EvaluationSettings, default_jobs
@@ -92,6 +99,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         regimes=tuple(regimes),
         compute=args.compute,
         compute_s_per_move=args.compute_s_per_move,
+        noise=_meter_noise(args.noise),
     )
     output = run_benchmark(
         configs,
@@ -102,6 +110,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         jobs=args.jobs or default_jobs(),
         save_paths=args.save_paths,
         progress=not args.quiet,
+        failure_cost_s=args.failure_cost_s,
     )
     print((out_dir / "summary.md").read_text())
     n_runs = len(output.evaluation.paths)
@@ -118,7 +127,9 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
             params={"algorithms": ",".join(algorithms), "regimes": ",".join(regimes),
                     "seeds": args.seeds, "compute": args.compute,
                     "scans": str(args.scans) if args.scans else "bundled",
-                    "scenarios": len(scenarios)},
+                    "scenarios": len(scenarios),
+                    "noise": ",".join(f"{v:g}" for v in args.noise),
+                    "failure_cost_s": args.failure_cost_s},
         )
         print(f"MLflow run {run_id} in experiment 'benchmark' at {mask_uri(tracking_uri)}")
     return 0
@@ -147,6 +158,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=0.0,
         help="seconds charged per move with --compute fixed",
     )
+    p.add_argument("--noise", type=noise_pair, default=(0.0, 0.0),
+                   help="meter noise REL,ABS_W on measurements (default 0,0: the paper's card; "
+                        "under noise every aligner runs every seed)")
+    p.add_argument("--failure-cost-s", type=non_negative_float, default=60.0,
+                   help="seconds per failed die in the expected-seconds table (default 60)")
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
     p.add_argument("--no-tracking", action="store_true", help="do not log the run to MLflow")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -15,7 +15,7 @@ from typing import Any
 
 from algorithms.config import plain
 from tuner.cli import bench
-from tuner.cli.args import DEFAULT_STORAGE, non_negative_int
+from tuner.cli.args import DEFAULT_STORAGE, noise_pair, non_negative_int
 from tuner.errors import CliError
 
 DEFAULT_REGIME = "HS-H"
@@ -111,6 +111,7 @@ def cmd_align(args: argparse.Namespace) -> int:
     from algorithms.config import read_config
     from tuner.eval.evaluate import EvaluationSettings, run_one
     from tuner.eval.regimes import get_regime
+    from tuner.sim.probe_card import MeterNoise
 
     if args.plot is not None and args.plot.suffix.lower() != ".png":
         raise CliError(f"--plot {str(args.plot)!r}: expected a .png file name")
@@ -118,7 +119,9 @@ def cmd_align(args: argparse.Namespace) -> int:
     regime = get_regime(args.regime or config.regime or DEFAULT_REGIME).name
     aligner = config.make_aligner()
     scenario = load_stage_scenario(args)
-    outcome = run_one(aligner, scenario, args.seed, EvaluationSettings(regimes=(regime,)))
+    noise = MeterNoise(*args.noise) if any(v > 0.0 for v in args.noise) else None
+    outcome = run_one(aligner, scenario, args.seed,
+                      EvaluationSettings(regimes=(regime,), noise=noise))
     summary = align_summary(args.config, outcome.rows[0], regime)
     if args.plot is not None:
         from tuner.report.plots import plot_search_paths
@@ -160,6 +163,8 @@ def _add_align(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--window", type=_window, help="window offsets X,Y in volts for --scan")
     p.add_argument("--regime", help=f"timing regime (default: the config's, else {DEFAULT_REGIME})")
     p.add_argument("--seed", type=non_negative_int, default=0, help="run seed (default 0)")
+    p.add_argument("--noise", type=noise_pair, default=(0.0, 0.0),
+                   help="simulated meter noise REL,ABS_W, seeded by --seed (default 0,0)")
     p.add_argument("--plot", type=Path, help="write the search path over the window to PNG")
     bench.add_align_options(p, where)
     p.set_defaults(func=bench.align_dispatch(cmd_align))

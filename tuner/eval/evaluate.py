@@ -245,16 +245,28 @@ def _run_task(task: RunTask) -> RunOutcome:
     )
 
 
+def is_noisy(settings: EvaluationSettings | None) -> bool:
+    """True when ``settings`` add meter noise (then every aligner runs every seed)."""
+    noise = settings.noise if settings is not None else None
+    return noise is not None and (noise.relative > 0.0 or noise.absolute_w > 0.0)
+
+
 def make_tasks(
     configs: Mapping[str, Mapping[str, Any]],
     n_scenarios: int,
     seeds: Iterable[int],
+    all_seeds: bool = False,
 ) -> list[RunTask]:
-    """All aligner x scenario x seed tasks; deterministic aligners run seed 0 only."""
+    """All aligner x scenario x seed tasks.
+
+    Deterministic aligners run the first seed only, unless ``all_seeds`` (under
+    meter noise, :func:`is_noisy`: the readings, hence the path, vary per seed).
+    """
     seeds = list(seeds)
     tasks = []
     for name, params in configs.items():
-        aligner_seeds = seeds if make_aligner(name, params).stochastic else seeds[:1]
+        every = all_seeds or make_aligner(name, params).stochastic
+        aligner_seeds = seeds if every else seeds[:1]
         for index in range(n_scenarios):
             tasks += [RunTask(name, dict(params), index, seed) for seed in aligner_seeds]
     return tasks
@@ -300,7 +312,8 @@ def evaluate(
         configs: aligner name -> parameter overrides (empty: paper defaults).
         scenarios: the problems.
         settings: regimes, compute mode, noise.
-        seeds: seeds for stochastic aligners (deterministic ones run once).
+        seeds: seeds for stochastic aligners (deterministic ones run once, except
+            under meter noise, when every aligner runs every seed).
         jobs: worker processes (1: in-process).
         progress: called with the number of runs just completed.
 
@@ -308,7 +321,7 @@ def evaluate(
         One results row per aligner x regime x scenario x seed, and the paths.
     """
     settings = settings or EvaluationSettings()
-    tasks = make_tasks(configs, len(scenarios), seeds)
+    tasks = make_tasks(configs, len(scenarios), seeds, all_seeds=is_noisy(settings))
     rows: list[dict[str, Any]] = []
     paths: list[dict[str, Any]] = []
     for outcome in iter_outcomes(tasks, scenarios, settings, jobs):

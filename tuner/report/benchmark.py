@@ -5,7 +5,9 @@ Writes, into one output folder:
 * ``results.csv``: one row per aligner x regime x scenario x seed (the DESIGN contract);
 * ``paths.jsonl`` (optional): one object per aligner x scenario x seed with every move;
 * ``summary.csv`` and ``summary.md``: the paper's Tables 2-5 (steps, time, accuracy,
-  success with a bootstrap 95 % interval), beside the paper's own numbers;
+  success with a bootstrap 95 % interval), beside the paper's own numbers, and the
+  expected seconds per die (:mod:`tuner.eval.cost`: extra ``expected_*`` columns in
+  the CSV, an extra table in the markdown);
 * ``data_profiles_steps.png``, ``data_profiles_time.png``: data profiles per regime (Figure 10);
 * ``search_paths.png``: every aligner's path on one scenario (Figure 8).
 """
@@ -29,6 +31,11 @@ from tuner.sim.scenarios import Scenario
 #: Scenario whose search paths are drawn (paper Figure 8 uses a window centred
 #: on the peak); the first dataset's centre window.
 PATHS_OFFSET = (60, 60)
+#: Cost columns appended to ``summary.csv`` (after the paper's; none renamed).
+COST_SUMMARY_COLUMNS = [
+    "failure_cost_s", "expected_s_per_die", "expected_s_low", "expected_s_high",
+    "expected_au_per_die", "expected_au_low", "expected_au_high",
+]
 
 
 def paper_tables() -> dict[str, Any]:
@@ -57,20 +64,24 @@ def run_benchmark(
     jobs: int = 1,
     save_paths: bool = False,
     progress: bool = True,
+    failure_cost_s: float | None = None,
 ) -> BenchmarkOutput:
-    """Run the benchmark and write every output file into ``out_dir``."""
+    """Run the benchmark and write every output file into ``out_dir``.
+
+    ``failure_cost_s`` prices a failed die in the cost table (None: 60 s).
+    """
     from tqdm import tqdm
 
-    from tuner.eval.evaluate import make_tasks
+    from tuner.eval.evaluate import is_noisy, make_tasks
 
-    n_runs = len(make_tasks(configs, len(scenarios), seeds))
+    n_runs = len(make_tasks(configs, len(scenarios), seeds, all_seeds=is_noisy(settings)))
     started = time.perf_counter()
     with tqdm(total=n_runs, desc="benchmark", unit="run", disable=not progress) as bar:
         evaluation = evaluate(
             configs, scenarios, settings, seeds=seeds, jobs=jobs, progress=bar.update
         )
     wall_s = time.perf_counter() - started
-    files = write_outputs(evaluation, scenarios, out_dir, save_paths)
+    files = write_outputs(evaluation, scenarios, out_dir, save_paths, failure_cost_s)
     summary = pd.read_csv(out_dir / "summary.csv")
     return BenchmarkOutput(out_dir, evaluation, summary, wall_s, files)
 
@@ -80,8 +91,12 @@ def write_outputs(
     scenarios: Sequence[Scenario],
     out_dir: Path,
     save_paths: bool,
+    failure_cost_s: float | None = None,
 ) -> list[Path]:
     """Write results, summary tables and figures; return the files written."""
+    from tuner.eval.cost import DEFAULT_FAILURE_COST_S, cost_table
+    from tuner.report.tables import cost_markdown
+
     from tuner.report.plots import plot_data_profiles, plot_search_paths
     from tuner.eval.profiles import summary_table
     from tuner.report.tables import paper_tables_markdown
@@ -93,8 +108,11 @@ def write_outputs(
         lines = "".join(json.dumps(p) + "\n" for p in evaluation.paths)
         files.append(atomic_write_text(out_dir / "paths.jsonl", lines))
     summary = summary_table(results)
+    cost = cost_table(results, DEFAULT_FAILURE_COST_S if failure_cost_s is None else failure_cost_s)
+    summary = summary.merge(cost[["algorithm", "regime", *COST_SUMMARY_COLUMNS]],
+                            on=["algorithm", "regime"], how="left")
     files.append(atomic_write_text(out_dir / "summary.csv", summary.to_csv(index=False)))
-    markdown = paper_tables_markdown(summary, paper=paper_tables())
+    markdown = paper_tables_markdown(summary, paper=paper_tables()) + "\n" + cost_markdown(cost)
     files.append(atomic_write_text(out_dir / "summary.md", markdown))
     files.append(plot_data_profiles(results, out_dir / "data_profiles_steps.png", by="steps"))
     files.append(plot_data_profiles(results, out_dir / "data_profiles_time.png", by="time_au"))

@@ -106,3 +106,35 @@ def paper_tables_markdown(
         interval = column == "success_pct"
         parts.append(f"{heading}\n\n" + _table(summary, column, fmt, table, paper, interval))
     return "\n\n".join(parts) + "\n"
+
+
+def cost_markdown(cost: pd.DataFrame) -> str:
+    """The "Expected seconds per die" table: one row per aligner x regime.
+
+    Args:
+        cost: output of :func:`tuner.eval.cost.cost_table`.
+
+    Returns:
+        A markdown section: success with its 95 % interval, mean time, expected
+        seconds per die with its 95 % bootstrap interval, and the same in a.u.
+    """
+    if cost.empty:
+        return ""
+    failure_cost_s = float(cost["failure_cost_s"].iloc[0])
+    body = [
+        [
+            display_name(row["algorithm"]),
+            str(row["regime"]),
+            f"{100 * (1 - row['failure_rate']):.1f} [{100 * row['success_low']:.1f}, "
+            f"{100 * row['success_high']:.1f}]",
+            _fmt(row["mean_time_s"], "{:.3g}"),
+            f"{_fmt(row['expected_s_per_die'], '{:.3g}')} [{_fmt(row['expected_s_low'], '{:.3g}')}"
+            f", {_fmt(row['expected_s_high'], '{:.3g}')}]",
+            _fmt(row["expected_au_per_die"], "{:.3g}"),
+        ]
+        for _, row in cost.iterrows()
+    ]
+    header = ["Algorithm", "Regime", "success % [95 % CI]", "mean time (s)",
+              "expected s/die [95 % CI]", "expected a.u./die"]
+    return (f"### Expected seconds per die (mean time + failure rate x {failure_cost_s:g} s)\n\n"
+            + _markdown_grid(header, body) + "\n")

@@ -18,8 +18,11 @@ COMPARE_COLUMNS = [
     "algorithm", "regime", "study", "objective", "baseline_objective",
     "success_rate", "baseline_success_rate", "median_time_s", "baseline_median_time_s",
     "mean_steps", "baseline_mean_steps", "heldout_score", "baseline_heldout_score", "run_id",
+    "expected_s_per_die", "baseline_expected_s_per_die",
+    "heldout_expected_s_per_die", "baseline_heldout_expected_s_per_die",
 ]  # fmt: skip
-_COMPARED_METRICS = ("objective", "success_rate", "median_time_s", "mean_steps", "heldout_score")
+_COMPARED_METRICS = ("objective", "success_rate", "median_time_s", "mean_steps", "heldout_score",
+                     "expected_s_per_die", "heldout_expected_s_per_die")
 
 
 def compare_runs(tracking_uri: str | None) -> pd.DataFrame:
