@@ -41,3 +41,7 @@ class CliError(TunerError, ValueError):
 
 class UnknownRegimeError(TunerError, ValueError):
     """A regime name (or hysteresis strategy) that is not one of the known ones."""
+
+
+class GateError(ExportError):
+    """The export gate refused a tuned config: it costs more seconds per die than the default."""

@@ -5,6 +5,10 @@ its best COMPLETE trial (:func:`~tuner.optimize.study.best_trial`) (or a named o
 params as an :mod:`algorithms.config` file (atomically, never over an existing
 file unless forced), and logs the file as an artifact on the trial's MLflow run
 (tags ``aligntune.exported=true``, ``aligntune.export_path``).
+Before writing, the export gate (:mod:`tuner.optimize.gate`) runs the trial and
+the paper defaults on the study's held-out scenarios (or ``against``) and
+refuses a config whose expected seconds per die is worse than the default's;
+its table goes into the provenance (``gate``) and the trial's MLflow run.
 :func:`export_all` does this for every study of a storage and writes ``index.yaml``.
 """
 
@@ -24,6 +28,7 @@ from algorithms import REGISTRY, make_aligner
 from algorithms.config import SCHEMA_VERSION, dump_config
 from algorithms.files import atomic_write_text
 from tuner.errors import ExportError
+from tuner.optimize.gate import gate_trial
 from tuner.optimize.study import best_trial
 from tuner.tracking import tags as T
 from tuner.tracking.provenance import provenance
@@ -38,12 +43,15 @@ _TRIAL_METRICS = (
     "train_score", "heldout_score", "success_rate", "success_low", "success_high",
     "mean_time_s", "median_time_s", "mean_time_au", "median_time_au", "mean_steps",
     "mean_accuracy", "heldout_success_rate", "heldout_median_time_s", "n_errors",
+    "expected_s_per_die", "expected_s_per_die_ci95_low", "expected_s_per_die_ci95_high",
+    "expected_au_per_die", "failure_rate", "heldout_expected_s_per_die",
+    "heldout_expected_s_per_die_ci95_low", "heldout_expected_s_per_die_ci95_high",
 )
 #: Study user attrs copied into the provenance when present.
 _STUDY_ATTRS = (
     "objectives", "train_datasets", "holdout_datasets", "scans_dir", "seeds", "compute",
     "score_bounds_au", "regime_constants", "mlflow_experiment", "tracking_uri",
-    "aligntune_version",
+    "aligntune_version", "failure_cost_s", "noise", "min_success", "holdout_families",
 )
 _COMPLETE = optuna.trial.TrialState.COMPLETE
 
@@ -73,14 +81,16 @@ class ExportResult:
     mlflow_run_id: str | None = None
     artifact_logged: bool = False
     notes: list[str] = field(default_factory=list)
+    gate: Any = None
 
     def summary(self) -> str:
         """A few lines for the terminal."""
         values = ", ".join(f"{k}={v:.6g}" for k, v in self.objective.items())
-        lines = [
+        lines = [self.gate.table()] if self.gate is not None else []
+        lines.append(
             f"exported {self.study_name} trial {self.trial_number} ({self.algorithm}, "
             f"{self.regime or 'no regime'}; {values}) -> {self.path}"
-        ]
+        )
         if self.artifact_logged:
             lines.append(f"  logged as an artifact on MLflow run {self.mlflow_run_id}")
         lines += [f"  note: {note}" for note in self.notes]
@@ -293,12 +303,22 @@ def _export_study(
     out: Path,
     force: bool,
     tracking_uri: str | None,
+    against: str | Path | None = None,
+    allow_regression: bool = False,
 ) -> ExportResult:
     trial = pick_trial(study, trial_number)
+    if trial is None:
+        raise ExportError(f"study {study.study_name!r} has no feasible COMPLETE trial "
+                          "(every one violates --min-success); pass --trial N")
     algorithm, regime = _algorithm_and_regime(study)
     _refuse_existing(out, force)
     params = trial_params(algorithm, trial)
+    notes: list[str] = []
+    gate = gate_trial(study, trial, algorithm, params, against, allow_regression,
+                      lambda: _tracking_uri(tracking_uri, study), notes)
     record = build_provenance(study, trial, storage_url)
+    if gate is not None:
+        record["gate"] = gate.record()
     atomic_write_text(out, dump_config(algorithm, params, regime, record))
     result = ExportResult(
         path=out,
@@ -308,6 +328,8 @@ def _export_study(
         regime=regime,
         objective=objective_values(study, trial),
         mlflow_run_id=trial.user_attrs.get("mlflow_run_id") or None,
+        notes=notes,
+        gate=gate,
     )
     if len(study.directions) > 1 and trial_number is None:
         result.notes.append(
@@ -325,8 +347,10 @@ def export_trial(
     out: str | Path | None = None,
     force: bool = False,
     tracking_uri: str | None = None,
+    against: str | Path | None = None,
+    allow_regression: bool = False,
 ) -> ExportResult:
-    """Export one trial of a study as an aligner config file.
+    """Export one trial of a study as an aligner config file, through the export gate.
 
     Args:
         storage_url: Optuna storage URL or ``journal:PATH``.
@@ -336,17 +360,21 @@ def export_trial(
         force: overwrite an existing file.
         tracking_uri: MLflow tracking URI; None for the study's (unmasked), else
             ``$MLFLOW_TRACKING_URI`` or ``sqlite:///runs/mlflow.db``.
+        against: folder of scans to gate on (None: the study's held-out scans).
+        allow_regression: export even when the gate finds a regression.
 
     Returns:
         What was written and logged.
 
     Raises:
         ExportError: missing storage, study or trial, or an existing file without ``force``.
+        GateError: the tuned config costs more seconds per die than the paper default.
     """
     storage = open_storage(storage_url)
     study = load_study(storage, study_name, storage_url)
     path = Path(out) if out is not None else default_out(study_name)
-    return _export_study(study, storage_url, trial_number, path, force, tracking_uri)
+    return _export_study(study, storage_url, trial_number, path, force, tracking_uri,
+                         against, allow_regression)
 
 
 def _has_complete(study: optuna.Study) -> bool:
@@ -358,10 +386,12 @@ def export_all(
     out_dir: str | Path = DEFAULT_EXPORT_DIR,
     force: bool = False,
     tracking_uri: str | None = None,
+    allow_regression: bool = False,
 ) -> ExportIndex:
     """Export the best trial of every study of a storage, plus ``index.yaml``.
 
-    Studies without a COMPLETE trial are skipped. Every target file is checked
+    Studies without a COMPLETE trial, and those the export gate refuses, are
+    skipped (named in the summary). Every target file is checked
     before anything is written, so a refused run writes nothing.
 
     Raises:
@@ -382,10 +412,15 @@ def export_all(
     existing = [str(p) for p in targets if p.exists()]
     if existing and not force:
         raise ExportError(f"{', '.join(existing)} exist(s); pass --force to overwrite")
-    results = [
-        _export_study(s, storage_url, None, path, True, tracking_uri)
-        for s, path in zip(ready, targets)
-    ]
+    from tuner.errors import GateError
+
+    results = []
+    for study, path in zip(ready, targets):
+        try:
+            results.append(_export_study(study, storage_url, None, path, True, tracking_uri,
+                                         None, allow_regression))
+        except GateError as exc:  # the others still export; this one is named in the summary
+            skipped[study.study_name] = str(exc)
     index_path = atomic_write_text(out_dir / INDEX_FILE, index_text(results, storage_url))
     return ExportIndex(results=results, index_path=index_path, skipped=skipped)
 

@@ -153,7 +153,8 @@ def test_provenance_names_study_trial_scores_and_versions(tuned: Tuned, tmp_path
 
 def test_export_logs_the_artifact_and_tags_the_run(tuned: Tuned, tmp_path: Path) -> None:
     result = export_trial(tuned.storage, STUDY, trial_number=1, out=tmp_path / "t1.yaml")
-    assert result.artifact_logged and not result.notes
+    assert result.artifact_logged
+    assert all("export gate did not run" in note for note in result.notes)  # no hold-out
     run_id = tuned.study.trials[1].user_attrs["mlflow_run_id"]
     artifacts = [a.path for a in tuned.client.list_artifacts(run_id, "export")]
     assert artifacts == ["export/t1.yaml"]
@@ -237,7 +238,7 @@ def test_unreachable_mlflow_is_a_note_not_a_failure(tmp_path: Path) -> None:
     bad_uri = f"sqlite:///{tmp_path / 'missing' / 'm.db'}"
     result = export_trial(storage, "plain", out=tmp_path / "p.yaml", tracking_uri=bad_uri)
     assert result.path.exists() and not result.artifact_logged
-    assert "could not log to MLflow run r" in result.notes[0]
+    assert any("could not log to MLflow run r" in note for note in result.notes)
 
 
 # --- export_all ------------------------------------------------------------------

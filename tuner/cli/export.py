@@ -48,14 +48,16 @@ def cmd_export(args: argparse.Namespace) -> int:
             raise CliError(
                 "--all exports every study's best trial; expected no --study-name or --trial"
             )
+        if args.against is not None:
+            raise CliError("--against gates one study; expected it with --study-name, not --all")
         index = export_all(args.storage, args.out or DEFAULT_EXPORT_DIR, args.force,
-                           args.tracking_uri)
+                           args.tracking_uri, args.allow_regression)
         print(index.summary())
         return 0
     if not args.study_name:
         raise CliError("expected --study-name NAME (or --all)")
     result = export_trial(args.storage, args.study_name, args.trial, args.out, args.force,
-                          args.tracking_uri)
+                          args.tracking_uri, args.against, args.allow_regression)
     print(result.summary())
     return 0
 
@@ -150,6 +152,10 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
                    help="file (default runs/exports/<study>.yaml); folder with --all")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default: the study's)")
+    p.add_argument("--against", type=Path,
+                   help="gate on these scans (default: the study's held-out scans and families)")
+    p.add_argument("--allow-regression", action="store_true",
+                   help="export even when the tuned config costs more s/die than the default")
     p.set_defaults(func=cmd_export)
 
 
