@@ -188,8 +188,15 @@ def run_gate(
 
     scenarios, source, notes = gate_scenarios(study, against)
     settings, seeds, failure_cost_s = study_settings(study)
+    from algorithms import make_aligner
+
     figures = {}
+    default = make_aligner(algorithm, {}).params.model_dump(mode="json")
     for label, config in zip(LABELS, (params, {})):
+        if label == "paper default" and make_aligner(algorithm, params).params.model_dump(
+                mode="json") == default:
+            figures[label] = dict(figures["tuned"])  # the same config: the same figures
+            continue  # (measured compute time would otherwise make it differ from itself)
         results = evaluate({algorithm: config}, scenarios, settings, seeds=seeds, jobs=jobs).results
         figures[label] = expected_cost(results, failure_cost_s)
     return GateResult(source, sorted({s.dataset for s in scenarios}), len(scenarios), figures,

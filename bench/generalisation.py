@@ -1,0 +1,133 @@
+"""Tuned vs paper default where nobody tuned: training scans, held-out families, a fresh world.
+
+For each aligner x regime, runs a short study with ``aligntune tune``'s defaults
+(expected seconds per die, 60 s failure cost, 1 % + 1 nW meter noise, two seeds,
+the default tuning suite with two generated families and two scans held out),
+takes its best trial, and evaluates it beside the paper default, under the
+study's noise and seeds, on
+
+(a) the training scans, (b) the held-out families' scans only, and (c) a
+generated world drawn with a seed never used in tuning (default 7; the tuning
+suite's is 2026).
+
+Prints one markdown table (success %, mean time s, expected s/die) and, with
+``--csv``, writes it. The machine may be shared: keep ``--trials`` small.
+
+Example::
+
+    python bench/generalisation.py --algorithms fix_grad --regimes HS-H --trials 30
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tuner.cli.main import build_parser  # noqa: E402
+from tuner.cli.tune import _config  # noqa: E402
+from tuner.eval.cost import expected_cost  # noqa: E402
+from tuner.eval.evaluate import evaluate  # noqa: E402
+from tuner.optimize.gate import study_settings  # noqa: E402
+from tuner.optimize.run import run_study  # noqa: E402
+from tuner.optimize.study import best_trial  # noqa: E402
+from tuner.sim.scenarios import build_suite  # noqa: E402
+from tuner.sim.world_files import read_manifest, write_world  # noqa: E402
+
+
+def _figures(algorithm: str, params: dict, scenarios: list, study) -> dict[str, float]:
+    settings, seeds, failure_cost_s = study_settings(study)
+    results = evaluate({algorithm: params}, scenarios, settings, seeds=seeds).results
+    cost = expected_cost(results, failure_cost_s)
+    return {"success_pct": 100 * (1 - cost["failure_rate"]), "mean_time_s": cost["mean_time_s"],
+            "expected_s_per_die": cost["expected_s_per_die"],
+            "expected_s_low": cost["expected_s_low"], "expected_s_high": cost["expected_s_high"]}
+
+
+def run_one(algorithm: str, regime: str, trials: int, seed: int, world: list, folder: Path,
+            extra: list[str]) -> list[dict]:
+    argv = ["tune", "--algorithm", algorithm, "--regime", regime, "--trials", str(trials),
+            "--storage", f"sqlite:///{folder / 'optuna.db'}", "--seed", str(seed),
+            "--no-tracking", "--quiet", *extra]
+    args = build_parser().parse_args(argv)
+    config = _config(args, algorithm, regime, None)
+    started = time.perf_counter()
+    outcome = run_study(config, trials, tracking=False)
+    wall_s = time.perf_counter() - started
+    study = outcome.study
+    best = best_trial(study)
+    params = best.user_attrs["aligner_params"]
+    suite = build_suite(config.scans_dir)
+    families = set(study.user_attrs.get("holdout_families") or [])
+    family_of = {str(r["dataset"]): str(r["family"]) for r in read_manifest(config.scans_dir)}
+    train = set(study.user_attrs["train_datasets"])
+    sets = {
+        "(a) training scans": [s for s in suite if s.dataset in train],
+        f"(b) held-out families ({', '.join(sorted(families))})":
+            [s for s in suite if family_of.get(s.dataset) in families],
+        "(c) fresh world": world,
+    }
+    rows = []
+    for where, scenarios in sets.items():
+        for label, config_params in (("tuned", params), ("paper default", {})):
+            rows.append({"algorithm": algorithm, "regime": regime, "set": where,
+                         "config": label, "trial": best.number if label == "tuned" else 0,
+                         "scenarios": len(scenarios), "study_wall_s": round(wall_s, 1),
+                         **_figures(algorithm, config_params, scenarios, study)})
+    return rows
+
+
+def markdown(frame: pd.DataFrame) -> str:
+    lines = ["| aligner | regime | set | config | success % | mean time (s) | "
+             "expected s/die [95 % CI] |", "|---|---|---|---|---:|---:|---:|"]
+    for _, r in frame.iterrows():
+        lines.append(f"| {r['algorithm']} | {r['regime']} | {r['set']} | {r['config']} "
+                     f"(trial {r['trial']}) | {r['success_pct']:.1f} | {r['mean_time_s']:.2f} | "
+                     f"{r['expected_s_per_die']:.2f} [{r['expected_s_low']:.2f}, "
+                     f"{r['expected_s_high']:.2f}] |")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--algorithms", default="fix_grad,var_grad,local_bo")
+    parser.add_argument("--regimes", default="HS-H,HS-NH")
+    parser.add_argument("--trials", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=0, help="study seed")
+    parser.add_argument("--world-seed", type=int, default=7, help="fresh world (not 2026)")
+    parser.add_argument("--world-n", type=int, default=18, help="fresh world's scans")
+    parser.add_argument("--csv", type=Path)
+    parser.add_argument("tune_args", nargs="*", help="extra 'tune' arguments after --")
+    args = parser.parse_args()
+    if args.world_seed == 2026:
+        parser.error("--world-seed 2026 is the tuning suite's seed; pick another")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        write_world(folder / "world", args.world_n, args.world_seed)
+        world = build_suite(folder / "world")
+        for algorithm in args.algorithms.split(","):
+            for regime in args.regimes.split(","):
+                study_dir = folder / f"{algorithm}-{regime}"
+                study_dir.mkdir()
+                rows += run_one(algorithm, regime, args.trials, args.seed, world, study_dir,
+                                args.tune_args)
+                frame = pd.DataFrame(rows)
+                print(markdown(frame[(frame.algorithm == algorithm) & (frame.regime == regime)]),
+                      flush=True)
+    frame = pd.DataFrame(rows)
+    if args.csv:
+        frame.to_csv(args.csv, index=False)
+    print(f"study wall time (s): {frame.groupby(['algorithm', 'regime'])['study_wall_s'].first().to_dict()}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
