@@ -56,8 +56,14 @@ def cmd_export(args: argparse.Namespace) -> int:
         return 0
     if not args.study_name:
         raise CliError("expected --study-name NAME (or --all)")
-    result = export_trial(args.storage, args.study_name, args.trial, args.out, args.force,
-                          args.tracking_uri, args.against, args.allow_regression)
+    from tuner.errors import GateError
+
+    try:
+        result = export_trial(args.storage, args.study_name, args.trial, args.out, args.force,
+                              args.tracking_uri, args.against, args.allow_regression)
+    except GateError as exc:  # the table on stdout, then the one-line refusal (exit 2)
+        print(getattr(exc, "table", ""))
+        raise
     print(result.summary())
     return 0
 

@@ -211,11 +211,13 @@ def check_gate(result: GateResult, allow_regression: bool) -> None:
     """
     if result.passed or allow_regression:
         return
-    raise GateError(
+    error = GateError(
         f"export refused: the tuned config costs {result.tuned_s:.3f} s/die on "
         f"{result.n_scenarios} held-out scenarios ({result.source}), worse than the paper "
         f"default's {result.default_s:.3f} s/die; pass --allow-regression to export it anyway"
     )
+    error.table = result.table()  # the CLI prints it before the one-line error
+    raise error
 
 
 def log_gate(run_id: str, result: GateResult, tracking_uri: str) -> None:

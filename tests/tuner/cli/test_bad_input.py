@@ -84,7 +84,7 @@ CASES = [
     _case("tune-unknown-pruner", [*TUNE, "--pruner", "bogus"],
           "unknown pruner 'bogus'; expected one of median, halving, none"),
     _case("tune-unknown-objectives", [*TUNE, "--objectives", "foo"],
-          "objectives 'foo' are not supported; expected 'score' or 'success,time'"),
+          "objectives 'foo' are not supported; expected 'expected_s', 'score' or 'success,time'"),
     _case("tune-cmaes-two-objectives",
           [*TUNE, "--objectives", "success,time", "--sampler", "cmaes"],
           "sampler 'cmaes' is single-objective; expected tpe, gp, random or nsga2"),
