@@ -125,7 +125,8 @@ def main() -> int:
     frame = pd.DataFrame(rows)
     if args.csv:
         frame.to_csv(args.csv, index=False)
-    print(f"study wall time (s): {frame.groupby(['algorithm', 'regime'])['study_wall_s'].first().to_dict()}")
+    walls = frame.groupby(["algorithm", "regime"])["study_wall_s"].first().to_dict()
+    print(f"study wall time (s): {walls}")
     return 0
 
 

@@ -191,7 +191,8 @@ def split_scenarios(
     if manifest is None:
         if not isinstance(holdout_families, int) and holdout_families:
             raise StudyError(
-                f"--holdout-families {','.join(holdout_families)}: {scans_dir or 'the bundled scans'}"
+                f"--holdout-families {','.join(holdout_families)}: "
+                f"{scans_dir or 'the bundled scans'}"
                 " has no manifest.yaml naming families; expected a folder written by "
                 "'aligntune scans generate' (or the default tuning suite)"
             )

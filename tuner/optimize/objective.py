@@ -153,7 +153,7 @@ class Objective:
                           *self.config.bounds_au)
 
     def _constrain(self, trial: optuna.Trial, rows: pd.DataFrame) -> None:
-        """``--min-success``: the constraint ``min_success - success lower bound`` (<= 0 feasible)."""
+        """``--min-success``: constraint ``min_success - success lower bound`` (<= 0 feasible)."""
         if self.config.min_success is None or not len(rows):
             return
         value = min_success_constraint(rows, self.config.min_success)

@@ -24,7 +24,8 @@ nine windows per scan then put it anywhere, edges included).
 Generation is reproducible per ``(seed, index)``: scan ``i`` of a world draws its
 spec from ``default_rng([seed, i, 0])`` and its noise with the seed stored in the
 manifest, so the first ``k`` scans of a world of ``n`` are the world of ``k``.
-``write_world`` (:mod:`tuner.sim.world_files`) writes 31 x 31 rasters at 4 V (watts) like the bundled CSVs and
+``write_world`` (:mod:`tuner.sim.world_files`) writes 31 x 31 rasters at 4 V (watts)
+like the bundled CSVs and
 ``manifest.yaml`` (YAML, so that ``--scans DIR`` does not read it as a scan).
 """
 
@@ -404,7 +405,10 @@ def generate_world(
 
 
 #: Names that moved to :mod:`tuner.sim.world_files` (still importable from here).
-_MOVED = ('write_world', 'read_manifest', 'manifest_frame', 'DEFAULT_SUITE_SIZE', 'DEFAULT_SUITE_SEED', 'write_tuning_suite', 'FamilySplit', 'split_by_family')
+_MOVED = (
+    "write_world", "read_manifest", "manifest_frame", "DEFAULT_SUITE_SIZE", "DEFAULT_SUITE_SEED",
+    "write_tuning_suite", "FamilySplit", "split_by_family",
+)
 
 
 def __getattr__(name: str) -> Any:
