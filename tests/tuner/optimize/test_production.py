@@ -244,3 +244,19 @@ def test_cli_export_of_a_bad_trial_exits_2_naming_both_figures(
     text = out.read_text()
     assert "gate:" in text and "passed: false" in text
     assert np.isfinite(yaml.safe_load(text)["provenance"]["gate"]["tuned"]["expected_s_per_die"])
+
+
+def test_the_default_tuning_suite_is_written_once_into_the_cache(tmp_path: Path) -> None:
+    from tuner.sim.world_files import (
+        DEFAULT_SUITE_SIZE, MANIFEST_NAME, default_suite_dir, ensure_tuning_suite, read_manifest,
+    )
+
+    folder = ensure_tuning_suite(tmp_path)
+    assert folder == default_suite_dir(tmp_path) and folder.parent == tmp_path
+    rows = read_manifest(folder)
+    assert len(rows) == 8 + DEFAULT_SUITE_SIZE
+    assert len(list(folder.glob("*.csv"))) == 8 + DEFAULT_SUITE_SIZE
+    stamp = (folder / MANIFEST_NAME).stat().st_mtime_ns
+    assert ensure_tuning_suite(tmp_path) == folder
+    assert (folder / MANIFEST_NAME).stat().st_mtime_ns == stamp  # not rewritten
+    assert [p.name for p in tmp_path.iterdir()] == [folder.name]  # no scratch folder left
