@@ -57,7 +57,8 @@ class StudyConfig:
         seed: seed of the sampler and of the hold-out choice.
         scans_dir: folder of scan CSVs (None: the bundled scans).
         holdout: number of whole scans to hold out (chosen with ``seed``), or their names.
-        seeds: runs per scenario for stochastic aligners (seeds 0..n-1).
+        seeds: runs per scenario (seeds 0..n-1) for stochastic aligners, and for every
+            aligner under meter noise (:attr:`noise`).
         objectives: ``("score",)`` or ``("success", "time")``.
         pruner: one of :data:`PRUNERS` (single objective only).
         compute: how compute time enters alignment time (see :func:`tuner.eval.regimes.time_trace`).
