@@ -45,3 +45,7 @@ class UnknownRegimeError(TunerError, ValueError):
 
 class ClusterError(TunerError):
     """A Dask cluster that cannot be used: unreachable, without workers, or running other code."""
+
+
+class GateError(ExportError):
+    """The export gate refused a tuned config: it costs more seconds per die than the default."""

@@ -15,7 +15,7 @@ from typing import Any
 
 from algorithms.config import plain
 from tuner.cli import bench
-from tuner.cli.args import DEFAULT_STORAGE, non_negative_int
+from tuner.cli.args import DEFAULT_STORAGE, noise_pair, non_negative_int
 from tuner.errors import CliError
 
 DEFAULT_REGIME = "HS-H"
@@ -48,14 +48,22 @@ def cmd_export(args: argparse.Namespace) -> int:
             raise CliError(
                 "--all exports every study's best trial; expected no --study-name or --trial"
             )
+        if args.against is not None:
+            raise CliError("--against gates one study; expected it with --study-name, not --all")
         index = export_all(args.storage, args.out or DEFAULT_EXPORT_DIR, args.force,
-                           args.tracking_uri)
+                           args.tracking_uri, args.allow_regression)
         print(index.summary())
         return 0
     if not args.study_name:
         raise CliError("expected --study-name NAME (or --all)")
-    result = export_trial(args.storage, args.study_name, args.trial, args.out, args.force,
-                          args.tracking_uri)
+    from tuner.errors import GateError
+
+    try:
+        result = export_trial(args.storage, args.study_name, args.trial, args.out, args.force,
+                              args.tracking_uri, args.against, args.allow_regression)
+    except GateError as exc:  # the table on stdout, then the one-line refusal (exit 2)
+        print(getattr(exc, "table", ""))
+        raise
     print(result.summary())
     return 0
 
@@ -144,6 +152,7 @@ def cmd_align(args: argparse.Namespace) -> int:
     from algorithms.config import read_config
     from tuner.eval.evaluate import EvaluationSettings, run_one
     from tuner.eval.regimes import get_regime
+    from tuner.sim.probe_card import MeterNoise
 
     if args.plot is not None and args.plot.suffix.lower() != ".png":
         raise CliError(f"--plot {str(args.plot)!r}: expected a .png file name")
@@ -152,7 +161,8 @@ def cmd_align(args: argparse.Namespace) -> int:
     physics = _align_physics(args, config)
     aligner = config.make_aligner()
     scenario = load_stage_scenario(args)
-    settings = EvaluationSettings(regimes=(regime,),
+    noise = MeterNoise(*args.noise) if any(v > 0.0 for v in args.noise) else None
+    settings = EvaluationSettings(regimes=(regime,), noise=noise,
                                   physics=None if physics.is_ideal else physics)
     outcome = run_one(aligner, scenario, args.seed, settings)
     summary = align_summary(args.config, outcome.rows[0], regime)
@@ -184,6 +194,10 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
                    help="file (default runs/exports/<study>.yaml); folder with --all")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default: the study's)")
+    p.add_argument("--against", type=Path,
+                   help="gate on these scans (default: the study's held-out scans and families)")
+    p.add_argument("--allow-regression", action="store_true",
+                   help="export even when the tuned config costs more s/die than the default")
     p.set_defaults(func=cmd_export)
 
 
@@ -197,6 +211,8 @@ def _add_align(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--window", type=_window, help="window offsets X,Y in volts for --scan")
     p.add_argument("--regime", help=f"timing regime (default: the config's, else {DEFAULT_REGIME})")
     p.add_argument("--seed", type=non_negative_int, default=0, help="run seed (default 0)")
+    p.add_argument("--noise", type=noise_pair, default=(0.0, 0.0),
+                   help="simulated meter noise REL,ABS_W, seeded by --seed (default 0,0)")
     p.add_argument("--plot", type=Path, help="write the search path over the window to PNG")
     p.add_argument("--physics", default="ideal",
                    help="piezo physics of the simulated card: ideal (default), realistic or "
