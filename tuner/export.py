@@ -35,7 +35,8 @@ ARTIFACT_DIR = "export"
 
 #: Trial user attrs copied into the provenance when present (see tuner.optimize.objective).
 _TRIAL_METRICS = (
-    "train_score", "heldout_score", "success_rate", "success_low", "success_high",
+    "train_score", "heldout_score", "success_rate", "success_ci95_low", "success_ci95_high",
+    "success_low", "success_high",  # studies tuned before the ci95 names (tuner.tracking.names)
     "mean_time_s", "median_time_s", "mean_time_au", "median_time_au", "mean_steps",
     "mean_accuracy", "heldout_success_rate", "heldout_median_time_s", "n_errors",
 )

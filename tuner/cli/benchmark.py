@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -93,34 +94,39 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         compute=args.compute,
         compute_s_per_move=args.compute_s_per_move,
     )
-    output = run_benchmark(
-        configs,
-        scenarios,
-        out_dir,
-        settings,
-        seeds=list(range(args.seeds)),
-        jobs=args.jobs or default_jobs(),
-        save_paths=args.save_paths,
-        progress=not args.quiet,
-    )
-    print((out_dir / "summary.md").read_text())
-    n_runs = len(output.evaluation.paths)
-    print(f"{n_runs} runs, {len(output.evaluation.results)} rows in {output.wall_s:.1f} s wall")
-    print(f"wrote {out_dir}/: " + ", ".join(f.name for f in output.files))
+    run = contextlib.nullcontext(None)
     if tracking_uri is not None:
         from tuner.tracking import tags as T
-        from tuner.tracking.tracker import log_benchmark_run
+        from tuner.tracking.benchmark_run import BenchmarkRun
+
+        run = BenchmarkRun(  # started before the work, ended after it
+            tracking_uri, out_dir.name, tags={T.OUT_DIR: str(out_dir.resolve())},
+            params={"algorithms": ",".join(algorithms), "regimes": ",".join(regimes),
+                    "seeds_per_scenario": args.seeds, "compute": args.compute,
+                    "scans": str(args.scans) if args.scans else "bundled",
+                    "scenarios": len(scenarios), "jobs": args.jobs or default_jobs()},
+        )
+    with run as tracked:
+        output = run_benchmark(
+            configs,
+            scenarios,
+            out_dir,
+            settings,
+            seeds=list(range(args.seeds)),
+            jobs=args.jobs or default_jobs(),
+            save_paths=args.save_paths,
+            progress=not args.quiet,
+        )
+        print((out_dir / "summary.md").read_text())
+        n_runs = len(output.evaluation.paths)
+        print(f"{n_runs} runs, {len(output.evaluation.results)} rows in {output.wall_s:.1f} s wall")
+        print(f"wrote {out_dir}/: " + ", ".join(f.name for f in output.files))
+        if tracked is not None:
+            tracked.log_outputs(out_dir, output.summary, output.evaluation.results)
+    if tracked is not None:
         from tuner.tracking.uris import mask_uri
 
-        run_id = log_benchmark_run(
-            tracking_uri, out_dir, output.summary,
-            tags={T.OUT_DIR: str(out_dir)},
-            params={"algorithms": ",".join(algorithms), "regimes": ",".join(regimes),
-                    "seeds": args.seeds, "compute": args.compute,
-                    "scans": str(args.scans) if args.scans else "bundled",
-                    "scenarios": len(scenarios)},
-        )
-        print(f"MLflow run {run_id} in experiment 'benchmark' at {mask_uri(tracking_uri)}")
+        print(f"MLflow run {tracked.run_id} in experiment 'benchmark' at {mask_uri(tracking_uri)}")
     return 0
 
 

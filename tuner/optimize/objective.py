@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any
 
 import optuna
@@ -26,6 +27,7 @@ from tuner.eval.profiles import score_runs, solved, success_interval
 from tuner.eval.regimes import get_regime
 from tuner.optimize.config import Split, StudyConfig, training_order
 from tuner.tracking import tags as T
+from tuner.tracking.names import attr_name, intermediate_metric_name
 from tuner.sim.physics import load_physics
 
 
@@ -96,7 +98,7 @@ class Objective:
             metrics = trial_metrics(rows, self.config.bounds_au)
             metrics.update(self._heldout_metrics(aligner))
             for key, value in metrics.items():
-                trial.set_user_attr("train_score" if key == "score" else key, plain(value, finite=True))
+                trial.set_user_attr(attr_name(key), plain(value, finite=True))
             state = "COMPLETE"
             return self._objective_values(metrics)
         except optuna.TrialPruned:
@@ -146,17 +148,28 @@ class Objective:
 
     def _log(self, trial: optuna.Trial, rows: pd.DataFrame, state: str,
              params: dict[str, Any]) -> None:
+        """Log the trial as an MLflow run spanning it: from its start to now (its work is done).
+
+        Params: the aligner's, plus the names the sampler suggested where they
+        differ (``seed_points_per_axis`` beside the ``seed_grid_v`` it expands to).
+        Metrics: the trial's numeric user attrs, and the pruner's reports as the
+        step metric ``intermediate_<objective>`` (step = training scenarios done).
+        """
         if self.tracker is None or self.parent_run_id is None:
             return
+        from tuner.tracking.tracker import epoch_ms
+
         metrics = {
             key: value for key, value in trial.user_attrs.items()
             if isinstance(value, (int, float)) and not isinstance(value, bool)
         }
-        if "train_score" in metrics:
-            metrics["objective"] = metrics["train_score"]
+        reports = _intermediate_values(trial)
+        steps = {intermediate_metric_name(self.config.objectives): reports} if reports else None
         run_id = self.tracker.log_trial_run(
-            self.parent_run_id, trial.number, params, metrics, self._tags(trial, state), state,
-            results=rows if len(rows) else None,
+            self.parent_run_id, trial.number, _run_params(trial, params), metrics,
+            self._tags(trial, state), state, results=rows if len(rows) else None,
+            start_ms=epoch_ms(trial.datetime_start, round_up=True),
+            end_ms=epoch_ms(datetime.now()), step_metrics=steps,
         )
         trial.set_user_attr("mlflow_run_id", run_id)
 
@@ -171,10 +184,17 @@ class Objective:
             return
         from tuner.errors import TrackingError
 
+        from tuner.tracking.tracker import epoch_ms
+
         tags = {**self._tags(trial, "FAIL"), T.FAILURE: STALE_FAILURE}
-        params = trial.user_attrs.get("aligner_params", trial.params)
-        try:
-            self.tracker.log_trial_run(self.parent_run_id, trial.number, params, {}, tags, "FAIL")
+        params = _run_params(trial, trial.user_attrs.get("aligner_params", trial.params))
+        reports = dict(trial.intermediate_values)
+        steps = {intermediate_metric_name(self.config.objectives): reports} if reports else None
+        try:  # it ran from its start until the heartbeat failed it
+            self.tracker.log_trial_run(
+                self.parent_run_id, trial.number, params, {}, tags, "FAIL",
+                start_ms=epoch_ms(trial.datetime_start, round_up=True),
+                end_ms=epoch_ms(trial.datetime_complete or datetime.now()), step_metrics=steps)
         except TrackingError as exc:  # the trial is FAIL already; do not stop the study for it
             warnings.warn(f"trial {trial.number} failed by the heartbeat has no MLflow run: {exc}",
                           stacklevel=2)
@@ -191,3 +211,21 @@ class Objective:
             T.STATE: state,
             **self._provenance,
         }
+
+
+def _run_params(trial: optuna.Trial | optuna.trial.FrozenTrial,
+                params: dict[str, Any]) -> dict[str, Any]:
+    """The aligner's params, then each sampler-suggested name they do not hold already."""
+    return {**params, **{k: v for k, v in trial.params.items() if k not in params}}
+
+
+def _intermediate_values(trial: optuna.Trial) -> dict[int, float]:
+    """The values this running trial reported to the pruner, by step (public API only)."""
+    study = getattr(trial, "study", None)
+    if study is None:
+        return {}
+    running = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
+    for frozen in running:
+        if frozen.number == trial.number:
+            return dict(frozen.intermediate_values)
+    return {}

@@ -32,7 +32,8 @@ from tuner.optimize.samplers import make_pruner, make_sampler, process_seed
 from tuner.optimize.storage import open_storage
 from tuner.optimize.study import best_trial, create_or_load, paper_default_trial, resumed_split
 from tuner.tracking import tags as T
-from tuner.tracking.uris import check_tracking_uri, mask_uri, resolve_tracking_uri
+from tuner.tracking.names import objective_metric_names
+from tuner.tracking.uris import absolute_url, check_tracking_uri, mask_uri, resolve_tracking_uri
 
 
 @dataclass
@@ -85,6 +86,7 @@ def run_study(
     open_storage(config.storage, config.heartbeat_s)
     tracker = Tracker(tracking_uri, config.name) if tracking else None
     study = create_or_load(config, fresh_split, tracking_uri)
+    name_metrics(study, config.objectives)
     split = resumed_split(study, scenarios)  # a resumed study keeps its own hold-out
     parent_run_id = None
     if tracker is not None:
@@ -97,13 +99,15 @@ def run_study(
                 T.REGIME: config.regime,
                 T.STUDY: config.name,
                 T.SAMPLER: config.sampler,
-                T.STORAGE: mask_uri(config.storage),
+                T.STORAGE: mask_uri(absolute_url(config.storage)),
             },
             params={
                 "n_trials": n_trials, "n_workers": n_workers, "sampler": config.sampler,
-                "pruner": config.pruner, "seed": config.seed, "seeds": config.seeds,
-                "objectives": ",".join(config.objectives), "compute": config.compute,
-                "holdout": ",".join(split.heldout_datasets),
+                "pruner": config.pruner, "sampler_seed": config.seed,
+                "seeds_per_scenario": config.seeds,
+                "objectives": ",".join(objective_metric_names(config.objectives)),
+                "compute": config.compute, "physics": config.physics,
+                "holdout_datasets": ",".join(split.heldout_datasets),
                 "train_datasets": ",".join(split.train_datasets),
             },
         )
@@ -130,6 +134,22 @@ def run_study(
         if tracker is not None and parent_run_id is not None:
             _close_parent(tracker, parent_run_id, study, split, config, status)
     return StudyOutcome(study, parent_run_id, sum(done), wall_s)
+
+
+def name_metrics(study: optuna.Study, objectives: tuple[str, ...] | list[str]) -> None:
+    """Name the study's objective(s) for Optuna's plots and optuna-dashboard.
+
+    The names come from :func:`tuner.tracking.names.objective_metric_names`
+    (``train_score``; ``success_rate``, ``median_time_s``): the same names as the
+    MLflow metrics and the trial user attrs. Idempotent, so a resumed study
+    written before names were set gets them too.
+    """
+    names = objective_metric_names(objectives)
+    if study.metric_names == names:
+        return
+    with warnings.catch_warnings():  # experimental since Optuna 3.2
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        study.set_metric_names(names)
 
 
 def _close_abandoned_parent_runs(tracker: Any) -> None:

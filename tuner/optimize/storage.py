@@ -49,7 +49,9 @@ def open_storage(url: str, heartbeat_s: int | None = None) -> optuna.storages.Ba
 
     Args:
         url: ``sqlite:///PATH``, ``postgresql://...``, ``mysql://...`` or ``journal:PATH``;
-            a bare ``postgresql://`` uses psycopg2 when psycopg 3 is not installed.
+            a bare ``postgresql://`` uses SQLAlchemy's default driver (psycopg 3 with
+            SQLAlchemy 2.1), or the other one when only that is installed
+            (:func:`tuner.tracking.uris.driver_uri`).
         heartbeat_s: RDB heartbeat interval (s); None: :func:`default_heartbeat_s`.
 
     Raises:

@@ -6,6 +6,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 from tuner.tracking import tags as T
+from tuner.tracking.names import read_metric
 from tuner.tracking.tracker import open_client, tracking_errors
 from tuner.tracking.uris import check_tracking_uri, resolve_tracking_uri, sqlite_path
 
@@ -20,13 +21,17 @@ COMPARE_COLUMNS = [
     "mean_steps", "baseline_mean_steps", "heldout_score", "baseline_heldout_score", "run_id",
 ]  # fmt: skip
 _COMPARED_METRICS = ("objective", "success_rate", "median_time_s", "mean_steps", "heldout_score")
+#: Output column -> the trial metric it reads (``train_score``; runs logged before
+#: that was the only name read ``objective``, see :data:`tuner.tracking.names.RENAMED`).
+_SOURCE_METRIC = {"objective": "train_score"}
 
 
 def compare_runs(tracking_uri: str | None) -> pd.DataFrame:
     """Best tuned trial beside the paper-default trial, per algorithm x regime x study.
 
     Reads every trial run (``aligntune.kind=trial``, ``aligntune.state=COMPLETE``)
-    of every experiment; the best is chosen by ``objective`` (``aligntune.direction``
+    of every experiment; the best is chosen by the ``train_score`` metric (the
+    ``objective`` column; older runs hold it as ``objective``) (``aligntune.direction``
     ``maximize`` unless tagged ``minimize``); the baseline is the study's trial tagged
     ``aligntune.paper_default=true`` (NaN columns when there is none).
 
@@ -86,7 +91,8 @@ def _trial_row(run: Run, parent: Run | None) -> dict[str, Any]:
         "minimize": tag(T.DIRECTION, "maximize").lower() == "minimize",
         "paper_default": tags.get(T.PAPER_DEFAULT, "").lower() == "true",
         "run_id": run.info.run_id,
-        **{m: run.data.metrics.get(m, math.nan) for m in _COMPARED_METRICS},
+        **{m: read_metric(run.data.metrics, _SOURCE_METRIC.get(m, m), math.nan)
+           for m in _COMPARED_METRICS},
     }
 
 

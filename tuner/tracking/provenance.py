@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
+from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
 
@@ -62,3 +64,38 @@ def process_identity(pid: int | None = None) -> str | None:
         return None
     start_ticks = stat.rsplit(")", 1)[1].split()[19]  # field 22, after the command name
     return f"{boot}:{namespace}:{pid}:{start_ticks}"
+
+
+def process_tags(pid: int | None = None) -> dict[str, str]:
+    """Readable tags naming a process: host, pid, start time, and what tells it from a reuse.
+
+    Returns:
+        ``aligntune.host`` and ``aligntune.pid`` always; on Linux also
+        ``aligntune.process_started_utc`` (ISO 8601, to the second),
+        ``aligntune.boot_id``, ``aligntune.pid_namespace`` and
+        ``aligntune.process_start_ticks`` (the kernel's start time in clock ticks:
+        a recycled pid has another one). Empty dict for a ``pid`` that does not exist.
+    """
+    identity = process_identity(pid)
+    pid = os.getpid() if pid is None else pid
+    tags = {T.HOST: socket.gethostname(), T.PID: str(pid)}
+    if identity is None:
+        return tags if pid == os.getpid() else {}
+    boot, namespace, _, ticks = identity.split(":")
+    tags.update({T.BOOT_ID: boot, T.PID_NAMESPACE: namespace, T.PROCESS_START_TICKS: ticks})
+    started = _started_utc(int(ticks))
+    if started:
+        tags[T.PROCESS_STARTED_UTC] = started
+    return tags
+
+
+def _started_utc(start_ticks: int) -> str | None:
+    """Wall-clock start of a process from its start ticks (``btime`` of ``/proc/stat``)."""
+    try:
+        btime = next(int(line.split()[1]) for line in Path("/proc/stat").read_text().splitlines()
+                     if line.startswith("btime "))
+        ticks_per_s = os.sysconf("SC_CLK_TCK")
+    except (OSError, StopIteration, ValueError):
+        return None
+    when = datetime.fromtimestamp(btime + start_ticks / ticks_per_s, tz=timezone.utc)
+    return when.isoformat(timespec="seconds")

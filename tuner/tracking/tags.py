@@ -21,7 +21,16 @@ DIRECTION = "aligntune.direction"
 PAPER_DEFAULT = "aligntune.paper_default"
 PARENT = "mlflow.parentRunId"
 HOST = "aligntune.host"
-#: Identity of the process that started a parent run (:func:`provenance.process_identity`).
+#: The process that started a parent run, one readable field each
+#: (:func:`tuner.tracking.provenance.process_tags`); the KILLED-parent detection
+#: compares host, boot id, pid namespace, pid and start ticks.
+PID = "aligntune.pid"
+PROCESS_STARTED_UTC = "aligntune.process_started_utc"
+BOOT_ID = "aligntune.boot_id"
+PID_NAMESPACE = "aligntune.pid_namespace"
+PROCESS_START_TICKS = "aligntune.process_start_ticks"
+#: Old (before the fields above): ``<boot id>:<pid namespace>:<pid>:<start ticks>`` in one
+#: tag; still read, so parent runs written by an older aligntune are closed too.
 PROCESS = "aligntune.process"
 #: Why a run failed or was closed by someone else (a stale trial, an abandoned invocation).
 FAILURE = "aligntune.failure"

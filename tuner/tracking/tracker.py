@@ -7,11 +7,17 @@ Layout in MLflow:
 
 * one *parent* run per study (tag ``aligntune.kind=study``), carrying provenance tags;
 * one *nested* run per trial (``mlflow.parentRunId``, ``aligntune.kind=trial``,
-  ``aligntune.state`` = the Optuna state), run name ``trial-<n>``, the aligner's
-  params, the metrics (``objective``, ``success_rate``, ``median_time_s``,
-  ``mean_steps``, ``heldout_score``...) and ``results.csv`` (one row per scenario);
+  ``aligntune.state`` = the Optuna state), run name ``trial-<n>``, spanning the
+  Optuna trial (created with its start time, ended when its work ended), the
+  aligner's params (volts rounded to the stage resolution) beside the names the
+  sampler suggested, the metrics (``train_score``, ``success_rate``,
+  ``success_ci95_low``, ``median_time_s``, ``mean_steps``, ``heldout_score``...),
+  the pruner's reports as a step metric and ``results.csv`` (one row per scenario);
+  status FINISHED (COMPLETE), KILLED (PRUNED: stopped early on purpose, see
+  :data:`TRIAL_STATUS`) or FAILED (FAIL);
 * the trial with ``aligntune.paper_default=true`` is the paper-default baseline;
-* one run per ``aligntune benchmark`` in experiment ``benchmark``.
+* one run per ``aligntune benchmark`` in experiment ``benchmark``
+  (:mod:`tuner.tracking.benchmark_run`).
 
 Tags read by :func:`tuner.tracking.compare.compare_runs` on a trial (falling back to its parent run):
 ``aligntune.algorithm``, ``aligntune.regime``, ``aligntune.study`` and
@@ -24,9 +30,7 @@ import contextlib
 import math
 import os
 import re
-import socket
 import tempfile
-import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -34,7 +38,11 @@ from typing import TYPE_CHECKING, Any
 from algorithms.errors import AligntuneError
 from tuner.errors import TrackingError
 from tuner.tracking import tags as T
-from tuner.tracking.provenance import process_identity, provenance
+from tuner.tracking.provenance import process_identity, process_tags, provenance
+from tuner.tracking.values import chunks as _chunks
+from tuner.tracking.values import metrics as _metrics
+from tuner.tracking.values import params as _params
+from tuner.tracking.values import tags as _tags
 from tuner.tracking.uris import (
     check_tracking_uri,
     default_uri,
@@ -53,8 +61,10 @@ if TYPE_CHECKING:
 BENCHMARK_EXPERIMENT = "benchmark"
 RESULTS_ARTIFACT = "results.csv"
 
-#: Optuna trial state -> MLflow run status.
-TRIAL_STATUS = {"COMPLETE": "FINISHED", "PRUNED": "FINISHED", "FAIL": "FAILED"}
+#: Optuna trial state -> MLflow run status. A pruned trial is KILLED: the pruner
+#: stopped it early on purpose. FINISHED would show it with the same green check as
+#: a complete trial, and FAILED would mix it up with trials that raised.
+TRIAL_STATUS = {"COMPLETE": "FINISHED", "PRUNED": "KILLED", "FAIL": "FAILED"}
 RUN_STATUSES = ("FINISHED", "FAILED", "KILLED")
 
 
@@ -69,54 +79,22 @@ def _artifact_location(uri: str, experiment_name: str) -> str | None:
 
 
 
-
-
-
-def _now_ms() -> int:
-    return int(time.time() * 1000)
-
-
-def _metrics(values: Mapping[str, Any]) -> list[Any]:
-    """MLflow metrics from a mapping, skipping None and NaN."""
-    from mlflow.entities import Metric
-
-    out, now = [], _now_ms()
-    for key, value in values.items():
-        if value is None:
-            continue
-        try:
-            number = float(value)
-        except (TypeError, ValueError):
-            raise TrackingError(f"metric {key!r} = {value!r}; expected a number") from None
-        if not math.isnan(number):
-            out.append(Metric(str(key), number, now, 0))
-    return out
-
-
-def _params(values: Mapping[str, Any]) -> list[Any]:
-    from mlflow.entities import Param
-    from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH
-
-    return [Param(str(k), str(v)[:MAX_PARAM_VAL_LENGTH]) for k, v in values.items()]
-
-
-def _tags(values: Mapping[str, Any]) -> list[Any]:
-    from mlflow.entities import RunTag
-
-    return [RunTag(str(k), str(v)) for k, v in values.items()]
-
-
-def _chunks(items: list[Any], size: int) -> Iterable[list[Any]]:
-    for start in range(0, len(items), size):
-        yield items[start : start + size]
-
-
 def _check_status(status: str) -> str:
     if status not in RUN_STATUSES:
         raise TrackingError(f"run status {status!r}; expected one of {', '.join(RUN_STATUSES)}")
     return status
 
 
+def epoch_ms(when: Any, round_up: bool = False) -> int | None:
+    """Milliseconds since the epoch of a datetime (naive: local time, as Optuna's); None for None.
+
+    Args:
+        round_up: ceil instead of floor, so a run's start is never before the trial's.
+    """
+    if when is None:
+        return None
+    ms = when.timestamp() * 1000
+    return math.ceil(ms) if round_up else math.floor(ms)
 
 
 class Tracker:
@@ -169,37 +147,36 @@ class Tracker:
         return self._experiment_id
 
     def start_parent_run(self, run_name: str, tags: dict, params: dict) -> str:
-        """Create the study's parent run (provenance, host and process tags added); return its id."""
-        all_tags = {T.KIND: "study", T.HOST: socket.gethostname(),
-                    T.PROCESS: process_identity() or "", **provenance(), **tags}
+        """Create the study's parent run (provenance and :func:`process_tags` added); return its id."""
+        all_tags = {T.KIND: "study", **process_tags(), **provenance(), **tags}
         return self._create_run(run_name, all_tags, params, {})
 
     def close_abandoned_parent_runs(self) -> list[str]:
         """Mark KILLED the RUNNING parent runs whose invocation is gone; return their ids.
 
         An invocation killed outright (SIGKILL, power loss) cannot close its
-        parent run. Each parent run carries ``aligntune.process``, the
-        identity of the process that started it (:func:`process_identity`:
-        boot id, pid namespace, pid and start time, Linux only). The next
-        invocation on the same host, boot and pid namespace ends a run KILLED,
-        with an ``aligntune.failure`` tag, when that process no longer exists
-        (or its pid now belongs to a later process). Runs from other hosts,
-        containers or boots, and runs without the tag, are left alone.
+        parent run. Each parent run names the process that started it
+        (:func:`process_tags`: host, boot id, pid namespace, pid and start
+        ticks, Linux only; older runs hold the same in ``aligntune.process``).
+        The next invocation on the same host, boot and pid namespace ends a run
+        KILLED, with an ``aligntune.failure`` tag, when that process no longer
+        exists (or its pid now belongs to a later process). Runs from other
+        hosts, containers or boots, and runs without these tags, are left alone.
         """
         here = process_identity()
         if here is None:
             return []
-        host, boot, namespace = socket.gethostname(), *here.split(":")[:2]
+        host, boot, namespace = process_tags()[T.HOST], *here.split(":")[:2]
         query = f"tags.`{T.KIND}` = 'study' and attributes.status = 'RUNNING'"
         closed = []
         with tracking_errors(self.tracking_uri):
             for run in self.client.search_runs([self.experiment_id], query, max_results=1000):
                 tags = run.data.tags
-                parts = tags.get(T.PROCESS, "").split(":")
+                parts = _recorded_identity(tags)
                 if tags.get(T.HOST) != host or len(parts) != 4 or parts[:2] != [boot, namespace]:
                     continue
                 pid = parts[2]
-                if not pid.isdigit() or process_identity(int(pid)) == tags[T.PROCESS]:
+                if not pid.isdigit() or process_identity(int(pid)) == ":".join(parts):
                     continue  # malformed, or still running
                 self.client.set_tag(run.info.run_id, T.FAILURE,
                                     f"its invocation (pid {pid} on {host}) ended without closing it")
@@ -216,17 +193,23 @@ class Tracker:
         tags: dict,
         state: str,
         results: pd.DataFrame | None = None,
+        start_ms: int | None = None,
+        end_ms: int | None = None,
+        step_metrics: Mapping[str, Mapping[int, float]] | None = None,
     ) -> str:
         """Log one finished trial as a nested run; return its id.
 
         Args:
             parent_run_id: the study's run (:meth:`start_parent_run`).
             trial_number: Optuna trial number (run name ``trial-<n>``).
-            params: aligner parameters (stringified).
+            params: aligner parameters (shown with :func:`param_text`).
             metrics: numbers; None and NaN values are skipped.
             tags: extra tags (e.g. ``aligntune.algorithm``, ``aligntune.paper_default``).
             state: Optuna state name ``COMPLETE``, ``PRUNED`` or ``FAIL`` (or a ``TrialState``).
             results: per-scenario frame, stored as ``results.csv``.
+            start_ms: when the trial started (ms since the epoch; None: now).
+            end_ms: when it ended (ms since the epoch; None: now, after logging).
+            step_metrics: metric name -> {step: value}, e.g. the pruner's reports.
         """
         state = str(getattr(state, "name", state))
         if state not in TRIAL_STATUS:
@@ -240,11 +223,13 @@ class Tracker:
             T.STATE: state,
             T.TRIAL: trial_number,
         }
-        run_id = self._create_run(f"trial-{trial_number}", all_tags, params, metrics)
+        run_id = self._create_run(f"trial-{trial_number}", all_tags, params, metrics,
+                                  start_ms=start_ms, step_metrics=step_metrics,
+                                  metric_time_ms=end_ms)
         with tracking_errors(self.tracking_uri):
             if results is not None:
                 self._log_frame(run_id, results, RESULTS_ARTIFACT)
-            self.client.set_terminated(run_id, TRIAL_STATUS[state])
+            self.client.set_terminated(run_id, TRIAL_STATUS[state], end_time=end_ms)
         return run_id
 
     def finish_parent_run(
@@ -301,14 +286,20 @@ class Tracker:
 
     # -- helpers ---------------------------------------------------------------
 
-    def _create_run(self, name: str, tags: dict, params: dict, metrics: dict) -> str:
+    def _create_run(self, name: str, tags: dict, params: dict, metrics: dict,
+                    start_ms: int | None = None,
+                    step_metrics: Mapping[str, Mapping[int, float]] | None = None,
+                    metric_time_ms: int | None = None) -> str:
         experiment_id = self.experiment_id
         with tracking_errors(self.tracking_uri):
-            run = self.client.create_run(experiment_id, run_name=name)
-        self._log_batch(run.info.run_id, params, metrics, tags)
+            run = self.client.create_run(experiment_id, start_time=start_ms, run_name=name,
+                                         tags={str(k): str(v) for k, v in tags.items()})
+        self._log_batch(run.info.run_id, params, metrics, {}, step_metrics, metric_time_ms)
         return run.info.run_id
 
-    def _log_batch(self, run_id: str, params: dict, metrics: dict, tags: dict) -> None:
+    def _log_batch(self, run_id: str, params: dict, metrics: dict, tags: dict,
+                   step_metrics: Mapping[str, Mapping[int, float]] | None = None,
+                   metric_time_ms: int | None = None) -> None:
         from mlflow.utils.validation import MAX_METRICS_PER_BATCH, MAX_PARAMS_TAGS_PER_BATCH
 
         client = self.client
@@ -317,7 +308,8 @@ class Tracker:
                 client.log_batch(run_id, params=chunk)
             for chunk in _chunks(_tags(tags), MAX_PARAMS_TAGS_PER_BATCH):
                 client.log_batch(run_id, tags=chunk)
-            for chunk in _chunks(_metrics(metrics), MAX_METRICS_PER_BATCH):
+            for chunk in _chunks(_metrics(metrics, step_metrics, metric_time_ms),
+                                 MAX_METRICS_PER_BATCH):
                 client.log_batch(run_id, metrics=chunk)
 
     def _log_frame(self, run_id: str, frame: pd.DataFrame, name: str) -> None:
@@ -423,38 +415,10 @@ class tracking_errors:
 
 
 
-
-def log_benchmark_run(
-    tracking_uri: str | None,
-    out_dir: Path,
-    summary: pd.DataFrame,
-    tags: dict,
-    params: dict,
-) -> str:
-    """Log one benchmark as a run of experiment ``benchmark``; return its id.
-
-    Every numeric summary column becomes a metric ``<column>.<algorithm>.<regime>``
-    (e.g. ``success_pct.fix_grad.HS-H``); every file of ``out_dir`` an artifact.
-    """
-    tracker = Tracker(tracking_uri, BENCHMARK_EXPERIMENT)
-    metrics = _summary_metrics(summary)
-    all_tags = {T.KIND: "benchmark", **provenance(), **tags}
-    run_id = tracker._create_run(Path(out_dir).name, all_tags, params, metrics)
-    tracker.finish_parent_run(run_id, {}, {}, [Path(out_dir)])
-    return run_id
-
-
-def _summary_metrics(summary: pd.DataFrame) -> dict[str, float]:
-    import pandas as pd
-
-    columns = [
-        c for c in summary.columns
-        if c not in ("algorithm", "regime") and pd.api.types.is_numeric_dtype(summary[c])
-    ]  # fmt: skip
-    return {
-        f"{column}.{row['algorithm']}.{row['regime']}": float(row[column])
-        for row in summary.to_dict("records")
-        for column in columns
-    }
-
-
+def _recorded_identity(tags: Mapping[str, str]) -> list[str]:
+    """``[boot id, pid namespace, pid, start ticks]`` a parent run recorded ([] if none)."""
+    fields = [tags.get(key, "") for key in (T.BOOT_ID, T.PID_NAMESPACE, T.PID,
+                                            T.PROCESS_START_TICKS)]
+    if all(fields):
+        return fields
+    return tags.get(T.PROCESS, "").split(":") if tags.get(T.PROCESS) else []

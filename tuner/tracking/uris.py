@@ -145,19 +145,49 @@ def _probe_health(uri: str) -> None:
 
 
 def driver_uri(uri: str) -> str:
-    """``postgresql://`` -> ``postgresql+psycopg2://`` when only psycopg2 is installed.
+    """A bare ``postgresql://`` pointed at an installed driver when SQLAlchemy's default is missing.
 
-    SQLAlchemy 2.1 maps a bare ``postgresql://`` to psycopg 3, but the project
-    depends on psycopg2-binary. The URI as given is what is recorded; this one
-    is only handed to SQLAlchemy and MLflow.
+    SQLAlchemy 2.1 maps a bare ``postgresql://`` to psycopg 3 (``psycopg``; the
+    ``tune`` extra installs it, so the same URL works in ``optuna.load_study`` and
+    optuna-dashboard), SQLAlchemy 2.0 to psycopg2. When the default driver is not
+    installed but the other one is, the URL handed to SQLAlchemy and MLflow
+    names the installed one; the URL as given is what is recorded. A URL that
+    names its driver (``postgresql+psycopg2://``) is left alone.
     """
     import importlib.util
 
-    if not uri.startswith("postgresql://") or importlib.util.find_spec("psycopg"):
+    if not uri.startswith("postgresql://"):
         return uri
-    if importlib.util.find_spec("psycopg2") is None:
+    drivers = {"psycopg": "psycopg", "psycopg2": "psycopg2"}  # SQLAlchemy name -> module
+    default = _default_postgresql_driver()
+    if default not in drivers or importlib.util.find_spec(drivers[default]):
         return uri
-    return "postgresql+psycopg2://" + uri[len("postgresql://"):]
+    for name, module in drivers.items():
+        if name != default and importlib.util.find_spec(module):
+            return f"postgresql+{name}://" + uri[len("postgresql://"):]
+    return uri
+
+
+def _default_postgresql_driver() -> str:
+    """The DBAPI SQLAlchemy uses for a bare ``postgresql://`` (``psycopg`` or ``psycopg2``)."""
+    import sqlalchemy
+
+    return sqlalchemy.engine.make_url("postgresql://").get_dialect().driver
+
+
+def absolute_url(url: str) -> str:
+    """A storage or tracking URL with a relative SQLite or journal path made absolute.
+
+    ``sqlite:///runs/optuna.db`` -> ``sqlite:////<cwd>/runs/optuna.db`` (query kept),
+    ``journal:runs/j.log`` -> ``journal:/<cwd>/runs/j.log``; others unchanged.
+    """
+    if url.startswith("journal:"):
+        return "journal:" + str(Path(url[len("journal:"):]).resolve())
+    path = sqlite_file(url)
+    if path is None or path.is_absolute():
+        return url
+    query = urllib.parse.urlsplit(url).query
+    return f"sqlite:///{path.resolve()}" + (f"?{query}" if query else "")
 
 
 def _probe_database(uri: str) -> None:

@@ -88,11 +88,45 @@ def test_pruned_trials_are_recorded_as_pruned_and_mlflow_holds_every_run(
     assert [by_number[i].data.tags["aligntune.state"] for i in range(4)] == [
         "COMPLETE", "PRUNED", "PRUNED", "PRUNED"]
     complete = by_number[0]
-    for metric in ("objective", "success_rate", "success_low", "success_high", "mean_time_s",
-                   "median_time_s", "mean_time_au", "mean_steps", "mean_accuracy",
+    for metric in ("train_score", "success_rate", "success_ci95_low", "success_ci95_high",
+                   "mean_time_s", "median_time_s", "mean_time_au", "mean_steps", "mean_accuracy",
                    "heldout_score", "heldout_success_rate"):
         assert metric in complete.data.metrics, metric
+    assert not {"objective", "success_low", "success_high"} & set(complete.data.metrics)
     assert complete.data.params["initial_step_v"] == "4.0"
+    # The sampler's name beside the value it expands to (paper default: 7 points, 20 V apart).
+    assert complete.data.params["seed_points_per_axis"] == "7"
+    assert complete.data.params["seed_grid_v"] == "[0.0, 20.0, 40.0, 60.0, 80.0, 100.0, 120.0]"
+    # Statuses: COMPLETE -> FINISHED, PRUNED -> KILLED (stopped early on purpose).
+    assert [by_number[i].info.status for i in range(4)] == [
+        "FINISHED", "KILLED", "KILLED", "KILLED"]
+    # Each run spans its Optuna trial: it starts at (not before) the trial's start, and ends
+    # when the trial's work ended, before Optuna stamps the trial complete.
+    for trial in outcome.study.trials:
+        info = by_number[trial.number].info
+        assert trial.datetime_start.timestamp() * 1000 <= info.start_time <= info.end_time
+        assert info.end_time <= trial.datetime_complete.timestamp() * 1000
+    # Pruned at its first report (3 scenarios): the score that pruned it is a step metric.
+    for number in (1, 2, 3):
+        history = client.get_metric_history(by_number[number].info.run_id,
+                                            "intermediate_train_score")
+        frozen = outcome.study.trials[number]
+        assert {m.step: m.value for m in history} == frozen.intermediate_values == {
+            3: pytest.approx(frozen.intermediate_values[3])}
+    # Trial 0 reported every 3 training scenarios (9 windows per training scan), not after
+    # the last one (its final value is train_score).
+    n_train = 9 * len(outcome.study.user_attrs["train_datasets"])
+    steps = [m.step for m in client.get_metric_history(complete.info.run_id,
+                                                        "intermediate_train_score")]
+    assert steps == list(range(3, n_train, 3))
+    assert outcome.study.metric_names == ["train_score"]
+    assert outcome.study.trials[0].user_attrs["success_ci95_low"] <= outcome.study.trials[
+        0].user_attrs["success_rate"] <= outcome.study.trials[0].user_attrs["success_ci95_high"]
+    parent = parents[0].data
+    assert parent.params["sampler_seed"] == "3" and parent.params["seeds_per_scenario"] == "1"
+    assert parent.tags["aligntune.storage"] == f"sqlite:///{tmp_path.resolve()}/optuna.db"
+    for tag in ("aligntune.host", "aligntune.pid", "aligntune.process_started_utc"):
+        assert tag in parent.tags
     for tag in ("aligntune.algorithm", "aligntune.regime", "aligntune.study",
                 "aligntune.sampler", "aligntune.version", "aligntune.git_commit"):
         assert tag in complete.data.tags
