@@ -19,7 +19,8 @@ from tuner.tracking import tags as T
 from tuner.tracking import tracker as tracker_module
 from tuner.cli.compare import add_parser, cmd_compare, markdown_table
 from tuner.tracking.compare import COMPARE_COLUMNS, compare_runs
-from tuner.tracking.tracker import Tracker, log_benchmark_run
+from tuner.tracking.benchmark_run import BenchmarkRun, log_benchmark_run
+from tuner.tracking.tracker import Tracker
 from tuner.errors import TrackingError
 from tuner.tracking.uris import mask_uri, resolve_tracking_uri
 
@@ -44,9 +45,14 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> str:
 
 
 def _study(
-    uri: str, name: str, algorithm: str, objectives: list[float], default_index: int
+    uri: str, name: str, algorithm: str, objectives: list[float], default_index: int,
+    score_metric: str = "train_score",
 ) -> tuple[Tracker, str, list[str]]:
-    """A fake study: a parent run and one COMPLETE trial per objective."""
+    """A fake study: a parent run and one COMPLETE trial per objective.
+
+    ``score_metric="objective"`` writes the score the way aligntune did before it
+    was named ``train_score`` (an old store).
+    """
     tracker = Tracker(uri, name)
     tags = {T.ALGORITHM: algorithm, T.REGIME: "HS-H"}
     parent = tracker.start_parent_run(name, {**tags, T.STUDY: name}, {"n_trials": 3})
@@ -54,7 +60,7 @@ def _study(
     for number, objective in enumerate(objectives):
         extra = {T.PAPER_DEFAULT: "true"} if number == default_index else {}
         metrics = {
-            "objective": objective,
+            score_metric: objective,
             "success_rate": objective / 2,
             "median_time_s": 10 * objective,
             "mean_steps": 100 + number,
@@ -165,11 +171,13 @@ def test_parent_and_nested_trial_runs(store: str, monkeypatch: pytest.MonkeyPatc
     parent = tracker.start_parent_run("study-n", {"aligntune.study": "study-n"}, {"trials": 3})
     results = pd.DataFrame({"scenario_id": ["a", "b"], "success": [True, False]})
     states = ["COMPLETE", "PRUNED", "FAIL"]
+    start_ms, end_ms = 1_700_000_000_000, 1_700_000_000_230  # a 230 ms trial, long ago
     ids = [
         tracker.log_trial_run(
-            parent, n, {"lr": 0.1 * n, "mode": "x"}, {"objective": n, "skip": None,
+            parent, n, {"lr": 0.1 * n, "mode": "x"}, {"train_score": n, "skip": None,
                                                        "nan": math.nan}, {"k": n}, state,
-            results if n == 0 else None,
+            results if n == 0 else None, start_ms=start_ms + n, end_ms=end_ms + n,
+            step_metrics={"intermediate_train_score": {9: 0.5, 18: 0.25 * n}},
         )
         for n, state in enumerate(states)
     ]  # fmt: skip
@@ -181,8 +189,12 @@ def test_parent_and_nested_trial_runs(store: str, monkeypatch: pytest.MonkeyPatc
         assert run.data.tags["mlflow.parentRunId"] == parent
         assert run.data.tags["aligntune.state"] == state and run.data.tags["k"] == str(n)
         assert run.data.params == {"lr": str(0.1 * n), "mode": "x"}
-        assert run.data.metrics == {"objective": n}
-        assert run.info.status == ("FAILED" if state == "FAIL" else "FINISHED")
+        assert run.data.metrics == {"train_score": n, "intermediate_train_score": 0.25 * n}
+        history = client.get_metric_history(run_id, "intermediate_train_score")
+        assert [(m.step, m.value) for m in history] == [(9, 0.5), (18, 0.25 * n)]
+        assert (run.info.start_time, run.info.end_time) == (start_ms + n, end_ms + n)
+        assert run.info.status == {"COMPLETE": "FINISHED", "PRUNED": "KILLED",
+                                   "FAIL": "FAILED"}[state]
     parent_run = client.get_run(parent)
     assert parent_run.info.status == "FINISHED"
     assert parent_run.data.tags["aligntune.git_commit"] == "abc"
@@ -203,24 +215,34 @@ def test_abandoned_parent_runs_on_this_host_are_closed_killed(store: str) -> Non
     assert pid == str(os.getpid())
 
     def parent(name: str, **tags: str) -> str:
-        return tracker.start_parent_run(name, {getattr(T, k.removesuffix('_TAG')): v for k, v in tags.items()}, {})
+        return tracker.start_parent_run(name, {getattr(T, k): v for k, v in tags.items()}, {})
+
+    def legacy(name: str, identity: str) -> str:  # written before the separate fields
+        return tracker._create_run(name, {T.KIND: "study", T.HOST: tracking.socket.gethostname(),
+                                          T.PROCESS: identity}, {}, {})
 
     live = parent("live")  # this process
-    gone = parent("gone", PROCESS_TAG=f"{boot}:{namespace}:{dead_pid}:{start}")
-    recycled = parent("recycled", PROCESS_TAG=f"{boot}:{namespace}:{pid}:{int(start) + 1}")
-    container = parent("container", PROCESS_TAG=f"{boot}:pid[1]:{dead_pid}:{start}")
-    rebooted = parent("rebooted", PROCESS_TAG=f"another-boot:{namespace}:{dead_pid}:{start}")
-    remote = parent("remote", PROCESS_TAG=f"{boot}:{namespace}:{dead_pid}:{start}",
-                    HOST_TAG="another-host")
-    garbled = parent("garbled", PROCESS_TAG="not:an:identity")
-    done = parent("done", PROCESS_TAG=f"{boot}:{namespace}:{dead_pid}:{start}")
+    here = tracker.client.get_run(live).data.tags
+    assert (here[T.BOOT_ID], here[T.PID_NAMESPACE], here[T.PID], here[T.PROCESS_START_TICKS]) == (
+        boot, namespace, pid, start)
+    gone = parent("gone", PID=str(dead_pid))
+    recycled = parent("recycled", PROCESS_START_TICKS=str(int(start) + 1))
+    container = parent("container", PID=str(dead_pid), PID_NAMESPACE="pid[1]")
+    rebooted = parent("rebooted", PID=str(dead_pid), BOOT_ID="another-boot")
+    remote = parent("remote", PID=str(dead_pid), HOST="another-host")
+    garbled = parent("garbled", PID="not-a-pid")
+    done = parent("done", PID=str(dead_pid))
     tracker.finish_parent_run(done, {}, {}, [])
+    old_gone = legacy("old-gone", f"{boot}:{namespace}:{dead_pid}:{start}")
+    old_live = legacy("old-live", f"{boot}:{namespace}:{pid}:{start}")
 
-    assert sorted(tracker.close_abandoned_parent_runs()) == sorted([gone, recycled])
+    assert sorted(tracker.close_abandoned_parent_runs()) == sorted([gone, recycled, old_gone])
     status = {run_id: tracker.client.get_run(run_id).info.status
-              for run_id in (live, gone, recycled, container, rebooted, remote, garbled, done)}
+              for run_id in (live, gone, recycled, container, rebooted, remote, garbled, done,
+                             old_gone, old_live)}
     assert status == {live: "RUNNING", gone: "KILLED", recycled: "KILLED", container: "RUNNING",
-                      rebooted: "RUNNING", remote: "RUNNING", garbled: "RUNNING", done: "FINISHED"}
+                      rebooted: "RUNNING", remote: "RUNNING", garbled: "RUNNING", done: "FINISHED",
+                      old_gone: "KILLED", old_live: "RUNNING"}
     assert f"pid {dead_pid}" in tracker.client.get_run(gone).data.tags[T.FAILURE]
     assert tracker.close_abandoned_parent_runs() == []
 
@@ -230,8 +252,8 @@ def test_bad_state_and_metric_name_the_value(store: str) -> None:
     parent = tracker.start_parent_run("p", {}, {})
     with pytest.raises(TrackingError, match="'RUNNING'.*COMPLETE"):
         tracker.log_trial_run(parent, 0, {}, {}, {}, "RUNNING")
-    with pytest.raises(TrackingError, match="'objective' = 'high'"):
-        tracker.log_trial_run(parent, 0, {}, {"objective": "high"}, {}, "COMPLETE")
+    with pytest.raises(TrackingError, match="'train_score' = 'high'"):
+        tracker.log_trial_run(parent, 0, {}, {"train_score": "high"}, {}, "COMPLETE")
     with pytest.raises(TrackingError, match="'DONE'"):
         tracker.finish_parent_run(parent, {}, {}, [], status="DONE")
 
@@ -247,20 +269,79 @@ def test_finish_parent_run_logs_artifacts(store: str, tmp_path: Path) -> None:
     assert [a.path for a in client.list_artifacts(parent, "plots")] == ["plots/a.txt"]
 
 
+def _bench_frames() -> tuple[pd.DataFrame, pd.DataFrame]:
+    """A two-aligner summary and its results: every run costs time_s + 60 s if it failed."""
+    summary = pd.DataFrame({
+        "algorithm": ["fix_grad", "cross"], "regime": ["HS-H", "HS-H"], "n_runs": [2, 2],
+        "n_errors": [0, 0], "success_pct": [50.0, 100.0], "success_low_pct": [0.0, 100.0],
+        "success_high_pct": [100.0, 100.0], "mean_time_au": [2.0, 3.0], "score": [0.5, math.nan],
+    })
+    results = pd.DataFrame({
+        "algorithm": ["fix_grad", "fix_grad", "cross", "cross"], "regime": ["HS-H"] * 4,
+        "time_s": [1.0, 3.0, 2.0, 2.0], "success": [True, False, True, True], "error": [""] * 4,
+    })
+    return summary, results
+
+
 def test_log_benchmark_run(store: str, tmp_path: Path) -> None:
     out = tmp_path / "bench"
     out.mkdir()
     (out / "results.csv").write_text("a\n1\n")
     (out / "summary.md").write_text("# s\n")
-    summary = pd.DataFrame(
-        {"algorithm": ["fix_grad"], "regime": ["HS-H"], "success_pct": [95.0], "score": [math.nan]}
-    )
-    run_id = log_benchmark_run(store, out, summary, {"note": "t"}, {"seeds": 2})
+    summary, results = _bench_frames()
+    run_id = log_benchmark_run(store, out, summary, results, {"note": "t"},
+                               {"seeds_per_scenario": 2})
     client = Tracker(store, "benchmark").client
     run = client.get_run(run_id)
-    assert run.data.metrics == {"success_pct.fix_grad.HS-H": 95.0}
-    assert run.data.params == {"seeds": "2"} and run.data.tags["note"] == "t"
-    assert {a.path for a in client.list_artifacts(run_id)} == {"results.csv", "summary.md"}
+    # Four headline statistics per pair, none of the constant counts, no NaN score:
+    # fix_grad: (1 + 3 + 60) / 2 = 32 s per die; cross: 2 s.
+    assert run.data.metrics == {
+        "success_pct/fix_grad/HS-H": 50.0, "mean_time_au/fix_grad/HS-H": 2.0,
+        "expected_s_per_die/fix_grad/HS-H": 32.0, "score/fix_grad/HS-H": 0.5,
+        "success_pct/cross/HS-H": 100.0, "mean_time_au/cross/HS-H": 3.0,
+        "expected_s_per_die/cross/HS-H": 2.0,
+    }
+    assert run.data.params == {"seeds_per_scenario": "2"} and run.data.tags["note"] == "t"
+    assert run.info.status == "FINISHED"
+    assert {a.path for a in client.list_artifacts(run_id)} == {"results.csv", "summary.md",
+                                                              "tables"}
+    tables = {a.path for a in client.list_artifacts(run_id, "tables")}
+    assert tables == {"tables/headline.json", "tables/summary.json", "tables/expected_cost.json"}
+    headline = mlflow_table(store, run_id, "tables/headline.json")
+    assert list(headline.columns) == [
+        "algorithm", "regime", "success_pct", "success_ci95_low_pct", "success_ci95_high_pct",
+        "mean_time_au", "score", "expected_s_per_die", "expected_s_ci95_low",
+        "expected_s_ci95_high"]
+
+
+def mlflow_table(store: str, run_id: str, name: str) -> pd.DataFrame:
+    """A table logged with ``log_table``, read back from the run's artifacts."""
+    import json
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        local = Tracker(store, "benchmark").client.download_artifacts(run_id, name, tmp)
+        data = json.loads(Path(local).read_text())
+    return pd.DataFrame(data["data"], columns=data["columns"])
+
+
+def test_benchmark_run_spans_the_work_and_fails_with_it(store: str, tmp_path: Path) -> None:
+    with BenchmarkRun(store, "spans", {}, {}) as run:
+        client = run.tracker.client
+        during = client.get_run(run.run_id)
+        assert during.info.status == "RUNNING"  # visible while the benchmark works
+        before_ms = int(__import__("time").time() * 1000)
+        (tmp_path / "bench").mkdir()
+        summary, results = _bench_frames()
+        run.log_outputs(tmp_path / "bench", summary, results)
+    after = client.get_run(run.run_id)
+    assert after.info.start_time == during.info.start_time <= before_ms <= after.info.end_time
+    assert after.info.status == "FINISHED"
+    with pytest.raises(ValueError, match="boom"), BenchmarkRun(store, "fails", {}, {}) as failed:
+        raise ValueError("boom")
+    gone = client.get_run(failed.run_id)
+    assert gone.info.status == "FAILED" and gone.data.tags[T.FAILURE] == "boom"
+    assert gone.data.metrics == {}
 
 
 # ----------------------------------------------------------------------------- compare
@@ -288,6 +369,14 @@ def test_compare_lists_best_beside_baseline(store: str, two_studies: dict[str, l
     assert bo["heldout_score"] == pytest.approx(0.6)
     ours = table[table["study"].isin(["study-grad", "study-bo"])]
     assert ours["algorithm"].tolist() == ["local_bo", "fix_grad"]  # paper order
+
+
+def test_compare_reads_the_old_objective_metric(store: str) -> None:
+    _, _, old = _study(store, "study-old", "cross", [0.3, 0.9], default_index=0,
+                       score_metric="objective")
+    row = compare_runs(store).set_index("study").loc["study-old"]
+    assert row["run_id"] == old[1]
+    assert row["objective"] == 0.9 and row["baseline_objective"] == 0.3
 
 
 def test_compare_empty_store(tmp_path: Path) -> None:
