@@ -36,7 +36,23 @@ def test_the_run_is_logged_to_mlflow_with_its_tables_and_figures(one_scan_run: P
     (run,) = client.search_runs([experiment.experiment_id])
     assert run.data.tags["aligntune.kind"] == "benchmark"
     assert run.data.params["algorithms"] == "cross,fix_grad,var_grad"
-    assert "success_pct.fix_grad.HS-H" in run.data.metrics
+    # Four headline statistics per aligner x regime, nothing else (no run or error counts).
+    summary = pd.read_csv(one_scan_run / "summary.csv")
+    expected = {
+        f"{statistic}/{row.algorithm}/{row.regime}"
+        for row in summary.itertuples()
+        for statistic in ("success_pct", "mean_time_au", "expected_s_per_die", "score")
+        if not (statistic == "score" and pd.isna(row.score))
+    }
+    assert set(run.data.metrics) == expected and len(expected) == 3 * 4 * 4
+    assert run.data.metrics["success_pct/fix_grad/HS-H"] == pytest.approx(
+        summary.set_index(["algorithm", "regime"]).loc[("fix_grad", "HS-H"), "success_pct"])
+    # The run spans the work: started before results.csv was written, ended after.
+    written_ms = (one_scan_run / "results.csv").stat().st_mtime * 1000
+    assert run.info.start_time <= written_ms <= run.info.end_time
+    assert run.info.status == "FINISHED"
+    tables = {a.path for a in client.list_artifacts(run.info.run_id, "tables")}
+    assert tables == {"tables/headline.json", "tables/summary.json", "tables/expected_cost.json"}
     names = {a.path.rsplit("/", 1)[-1] for a in client.list_artifacts(run.info.run_id)}
     names |= {a.path.rsplit("/", 1)[-1] for f in client.list_artifacts(run.info.run_id)
               if f.is_dir for a in client.list_artifacts(run.info.run_id, f.path)}
