@@ -111,7 +111,8 @@ class BenchmarkRun:
             raise RuntimeError("BenchmarkRun.log_outputs outside its with block")
         headline = headline_table(summary, results)
         self.tracker._log_batch(self.run_id, {}, headline_metrics(headline), {})
-        tables = {"headline": headline, "summary": summary.rename(columns=_TABLE_NAMES),
+        tables = {"headline": headline.round(4),  # the metrics keep every digit
+                  "summary": summary.rename(columns=_TABLE_NAMES),
                   "expected_cost": cost_table(results).rename(columns=_TABLE_NAMES)}
         with tracking_errors(self.tracker.tracking_uri):
             for name, table in tables.items():
