@@ -183,7 +183,6 @@ class Objective:
         if self.tracker is None or self.parent_run_id is None:
             return
         from tuner.errors import TrackingError
-
         from tuner.tracking.tracker import epoch_ms
 
         tags = {**self._tags(trial, "FAIL"), T.FAILURE: STALE_FAILURE}

@@ -67,7 +67,7 @@ def headline_table(summary: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame
 
 
 def headline_metrics(table: pd.DataFrame) -> dict[str, float]:
-    """``<statistic>/<algorithm>/<regime>`` -> value for every :data:`HEADLINE` statistic (no NaN)."""
+    """``<statistic>/<algorithm>/<regime>`` -> value of each :data:`HEADLINE` statistic (no NaN)."""
     import math
 
     out = {}

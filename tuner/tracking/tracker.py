@@ -31,7 +31,7 @@ import math
 import os
 import re
 import tempfile
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -147,7 +147,7 @@ class Tracker:
         return self._experiment_id
 
     def start_parent_run(self, run_name: str, tags: dict, params: dict) -> str:
-        """Create the study's parent run (provenance and :func:`process_tags` added); return its id."""
+        """Create the study's parent run (with provenance and :func:`process_tags`); its id."""
         all_tags = {T.KIND: "study", **process_tags(), **provenance(), **tags}
         return self._create_run(run_name, all_tags, params, {})
 

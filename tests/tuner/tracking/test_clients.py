@@ -23,7 +23,8 @@ import sqlalchemy
 from tuner.errors import StudyError
 from tuner.optimize.storage import open_storage
 
-POSTGRES_URL = os.environ.get("ALIGNTUNE_TEST_POSTGRES", "postgresql://postgres@127.0.0.1:5432/test")
+POSTGRES_URL = os.environ.get("ALIGNTUNE_TEST_POSTGRES",
+                              "postgresql://postgres@127.0.0.1:5432/test")
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +90,10 @@ def _get(app: object, path: str) -> dict:
     environ: dict = {"PATH_INFO": path, "REQUEST_METHOD": "GET", "wsgi.input": io.BytesIO()}
     setup_testing_defaults(environ)
     status: list[str] = []
-    chunks = app(environ, lambda code, headers, exc_info=None: status.append(code))  # type: ignore[operator]
+    def start_response(code: str, headers: list, exc_info: object = None) -> None:
+        status.append(code)
+
+    chunks = app(environ, start_response)  # type: ignore[operator]
     body = b"".join(chunks)
     assert status and status[0].startswith("200"), (status, body[:300])
     return json.loads(body)
