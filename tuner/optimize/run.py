@@ -105,7 +105,7 @@ def run_study(
                 "n_trials": n_trials, "n_workers": n_workers, "sampler": config.sampler,
                 "pruner": config.pruner, "sampler_seed": config.seed,
                 "seeds_per_scenario": config.seeds,
-                "objectives": ",".join(objective_metric_names(config.objectives)),
+                "objectives": ",".join(config.objectives),  # as given to --objectives
                 "compute": config.compute, "physics": config.physics,
                 "holdout_datasets": ",".join(split.heldout_datasets),
                 "train_datasets": ",".join(split.train_datasets),
