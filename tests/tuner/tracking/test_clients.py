@@ -56,7 +56,7 @@ def tuned(postgres: str, scans: Path, tmp_path_factory: pytest.TempPathFactory) 
 
 
 @pytest.mark.slow
-def test_plain_optuna_sqlalchemy_and_dashboard_open_the_study(postgres: str, tuned: str) -> None:
+def test_plain_optuna_and_sqlalchemy_open_the_study(postgres: str, tuned: str) -> None:
     # Optuna itself, with the URL as a string: no aligntune code between them.
     study = optuna.load_study(study_name=tuned, storage=postgres)
     assert [t.state for t in study.trials] == [optuna.trial.TrialState.COMPLETE]
@@ -74,6 +74,10 @@ def test_plain_optuna_sqlalchemy_and_dashboard_open_the_study(postgres: str, tun
     finally:
         engine.dispose()
 
+
+@pytest.mark.slow
+def test_optuna_dashboard_opens_the_study_and_names_its_objective(postgres: str,
+                                                                  tuned: str) -> None:
     # optuna-dashboard's own app on the same URL (the dashboard extra).
     dashboard = pytest.importorskip("optuna_dashboard")
     body = _get(dashboard.wsgi(postgres), "/api/studies")
@@ -90,6 +94,7 @@ def _get(app: object, path: str) -> dict:
     environ: dict = {"PATH_INFO": path, "REQUEST_METHOD": "GET", "wsgi.input": io.BytesIO()}
     setup_testing_defaults(environ)
     status: list[str] = []
+
     def start_response(code: str, headers: list, exc_info: object = None) -> None:
         status.append(code)
 
