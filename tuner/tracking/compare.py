@@ -6,6 +6,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 from tuner.tracking import tags as T
+from tuner.tracking.names import read_metric
 from tuner.tracking.tracker import open_client, tracking_errors
 from tuner.tracking.uris import check_tracking_uri, resolve_tracking_uri, sqlite_path
 
@@ -29,8 +30,11 @@ def compare_runs(tracking_uri: str | None) -> pd.DataFrame:
     """Best tuned trial beside the paper-default trial, per algorithm x regime x study.
 
     Reads every trial run (``aligntune.kind=trial``, ``aligntune.state=COMPLETE``)
-    of every experiment; the best is chosen by ``objective`` (``aligntune.direction``
-    ``maximize`` unless tagged ``minimize``); the baseline is the study's trial tagged
+    of every experiment; the best is chosen by the study's objective metric (the
+    ``objective`` column: the metric tagged ``aligntune.objective_metric``, e.g.
+    ``expected_s_per_die``; ``train_score`` for runs without the tag, ``objective``
+    for the oldest) in its direction (``aligntune.direction``, ``maximize`` unless
+    tagged ``minimize``); the baseline is the study's trial tagged
     ``aligntune.paper_default=true`` (NaN columns when there is none).
 
     Returns:
@@ -89,7 +93,10 @@ def _trial_row(run: Run, parent: Run | None) -> dict[str, Any]:
         "minimize": tag(T.DIRECTION, "maximize").lower() == "minimize",
         "paper_default": tags.get(T.PAPER_DEFAULT, "").lower() == "true",
         "run_id": run.info.run_id,
-        **{m: run.data.metrics.get(m, math.nan) for m in _COMPARED_METRICS},
+        **{m: read_metric(run.data.metrics, m, math.nan) for m in _COMPARED_METRICS},
+        # the study's objective metric (tagged since expected_s; older runs: train_score)
+        "objective": read_metric(run.data.metrics, tag(T.OBJECTIVE_METRIC, "train_score"),
+                                 math.nan),
     }
 
 

@@ -18,10 +18,21 @@ SAMPLER = "aligntune.sampler"
 STORAGE = "aligntune.storage"
 #: ``maximize`` (the default) or ``minimize``: how ``compare`` ranks a study's objective.
 DIRECTION = "aligntune.direction"
+#: The trial metric that holds the study's (first) objective, e.g. ``expected_s_per_die``.
+OBJECTIVE_METRIC = "aligntune.objective_metric"
 PAPER_DEFAULT = "aligntune.paper_default"
 PARENT = "mlflow.parentRunId"
 HOST = "aligntune.host"
-#: Identity of the process that started a parent run (:func:`provenance.process_identity`).
+#: The process that started a parent run, one readable field each
+#: (:func:`tuner.tracking.provenance.process_tags`); the KILLED-parent detection
+#: compares host, boot id, pid namespace, pid and start ticks.
+PID = "aligntune.pid"
+PROCESS_STARTED_UTC = "aligntune.process_started_utc"
+BOOT_ID = "aligntune.boot_id"
+PID_NAMESPACE = "aligntune.pid_namespace"
+PROCESS_START_TICKS = "aligntune.process_start_ticks"
+#: Old (before the fields above): ``<boot id>:<pid namespace>:<pid>:<start ticks>`` in one
+#: tag; still read, so parent runs written by an older aligntune are closed too.
 PROCESS = "aligntune.process"
 #: Why a run failed or was closed by someone else (a stale trial, an abandoned invocation).
 FAILURE = "aligntune.failure"
