@@ -93,6 +93,22 @@ def test_pruned_trials_are_recorded_as_pruned_and_mlflow_holds_every_run(
                    "heldout_score", "heldout_success_rate"):
         assert metric in complete.data.metrics, metric
     assert complete.data.params["initial_step_v"] == "4.0"
+    # The objective recomputed by hand from the trial's own results.csv artifact.
+    import math
+    import tempfile
+
+    import pandas as pd
+
+    with tempfile.TemporaryDirectory() as tmp:
+        frame = pd.read_csv(client.download_artifacts(complete.info.run_id, "results.csv", tmp),
+                            keep_default_na=False)
+    low, high = _config(tmp_path, scans).bounds_au
+    ok = (frame["success"].astype(str) == "True") & (frame["error"] == "")
+    per = [min(max(math.log(high / max(t, low)) / math.log(high / low), 0.0), 1.0) if s else 0.0
+           for t, s in zip(frame["time_au"].astype(float), ok)]
+    assert len(frame) == 18  # 3 scans x 9 windows, one scan held out; fix_grad is deterministic
+    assert outcome.study.trials[0].value == pytest.approx(sum(per) / len(per), abs=1e-12)
+    assert complete.data.metrics["objective"] == pytest.approx(sum(per) / len(per), abs=1e-12)
     for tag in ("aligntune.algorithm", "aligntune.regime", "aligntune.study",
                 "aligntune.sampler", "aligntune.version", "aligntune.git_commit"):
         assert tag in complete.data.tags
@@ -112,6 +128,10 @@ def test_every_sampler_runs_a_study(tmp_path: Path, scans: Path, sampler: str) -
     outcome = run_study(_config(tmp_path, scans, sampler=sampler, heartbeat_s=7), 3,
                         tracking=False)
     assert [t.state for t in outcome.study.trials] == [State.COMPLETE] * 3
+    expected = {"tpe": optuna.samplers.TPESampler, "gp": optuna.samplers.GPSampler,
+                "cmaes": optuna.samplers.CmaEsSampler, "random": optuna.samplers.RandomSampler,
+                "nsga2": optuna.samplers.NSGAIISampler}
+    assert type(outcome.study.sampler) is expected[sampler]
     assert len({tuple(sorted(t.params.items())) for t in outcome.study.trials}) == 3
 
 
@@ -130,6 +150,15 @@ def test_two_objectives_give_a_pareto_front(tmp_path: Path, scans: Path) -> None
     assert len(outcome.study.directions) == 2
     assert outcome.study.best_trials
     assert all(len(t.values) == 2 for t in outcome.study.best_trials)
+    assert outcome.study.directions == [optuna.study.StudyDirection.MAXIMIZE,
+                                        optuna.study.StudyDirection.MINIMIZE]
+    for trial in outcome.study.trials:
+        assert trial.values == [trial.user_attrs["success_rate"], trial.user_attrs["median_time_s"]]
+        assert 0.0 <= trial.values[0] <= 1.0 and trial.values[1] > 0.0
+    # The front is the non-dominated set: no complete trial beats a front member on both.
+    for best in outcome.study.best_trials:
+        for other in outcome.study.trials:
+            assert not (other.values[0] > best.values[0] and other.values[1] < best.values[1])
 
 
 def test_holdout_by_name_and_bad_holdouts(scans: Path) -> None:
@@ -184,15 +213,24 @@ def test_ctrl_c_keeps_completed_trials_and_the_same_command_resumes(
                "--holdout", "1", "--no-tracking", "--quiet"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(command, cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
+    # Interrupt only once a trial has completed and the next one is running (so the
+    # FAIL below is the interrupted trial); a slow machine waits longer, never less.
+    deadline = time.monotonic() + 600
+    ready = False
+    while time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.5)
         try:
             study = optuna.load_study(study_name="local_bo-HS-NH", storage=storage)
         except KeyError:
             continue
-        if len(study.get_trials(states=(State.COMPLETE,))) >= 1:
+        if (len(study.get_trials(states=(State.COMPLETE,))) >= 1
+                and study.get_trials(states=(State.RUNNING,))):
+            ready = True
             break
+    if not ready:
+        proc.kill()
+        pytest.fail(f"no trial completed before the interrupt (rc={proc.poll()}): "
+                    f"{proc.communicate()[1][-2000:]}")
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
