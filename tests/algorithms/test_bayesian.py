@@ -314,3 +314,19 @@ def test_lean_fitting_overlapping_in_threads_restores_everything_at_the_end() ->
     after = (torch.distributions.Distribution._validate_args,
              current_threadpool_limits(), gpytorch.settings.debug.on())
     assert after == before
+
+
+def test_local_bo_uses_its_seed_after_the_cross_scan(gaussian_stage_factory) -> None:
+    """The 13-point cross scan is deterministic; the random box points after it come
+    from the seed: seeds 0 and 1 share the scan and differ right after it, and a
+    seed repeats its own moves exactly."""
+    params = {"max_iterations": 2}
+    traces = {
+        seed: make_aligner("local_bo", params).run(gaussian_stage_factory(61.0, 59.0), seed=seed)
+        for seed in (0, 1)
+    }
+    again = make_aligner("local_bo", params).run(gaussian_stage_factory(61.0, 59.0), seed=0)
+    assert traces[0].moves_v[:13] == traces[1].moves_v[:13]
+    assert traces[0].moves_v[13] != traces[1].moves_v[13]
+    assert len(set(traces[0].moves_v[13:18]) & set(traces[1].moves_v[13:18])) == 0
+    assert again.moves_v == traces[0].moves_v

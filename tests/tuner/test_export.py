@@ -346,3 +346,28 @@ def test_align_rejects_a_bad_config(tmp_path: Path) -> None:
     bad.write_text("schema_version: 1\nalgorithm: nope\nparams: {}\n")
     with pytest.raises(AligntuneError, match="algorithm='nope': unknown aligner"):
         _cli("align", "--config", str(bad), "--scenario", SCENARIOS[0])
+
+
+@pytest.mark.parametrize("regime", [None, "HS-NH", "LS-NH"])
+def test_align_times_the_run_under_the_named_regime(
+    config_file: Path, capsys: pytest.CaptureFixture[str], regime: str | None
+) -> None:
+    """align's motion time equals run_one's under the regime it names (the config's LS-H
+    when no --regime), and differs from every other paper regime's."""
+    from algorithms.config import read_config
+    from tuner.eval.regimes import PAPER_REGIMES
+
+    extra = ["--regime", regime] if regime else []
+    summary = _align(capsys, "--config", str(config_file), "--scenario", SCENARIOS[0], *extra)
+    named = regime or "LS-H"
+    assert summary["regime"] == named
+    scenario = get_scenario(SCENARIOS[0])
+    aligner = read_config(config_file).make_aligner()
+    settings = EvaluationSettings(regimes=PAPER_REGIMES, compute="excluded")
+    by_regime = {row["regime"]: row for row in run_one(aligner, scenario, 0, settings).rows}
+    assert summary["motion_s"] == pytest.approx(by_regime[named]["motion_s"], rel=1e-12)
+    assert summary["steps"] == by_regime[named]["steps"]
+    for other in set(PAPER_REGIMES) - {named}:
+        assert summary["motion_s"] != pytest.approx(by_regime[other]["motion_s"], rel=1e-6)
+    assert summary["time_s"] == pytest.approx(summary["motion_s"] + summary["compute_s"])
+    assert summary["compute_s"] >= 0.0
