@@ -81,3 +81,47 @@ def test_summary_has_the_paper_tables(one_scan_run: Path) -> None:
     assert {"mean_steps", "success_pct", "success_low_pct", "success_high_pct", "score"} <= set(
         summary.columns
     )
+
+
+def _hand_summary(results: pd.DataFrame) -> dict[tuple[str, str], dict[str, float]]:
+    """Per (algorithm, regime) figures recomputed from results.csv with plain Python."""
+    import math
+
+    bounds = {"HS-H": (0.5, 50.0), "HS-NH": (0.25, 25.0), "LS-H": (5.0, 500.0),
+              "LS-NH": (2.5, 250.0)}
+    out = {}
+    for (algorithm, regime), group in results.groupby(["algorithm", "regime"]):
+        ok = group[group["error"] == ""]
+        solved = [str(s) == "True" and e == "" for s, e in zip(group["success"], group["error"])]
+        low, high = bounds[regime]
+        per = [min(max(math.log(high / max(t, low)) / math.log(high / low), 0.0), 1.0) if s else 0.0
+               for t, s in zip(group["time_au"], solved)]
+        out[(algorithm, regime)] = {
+            "n_runs": len(group),
+            "mean_steps": sum(ok["steps"]) / len(ok),
+            "mean_time_au": sum(ok["time_au"]) / len(ok),
+            "mean_time_s": sum(ok["time_s"]) / len(ok),
+            "median_time_s": float(sorted(ok["time_s"])[len(ok) // 2]),  # 9 runs: odd
+            "mean_accuracy_pct": 100.0 * sum(ok["accuracy"]) / len(ok),
+            "success_pct": 100.0 * sum(solved) / len(solved),
+            "score": sum(per) / len(per),
+        }
+    return out
+
+
+def test_summary_csv_and_mlflow_metrics_equal_their_source(one_scan_run: Path) -> None:
+    from mlflow import MlflowClient
+
+    results = pd.read_csv(one_scan_run / "results.csv", keep_default_na=False)
+    summary = pd.read_csv(one_scan_run / "summary.csv")
+    hand = _hand_summary(results)
+    assert {(a, r) for a, r in zip(summary["algorithm"], summary["regime"])} == set(hand)
+    client = MlflowClient(f"sqlite:///{one_scan_run.parent / 'mlflow.db'}")
+    (run,) = client.search_runs([client.get_experiment_by_name("benchmark").experiment_id])
+    for row in summary.to_dict("records"):
+        expected = hand[(row["algorithm"], row["regime"])]
+        for column, value in expected.items():
+            assert row[column] == pytest.approx(value, rel=1e-9), (row["algorithm"], column)
+            metric = run.data.metrics[f"{column}.{row['algorithm']}.{row['regime']}"]
+            assert metric == pytest.approx(value, rel=1e-9), (row["algorithm"], column)
+        assert row["success_low_pct"] <= row["success_pct"] <= row["success_high_pct"]
