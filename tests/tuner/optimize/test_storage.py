@@ -119,3 +119,33 @@ def test_sqlite_workers_never_pop_the_same_enqueued_trial(tmp_path: Path) -> Non
     asked = [n for i in range(n_workers)
              for n in json.loads((tmp_path / f"asked-{i}.json").read_text())]
     assert sorted(asked) == list(range(n_workers * rounds))  # each trial popped exactly once
+
+
+def test_sqlite_transactions_take_the_write_lock_at_their_first_read(tmp_path: Path) -> None:
+    """The race above, made deterministic: a pop is read-then-update, and it is safe only
+    if a transaction that has only *read* already holds SQLite's write lock (BEGIN
+    IMMEDIATE). Inside a storage transaction that has run one SELECT, a second
+    connection must fail to take the write lock at once; with pysqlite's deferred
+    BEGIN (the regression the process race catches about half the time) it succeeds.
+    The race test repeated k times would catch it with 1 - 0.5**k (k = 7: 99.2 %);
+    this check catches it every time."""
+    import sqlite3
+
+    url = f"sqlite:///{tmp_path}/lock.db"
+    storage = open_storage(url, 30)
+    optuna.create_study(study_name="lock", storage=storage).enqueue_trial({"x": 1.0})
+    with storage.engine.connect() as connection:
+        waiting = connection.exec_driver_sql(
+            "SELECT count(*) FROM trials WHERE state = 'WAITING'").scalar()
+        assert waiting == 1
+        other = sqlite3.connect(tmp_path / "lock.db", timeout=0, isolation_level=None)
+        try:
+            with pytest.raises(sqlite3.OperationalError, match="locked"):
+                other.execute("BEGIN IMMEDIATE")
+        finally:
+            other.close()
+    # Once the transaction ends the lock is free again.
+    other = sqlite3.connect(tmp_path / "lock.db", timeout=0, isolation_level=None)
+    other.execute("BEGIN IMMEDIATE")
+    other.execute("ROLLBACK")
+    other.close()
