@@ -92,7 +92,11 @@ def run_module(key: str, jobs: int, mutmut: str, source: Path = ROOT) -> dict[st
             shutil.copytree(src, copy / name, ignore=shutil.ignore_patterns("__pycache__"))
         else:
             shutil.copy2(src, copy / name)
-    _configure(copy, target, _existing(selection, copy))
+    chosen = _existing(selection, copy)
+    if not any(arg.startswith("tests/") for arg in chosen):  # else pytest runs the whole suite
+        return {"module": target, "counts": {}, "kill_rate": None, "survivors": [],
+                "seconds": 0.0, "note": "no fast test file for this module"}
+    _configure(copy, target, chosen)
     start = time.monotonic()
     with open(copy / "mutmut.log", "w") as log:
         subprocess.run([mutmut, "run", "--max-children", str(jobs)], cwd=copy,
