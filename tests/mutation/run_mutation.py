@@ -31,11 +31,11 @@ COPY = ("algorithms", "tuner", "search_spaces", "docs", "bench", "tests", "pypro
 #: Module key -> (file to mutate, fast tests that exercise it).
 MODULES: dict[str, tuple[str, list[str]]] = {
     "motion": ("algorithms/motion.py", [
-        "tests/algorithms/test_motion.py", "tests/tuner/eval/test_regimes.py",
-        "tests/tuner/properties/test_timing_laws.py"]),
+        "tests/algorithms/test_motion.py", "tests/algorithms/test_motion_edges.py",
+        "tests/tuner/eval/test_regimes.py", "tests/tuner/properties/test_timing_laws.py"]),
     "regimes": ("tuner/eval/regimes.py", [
         "tests/tuner/eval/test_regimes.py", "tests/algorithms/test_motion.py",
-        "tests/tuner/properties/test_timing_laws.py"]),
+        "tests/algorithms/test_motion_edges.py", "tests/tuner/properties/test_timing_laws.py"]),
     "evaluate": ("tuner/eval/evaluate.py", [
         "tests/tuner/eval/test_evaluate.py", "tests/tuner/eval/test_success_threshold.py",
         "-k", "not process_pool"]),
