@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed-stamp
 #: Every extra the demo and the tests use (the base install alone is the controller's).
 EXTRAS := tune,hardware,dev
 
-.PHONY: demo test test-fast bench clean-venv
+.PHONY: demo test test-serial test-fast mutation bench clean-venv
 
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,11 +28,21 @@ demo: $(STAMP)
 	$(BIN)/aligntune align --config $(DEMO_CONFIG) --scenario scan_07_x060_y060 \
 		--plot runs/exports/$(DEMO_STUDY)-align.png
 
+#: Two xdist workers; tests that share a server (PostgreSQL) stay in one group.
+#: Slow tests run too. `make test-serial` is the one-process run.
 test: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+
+test-serial: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
+
+#: Mutation testing (slow, not part of `make test`): mutmut per module with its own
+#: fast tests; summary in mutants-work/summary.json, report in docs/mutation.md.
+mutation: $(STAMP)
+	PYTHONPATH=$(CURDIR) $(BIN)/python tests/mutation/run_mutation.py --jobs 2
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_stage.py

@@ -42,7 +42,8 @@ MODULES: dict[str, tuple[str, list[str]]] = {
     "profiles": ("tuner/eval/profiles.py", [
         "tests/tuner/eval/test_profiles.py", "tests/tuner/eval/test_profile_regimes.py",
         "tests/tuner/properties/test_profile_laws.py"]),
-    "cost": ("tuner/eval/cost.py", ["tests/tuner/eval/test_cost.py"]),
+    "cost": ("tuner/eval/cost.py", ["tests/tuner/eval/test_cost.py",
+                                    "tests/tuner/eval/test_cost_edges.py"]),
     "objective": ("tuner/optimize/objective.py", [
         "tests/tuner/optimize/test_objective.py"]),
     "probe_card": ("tuner/sim/probe_card.py", ["tests/tuner/sim/test_probe_card.py"]),

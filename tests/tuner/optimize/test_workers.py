@@ -36,6 +36,10 @@ from tuner.optimize.study import create_or_load
 from tuner.sim.scenarios import build_suite
 from tuner.optimize.run import run_study
 
+#: One xdist worker runs this module (``make test``: ``--dist loadgroup``): its
+#: multi-process studies share the one PostgreSQL server.
+pytestmark = pytest.mark.xdist_group("postgres")
+
 State = optuna.trial.TrialState
 POSTGRES_URL = os.environ.get("ALIGNTUNE_TEST_POSTGRES",
                               "postgresql://postgres@127.0.0.1:5432/test")
