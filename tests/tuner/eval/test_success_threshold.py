@@ -74,3 +74,34 @@ def test_summary_success_rate_counts_the_threshold() -> None:
     table = summary_table(frame)
     assert table["success_pct"].tolist() == [50.0]
     assert table["mean_accuracy_pct"].iloc[0] == pytest.approx(95.0, abs=1e-9)
+
+
+def test_a_regime_aware_aligner_is_rebuilt_with_each_regimes_motion_and_its_params() -> None:
+    """run_one rebuilds a regime-aware aligner per regime: same params, that regime's
+    motion model (found by mutation testing: params or motion dropped went unseen)."""
+    from pydantic import Field
+
+    from tuner.eval.regimes import get_regime
+
+    seen: list[tuple[float, object]] = []
+
+    class _Params(AlignerParams):
+        target_x_v: float = Field(60.0)
+
+    class _Aware(Aligner):
+        name = "aware_stub"
+        Params = _Params
+        regime_aware = True
+
+        def _search(self, stage, rng) -> None:
+            seen.append((self.params.target_x_v, self.motion))
+            sample(stage, self.params.target_x_v, 60.0)
+
+        def max_steps(self) -> int:
+            return 1
+
+    settings = EvaluationSettings(regimes=("HS-H", "LS-NH"), compute="excluded")
+    outcome = run_one(_Aware({"target_x_v": 30.0}), _window(), 0, settings)
+    assert [row["regime"] for row in outcome.rows] == ["HS-H", "LS-NH"]
+    assert seen == [(30.0, get_regime("HS-H").motion), (30.0, get_regime("LS-NH").motion)]
+    assert [p["regime"] for p in [outcome.path, *outcome.extra_paths]] == ["HS-H", "LS-NH"]
