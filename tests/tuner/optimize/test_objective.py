@@ -87,6 +87,29 @@ def test_the_value_is_the_score_of_the_trials_own_results_csv(tmp_path: Path, sp
         assert trial.user_attrs["success_rate"] == pytest.approx(solved.mean())
         assert trial.user_attrs["mean_steps"] == pytest.approx(frame["steps"].mean())
         assert trial.user_attrs["median_time_s"] == pytest.approx(frame["time_s"].median())
+    # Intermediate reports every report_every scenarios: the score of the first k rows.
+    config2 = _config(tmp_path, report_every=2, storage=f"sqlite:///{tmp_path}/o2.db")
+    study2, catcher2 = _run(config2, split, 1)
+    trial = study2.trials[0]
+    lines = catcher2.csv[0].splitlines()
+    for step in (2, 4):
+        head = "\n".join(lines[: step + 1])
+        assert trial.intermediate_values[step] == pytest.approx(_hand_score(head, low, high))
+    assert sorted(trial.intermediate_values) == [2, 4]  # none at the last scenario (5)
+    # The held-out score: the same formula over the held-out scenarios' own runs.
+    from algorithms import make_aligner
+    from tuner.eval.evaluate import EvaluationSettings, run_one
+    from tuner.eval.regimes import get_regime
+
+    aligner = make_aligner("fix_grad", trial.user_attrs["aligner_params"])
+    settings = EvaluationSettings(regimes=("HS-H",), compute="fixed")
+    rows = [r for s in split.heldout for r in run_one(aligner, s, 0, settings,
+                                                        [get_regime("HS-H")]).rows]
+    held = pd.DataFrame(rows).to_csv(index=False)
+    assert trial.user_attrs["heldout_score"] == pytest.approx(_hand_score(held, low, high))
+    held_frame = pd.read_csv(io.StringIO(held), keep_default_na=False)
+    assert trial.user_attrs["heldout_success_rate"] == pytest.approx(
+        ((held_frame["success"].astype(str) == "True") & (held_frame["error"] == "")).mean())
     # Two trials with different parameters and the same scenarios: the score tells them apart.
     assert study.trials[0].params != study.trials[1].params
 
