@@ -232,7 +232,9 @@ def test_ctrl_c_keeps_completed_trials_and_the_same_command_resumes(
         pytest.fail(f"no trial completed before the interrupt (rc={proc.poll()}): "
                     f"{proc.communicate()[1][-2000:]}")
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    # The interrupted trial may sit in a BO step (torch code: the interrupt lands when it
+    # returns); on a loaded shared machine that took over 60 s once (make test, -n 2).
+    _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
     assert "rerun the same command to resume" in err
     study = optuna.load_study(study_name="local_bo-HS-NH", storage=storage)
