@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed-stamp
 #: Every extra the demo and the tests use (the base install alone is the controller's).
 EXTRAS := tune,hardware,dev
 
-.PHONY: demo test test-serial test-fast mutation bench clean-venv
+.PHONY: demo test test-parallel test-fast mutation bench clean-venv
 
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,13 +28,14 @@ demo: $(STAMP)
 	$(BIN)/aligntune align --config $(DEMO_CONFIG) --scenario scan_07_x060_y060 \
 		--plot runs/exports/$(DEMO_STUDY)-align.png
 
-#: Two xdist workers; tests that share a server (PostgreSQL) stay in one group.
-#: Slow tests run too. `make test-serial` is the one-process run.
+#: The whole suite, slow tests included, in one process. Two xdist workers did not pay
+#: on the shared 2-core machine (docs/mutation.md, "Suite time"): `make test-parallel`
+#: has them (PostgreSQL tests stay in one group) for a machine with idle cores.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
-
-test-serial: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+test-parallel: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
