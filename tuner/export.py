@@ -47,13 +47,15 @@ _TRIAL_METRICS = (
     "expected_s_per_die", "expected_s_per_die_ci95_low", "expected_s_per_die_ci95_high",
     "expected_au_per_die", "failure_rate", "heldout_expected_s_per_die",
     "heldout_expected_s_per_die_ci95_low", "heldout_expected_s_per_die_ci95_high",
+    "expected_s_per_wafer", "heldout_expected_s_per_wafer", "failures_per_wafer",
+    "heldout_failures_per_wafer",  # wafer studies (tuner.optimize.wafer_objective)
 )
 #: Study user attrs copied into the provenance when present.
 _STUDY_ATTRS = (
     "objectives", "train_datasets", "holdout_datasets", "scans_dir", "seeds", "compute",
     "score_bounds_au", "regime_constants", "mlflow_experiment", "tracking_uri",
     "aligntune_version", "physics", "failure_cost_s", "noise", "min_success",
-    "holdout_families",
+    "holdout_families", "wafer",
 )
 _COMPLETE = optuna.trial.TrialState.COMPLETE
 

@@ -89,6 +89,35 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                    help="with --channels: held-out dies, a seed range A-B (default 1000-1035)")
 
 
+def _add_wafer_options(p: argparse.ArgumentParser) -> None:
+    """``tune --wafer`` and its options (checked by ``StudyConfig.validate``: one line, exit 2)."""
+    p.add_argument("--wafer", action="store_true",
+                   help="tune for wafer runs: minimise expected seconds per wafer (with "
+                        "--failure-cost-s) over simulated wafers seeded with --seed")
+    p.add_argument("--wafer-dies", type=int, default=50,
+                   help="with --wafer: dies per wafer, the first of the probe order (default 50)")
+    p.add_argument("--wafers", type=int, default=2,
+                   help="with --wafer: training wafers 0..K-1 (default 2)")
+    p.add_argument("--heldout-wafers", type=int, default=1,
+                   help="with --wafer: held-out wafers 1000..1000+M-1, recorded, never "
+                        "optimised (default 1)")
+    p.add_argument("--prior", default="affine",
+                   help="with --wafer: spatial prior none, affine (default) or gp")
+
+
+def _wafer_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """StudyConfig fields of ``--wafer`` (empty without it)."""
+    if not getattr(args, "wafer", False):
+        return {}
+    if args.objectives or args.objective != "expected_s":
+        given = ",".join(args.objectives) if args.objectives else args.objective
+        raise StudyError(f"--wafer with objective {given!r}: a wafer study minimises expected "
+                         "seconds per wafer; expected no --objective/--objectives")
+    return {"wafer": True, "wafer_dies": args.wafer_dies, "train_wafers": args.wafers,
+            "heldout_wafers": args.heldout_wafers, "prior": args.prior,
+            "objectives": ("expected_s_per_wafer",), "scans_dir": None}
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``tune`` and ``tune-all``."""
     p = sub.add_parser("tune", help="tune one aligner for one regime with Optuna")
@@ -97,6 +126,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="HS-H, HS-NH, LS-H, LS-NH, HS-A or LS-A (HS-A@M: margin M V)")
     p.add_argument("--study-name", help="default <algorithm>-<regime>; an existing study resumes")
     _add_common(p)
+    _add_wafer_options(p)
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("tune-all", help="tune every aligner x regime")
@@ -132,10 +162,12 @@ def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | N
 
         scans = default_suite_dir()  # written on first use (load_scenarios), after the checks
     objectives = tuple(args.objectives) if args.objectives else (args.objective,)
+    fields: dict[str, Any] = {"scans_dir": scans, "objectives": objectives,
+                              **_wafer_fields(args)}
     return StudyConfig(
         algorithm=algorithm, regime=regime, storage=args.storage, study_name=name,
-        sampler=args.sampler, seed=args.seed, scans_dir=scans, holdout=args.holdout,
-        seeds=args.seeds, objectives=objectives, pruner=args.pruner,
+        sampler=args.sampler, seed=args.seed, holdout=args.holdout,
+        seeds=args.seeds, pruner=args.pruner, **fields,
         compute=args.compute, failure_cost_s=args.failure_cost_s,
         min_success=args.min_success, noise=tuple(args.noise),
         holdout_families=args.holdout_families,
@@ -212,6 +244,8 @@ def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
     if tracking:
         check_tracking_uri(resolve_tracking_uri(tracking_uri))
     _check_storage(config.storage)
+    if getattr(config, "wafer", False):  # the problems are wafers: no scans to split
+        return
     split_scenarios(load_scenarios(config), config.holdout, config.seed,
                     config.holdout_families, config.scans_dir)
 
@@ -286,6 +320,41 @@ def _fmt(value: Any, spec: str) -> str:
     return "-"
 
 
+def _held_out(attrs: dict[str, Any]) -> str:
+    """The study's held-out scans, or its held-out wafers (a wafer study)."""
+    if attrs.get("wafer"):
+        count = attrs["wafer"]["heldout_wafers"]
+        return f"wafers 1000-{999 + count}" if count else "none"
+    return ", ".join(attrs.get("holdout_datasets") or []) or "none"
+
+
+def _wafer_report(attrs: dict[str, Any], rows: list[tuple[str, Any]],
+                  parent_run_id: str | None) -> list[str]:
+    """The paper-default vs tuned table of a wafer study (expected s per wafer)."""
+    w = attrs["wafer"]
+    lines = [f"wafer study: {w['train_wafers']} training wafers x {w['dies']} dies, "
+             f"{w['heldout_wafers']} held out (wafers 1000+), prior {w['prior']}, campaign seed "
+             f"{w['campaign_seed']}; objective expected s/wafer, failure cost "
+             f"{_fmt(attrs.get('failure_cost_s'), 'g')} s",
+             "| | trial | expected s/wafer | held-out s/wafer | failures/wafer | "
+             "held-out failures/wafer | align s/wafer | steps/die |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for label, trial in rows:
+        if trial is None:
+            lines.append(f"| {label} | - | - | - | - | - | - | - |")
+            continue
+        a = trial.user_attrs
+        lines.append(
+            f"| {label} | {trial.number} | {_fmt(a.get('expected_s_per_wafer'), '.2f')} | "
+            f"{_fmt(a.get('heldout_expected_s_per_wafer'), '.2f')} | "
+            f"{_fmt(a.get('failures_per_wafer'), '.2f')} | "
+            f"{_fmt(a.get('heldout_failures_per_wafer'), '.2f')} | "
+            f"{_fmt(a.get('time_s_per_wafer'), '.2f')} | {_fmt(a.get('mean_steps'), '.1f')} |")
+    if parent_run_id:
+        lines.append(f"MLflow parent run: {parent_run_id}")
+    return lines
+
+
 def report(outcome: Any) -> str:
     """Trial counts and the paper-default vs tuned table of a study."""
     import optuna
@@ -299,7 +368,7 @@ def report(outcome: Any) -> str:
     lines = [
         f"study {study.study_name}: {outcome.n_new_trials} new trials in {outcome.wall_s:.1f} s "
         f"({counts['complete']} complete, {counts['pruned']} pruned, {counts['fail']} failed "
-        f"in total); held out: {', '.join(study.user_attrs.get('holdout_datasets') or []) or 'none'}"
+        f"in total); held out: {_held_out(study.user_attrs)}"
     ]
     if len(study.directions) > 1:
         lines.append("Pareto front (success rate, median time s):")
@@ -312,6 +381,8 @@ def report(outcome: Any) -> str:
         return "\n".join(lines)
     rows = [("paper default", paper_default_trial(study)), ("tuned (best)", best_trial(study))]
     attrs = study.user_attrs
+    if attrs.get("wafer"):
+        return "\n".join(lines + _wafer_report(attrs, rows, outcome.parent_run_id))
     families = ", ".join(attrs.get("holdout_families") or []) or "none"
     noise = attrs.get("noise") or [0.0, 0.0]
     lines.append(f"held-out families: {families}; objective {','.join(attrs.get('objectives', []))}"

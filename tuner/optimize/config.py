@@ -37,6 +37,7 @@ from tuner.sim.probe_card import MeterNoise
 OBJECTIVES = {
     ("score",): ["maximize"],
     ("expected_s",): ["minimize"],
+    ("expected_s_per_wafer",): ["minimize"],  # wafer studies only (``wafer=True``)
     ("success", "time"): ["maximize", "minimize"],
 }
 #: Samplers that use Optuna's constraints (``Trial.set_constraint``; ``constraints_func``
@@ -86,6 +87,16 @@ class StudyConfig:
         holdout_families: on a suite with a manifest, families held out whole:
             a count (chosen with ``seed`` among the generated families) or names.
             Ignored (count) or refused (names) on a folder without a manifest.
+        wafer: tune for wafer runs (issue 14): the problems are simulated wafers
+            (:func:`tuner.wafer.campaign.run_wafer`, campaign seed ``seed``),
+            training wafers ``0..train_wafers-1``, held-out wafers
+            ``1000..1000+heldout_wafers-1``; the objective is expected seconds per
+            wafer (``objectives=("expected_s_per_wafer",)``). The wafer's own die
+            noise applies (``noise`` and ``seeds`` are not used).
+        wafer_dies: with ``wafer``: dies per wafer (the first of the probe order).
+        train_wafers: with ``wafer``: training wafers.
+        heldout_wafers: with ``wafer``: held-out wafers (scored, never optimised).
+        prior: with ``wafer``: the spatial prior, ``none``, ``affine`` or ``gp``.
     """
 
     algorithm: str
@@ -127,6 +138,19 @@ class StudyConfig:
     min_success: float | None = None
     noise: tuple[float, float] = (0.0, 0.0)
     holdout_families: int | tuple[str, ...] = 0
+    wafer: bool = False
+    wafer_dies: int = 50
+    train_wafers: int = 2
+    heldout_wafers: int = 1
+    prior: str = "affine"
+
+    def wafer_settings(self) -> dict[str, Any] | None:
+        """What a wafer study's trials depend on (stored in the study; None: not a wafer study)."""
+        if not self.wafer:
+            return None
+        return {"dies": self.wafer_dies, "train_wafers": self.train_wafers,
+                "heldout_wafers": self.heldout_wafers, "prior": self.prior,
+                "campaign_seed": self.seed}
 
     @property
     def noisy(self) -> bool:
@@ -157,6 +181,10 @@ class StudyConfig:
         get_regime(self.regime)
         check_choice("sampler", self.sampler, SAMPLERS)
         check_choice("pruner", self.pruner, PRUNERS)
+        if self.wafer:
+            self._validate_wafer()
+        elif tuple(self.objectives) == ("expected_s_per_wafer",):
+            raise StudyError("objective 'expected_s_per_wafer' needs a wafer study (--wafer)")
         if tuple(self.objectives) not in OBJECTIVES:
             raise StudyError(
                 f"objectives {','.join(self.objectives)!r} are not supported; "
@@ -180,6 +208,32 @@ class StudyConfig:
                     f"{self.sampler!r} does not, expected one of {', '.join(CONSTRAINED_SAMPLERS)}"
                 )
         self._validate_array()
+
+    def _validate_wafer(self) -> None:
+        from algorithms import REGISTRY
+        from tuner.sim.wafer import WaferParams, die_map
+        from tuner.wafer.predictor import PRIORS
+
+        if tuple(self.objectives) != ("expected_s_per_wafer",):
+            raise StudyError(f"objectives {','.join(self.objectives)!r} with --wafer; a wafer "
+                             "study minimises expected seconds per wafer (expected_s_per_wafer)")
+        if self.channels is not None:
+            raise StudyError(f"--wafer with --channels {self.channels}: wafer runs are "
+                             "single-fibre; expected no --channels")
+        kind = REGISTRY[self.algorithm].stage_kind
+        if kind != "single":
+            raise StudyError(f"--wafer: aligner {self.algorithm!r} drives a {kind!r} stage; "
+                             f"expected one of {', '.join(REGISTRY.of_kind('single'))}")
+        available = len(die_map(WaferParams()))
+        if not 1 <= self.wafer_dies <= available:
+            raise StudyError(f"--wafer-dies {self.wafer_dies}; expected 1-{available} "
+                             "(the wafer's dies)")
+        if not 1 <= self.train_wafers < 1000:
+            raise StudyError(f"--wafers {self.train_wafers}; expected 1-999 training wafers")
+        if self.heldout_wafers < 0:
+            raise StudyError(f"--heldout-wafers {self.heldout_wafers}; expected an integer >= 0")
+        if self.prior not in PRIORS:
+            raise StudyError(f"--prior {self.prior!r}; expected one of {', '.join(PRIORS)}")
 
     def _validate_array(self) -> None:
         from algorithms import REGISTRY
@@ -339,6 +393,8 @@ def load_scenarios(config: StudyConfig) -> list[Scenario]:
     if config.scans_dir is not None and Path(config.scans_dir) == default_suite_dir():
         ensure_tuning_suite()
     """The suite the study tunes on (an array study: its training and held-out dies)."""
+    if config.wafer:  # the problems are wafers (tuner.optimize.wafer_objective)
+        return []
     if config.channels is not None:
         from tuner.eval.arrays import array_problems
 

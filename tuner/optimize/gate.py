@@ -245,6 +245,12 @@ def gate_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial, algorithm: 
     """
     from tuner.tracking.uris import first_line
 
+    if study.user_attrs.get("wafer"):  # a wafer study: its hold-out is wafers, not scans
+        if against is not None:
+            notes.append(f"--against {str(against)!r} is for scan studies; a wafer study "
+                         "gates on its held-out wafers")
+        wafer_gate(study, trial, allow_regression, notes)
+        return None
     if against is None and not study.user_attrs.get("holdout_datasets"):
         notes.append("the study held nothing out: the export gate did not run "
                      "(pass --against DIR to gate on other scans)")
@@ -262,6 +268,43 @@ def gate_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial, algorithm: 
                      "--allow-regression")
     check_gate(gate, allow_regression)
     return gate
+
+
+def wafer_gate(study: optuna.Study, trial: optuna.trial.FrozenTrial, allow_regression: bool,
+               notes: list[str]) -> None:
+    """The gate of a wafer study: held-out expected s/wafer, tuned vs paper default.
+
+    Both figures were recorded by the study itself (``heldout_expected_s_per_wafer``
+    of the trial and of the paper-default trial 0: the same held-out wafers, regime,
+    compute mode, physics, prior and failure cost), so nothing is re-run. Skipped,
+    with a note, when the study held no wafer out or trial 0 did not complete.
+
+    Raises:
+        GateError: the tuned config costs more per held-out wafer, without ``allow_regression``.
+    """
+    from tuner.optimize.study import paper_default_trial
+
+    default = paper_default_trial(study)
+    tuned_s = trial.user_attrs.get("heldout_expected_s_per_wafer")
+    default_s = default.user_attrs.get("heldout_expected_s_per_wafer") if default else None
+    if not (isinstance(tuned_s, (int, float)) and isinstance(default_s, (int, float))):
+        notes.append("wafer study without held-out figures for this trial and the paper default "
+                     "(no held-out wafers, or trial 0 incomplete): the export gate did not run")
+        return
+    count = study.user_attrs["wafer"]["heldout_wafers"]
+    if tuned_s <= default_s:
+        notes.append(f"wafer gate: pass (tuned {tuned_s:.2f} s/wafer vs paper default "
+                     f"{default_s:.2f} s/wafer on {count} held-out wafers)")
+        return
+    if allow_regression:
+        notes.append(f"the tuned config regresses on held-out wafers ({tuned_s:.2f} vs "
+                     f"{default_s:.2f} s/wafer); exported with --allow-regression")
+        return
+    raise GateError(
+        f"export refused: the tuned config costs {tuned_s:.2f} s/wafer on {count} held-out "
+        f"wafers, worse than the paper default's {default_s:.2f} s/wafer; pass "
+        "--allow-regression to export it anyway"
+    )
 
 
 def gate_frame(results: Sequence[GateResult]) -> pd.DataFrame:

@@ -30,6 +30,7 @@ from tuner.optimize.objective import Objective
 from tuner.optimize.optuna_rdb import rdb_backend
 from tuner.optimize.samplers import make_pruner, make_sampler, process_seed
 from tuner.optimize.storage import open_storage
+from tuner.optimize.wafer_objective import make_objective
 from tuner.optimize.study import best_trial, create_or_load, paper_default_trial, resumed_split
 from tuner.tracking import tags as T
 from tuner.tracking.names import objective_metric_names
@@ -79,8 +80,8 @@ def run_study(
     # Check everything before writing anything: bad input leaves no study, no run.
     config.validate()
     scenarios = load_scenarios(config)
-    fresh_split = split_scenarios(scenarios, config.holdout, config.seed,
-                                  config.holdout_families, config.scans_dir)
+    fresh_split = Split([], []) if config.wafer else split_scenarios(
+        scenarios, config.holdout, config.seed, config.holdout_families, config.scans_dir)
     if tracking:
         tracking_uri = resolve_tracking_uri(tracking_uri)
         check_tracking_uri(tracking_uri)
@@ -114,6 +115,7 @@ def run_study(
                 "noise": ",".join(f"{v:g}" for v in config.noise),
                 "min_success": config.min_success if config.min_success is not None else "none",
                 "train_datasets": ",".join(split.train_datasets),
+                **_wafer_params(config),
             },
         )
     started = time.perf_counter()
@@ -121,7 +123,7 @@ def run_study(
     status = "FINISHED"
     try:
         if n_workers == 1:
-            objective = Objective(config, split, tracker, parent_run_id)
+            objective = make_objective(config, split, tracker, parent_run_id)
             record_stale_trials(study, objective)
             callback = _counting_callback(done, 0, progress, n_trials)
             study.optimize(objective, n_trials=n_trials, callbacks=[callback], catch=())
@@ -139,6 +141,12 @@ def run_study(
         if tracker is not None and parent_run_id is not None:
             _close_parent(tracker, parent_run_id, study, split, config, status)
     return StudyOutcome(study, parent_run_id, sum(done), wall_s)
+
+
+def _wafer_params(config: StudyConfig) -> dict[str, Any]:
+    """The parent run's params of a wafer study (``wafer_*``; empty otherwise)."""
+    settings = config.wafer_settings()
+    return {f"wafer_{key}": value for key, value in settings.items()} if settings else {}
 
 
 def name_metrics(study: optuna.Study, objectives: tuple[str, ...] | list[str]) -> None:
@@ -219,7 +227,7 @@ def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
     )
     split = resumed_split(study, load_scenarios(config))
     tracker = Tracker(tracking_uri, config.name) if tracking_uri else None
-    objective = Objective(config, split, tracker, parent_run_id)
+    objective = make_objective(config, split, tracker, parent_run_id)
     record_stale_trials(study, objective)
     study.optimize(objective, n_trials=n_trials,
                    callbacks=[_counting_callback(done, worker_index, None, n_trials)], catch=())
@@ -296,13 +304,19 @@ def _close_parent(tracker: Any, run_id: str, study: optuna.Study, split: Split,
             tags[T.BEST_TRIAL] = str(best.number)
             tags[T.BEST_RUN_ID] = str(best.user_attrs.get("mlflow_run_id", ""))
             for key in ("train_score", "heldout_score", "success_rate", "median_time_s",
-                        "mean_steps", "expected_s_per_die", "heldout_expected_s_per_die"):
+                        "mean_steps", "expected_s_per_die", "heldout_expected_s_per_die",
+                        "expected_s_per_wafer", "heldout_expected_s_per_wafer"):
                 value = best.user_attrs.get(key)
                 if isinstance(value, (int, float)) and math.isfinite(value):
                     metrics[f"best_{key}"] = float(value)
-            artifacts += _profile_artifacts(tracker, best, default, folder)
+            if not config.wafer:  # die rows of wafers are not scenario runs to profile
+                artifacts += _profile_artifacts(tracker, best, default, folder)
         if default is not None and isinstance(default.user_attrs.get("train_score"), float):
             metrics["paper_default_train_score"] = default.user_attrs["train_score"]
+        for key in ("expected_s_per_wafer", "heldout_expected_s_per_wafer"):
+            value = default.user_attrs.get(key) if default is not None else None
+            if isinstance(value, float) and math.isfinite(value):
+                metrics[f"paper_default_{key}"] = value
         artifacts += _optuna_plots(study, folder)
         tracker.finish_parent_run(run_id, metrics=metrics, tags=tags, artifacts=artifacts,
                                   status=status)

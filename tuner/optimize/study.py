@@ -41,7 +41,7 @@ STUDY_ATTRS = (
     "algorithm", "regime", "objectives", "holdout_datasets", "train_datasets", "scans_dir",
     "seeds", "compute", "regime_constants", "score_bounds_au", "aligntune_version",
     "mlflow_experiment", "tracking_uri", "physics", "failure_cost_s", "noise", "min_success",
-    "holdout_families",
+    "holdout_families", "wafer",
 )
 #: Written last by the creating process: a study that has it is initialised.
 INIT_MARKER = "algorithm"
@@ -76,6 +76,7 @@ def study_attrs(config: StudyConfig, split: Split, tracking_uri: str | None) -> 
         "noise": [float(v) for v in config.noise],
         "min_success": config.min_success,
         "holdout_families": list(split.heldout_families),
+        **({"wafer": config.wafer_settings()} if config.wafer else {}),
     }
 
 
@@ -162,6 +163,13 @@ def _check_same_study(config: StudyConfig, attrs: dict[str, Any]) -> None:
         "noise": [float(v) for v in config.noise],
         "min_success": config.min_success,
     }
+    wafer = config.wafer_settings()
+    if attrs.get("wafer") != wafer:  # a wafer study and a scan study never share trials
+        raise StudyError(
+            f"study {config.name!r} in {mask_uri(config.storage)!r} was made for wafer="
+            f"{attrs.get('wafer')!r}, not {wafer!r}; resume it with the same settings or "
+            "pick another --study-name"
+        )
     for key, expected in expected_attrs.items():
         if attrs.get(key, expected) != expected:
             raise StudyError(
