@@ -217,6 +217,9 @@ class StudyConfig:
         if tuple(self.objectives) != ("expected_s_per_wafer",):
             raise StudyError(f"objectives {','.join(self.objectives)!r} with --wafer; a wafer "
                              "study minimises expected seconds per wafer (expected_s_per_wafer)")
+        if self.min_success is not None:
+            raise StudyError(f"--min-success {self.min_success:g} with --wafer: a wafer study "
+                             "charges failures through --failure-cost-s; expected no --min-success")
         if self.channels is not None:
             raise StudyError(f"--wafer with --channels {self.channels}: wafer runs are "
                              "single-fibre; expected no --channels")
