@@ -31,7 +31,8 @@ class _Catcher:
         self.csv: dict[int, str] = {}
         self.metrics: dict[int, dict] = {}
 
-    def log_trial_run(self, parent, number, params, metrics, tags, state, results=None) -> str:
+    def log_trial_run(self, parent, number, params, metrics, tags, state, results=None,
+                      start_ms=None, end_ms=None, step_metrics=None) -> str:
         self.csv[number] = results.to_csv(index=False) if results is not None else ""
         self.metrics[number] = dict(metrics)
         return f"run-{number}"
@@ -82,7 +83,7 @@ def test_the_value_is_the_score_of_the_trials_own_results_csv(tmp_path: Path, sp
         assert sorted(frame["scenario_id"]) == sorted(s.scenario_id for s in split.train)
         expected = _hand_score(catcher.csv[trial.number], low, high)
         assert trial.value == pytest.approx(expected, rel=1e-9, abs=1e-12)
-        assert catcher.metrics[trial.number]["objective"] == pytest.approx(expected, abs=1e-12)
+        assert catcher.metrics[trial.number]["train_score"] == pytest.approx(expected, abs=1e-12)
         solved = (frame["success"].astype(str) == "True") & (frame["error"] == "")
         assert trial.user_attrs["success_rate"] == pytest.approx(solved.mean())
         assert trial.user_attrs["mean_steps"] == pytest.approx(frame["steps"].mean())
