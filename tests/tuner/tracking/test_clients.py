@@ -60,8 +60,8 @@ def test_plain_optuna_and_sqlalchemy_open_the_study(postgres: str, tuned: str) -
     # Optuna itself, with the URL as a string: no aligntune code between them.
     study = optuna.load_study(study_name=tuned, storage=postgres)
     assert [t.state for t in study.trials] == [optuna.trial.TrialState.COMPLETE]
-    assert study.metric_names == ["train_score"]
-    assert study.trials[0].user_attrs["train_score"] == study.trials[0].value
+    assert study.metric_names == ["expected_s_per_die"]  # tune's default objective
+    assert study.trials[0].user_attrs["expected_s_per_die"] == study.trials[0].value
 
     # SQLAlchemy picks the installed driver for the bare URL (psycopg 3 under SQLAlchemy 2.1).
     engine = sqlalchemy.create_engine(postgres)
@@ -84,7 +84,7 @@ def test_optuna_dashboard_opens_the_study_and_names_its_objective(postgres: str,
     listed = {s["study_name"]: s for s in body["study_summaries"]}
     assert tuned in listed
     detail = _get(dashboard.wsgi(postgres), f"/api/studies/{listed[tuned]['study_id']}")
-    assert detail["objective_names"] == ["train_score"]  # not "Objective 0"
+    assert detail["objective_names"] == ["expected_s_per_die"]  # not "Objective 0"
 
 
 def _get(app: object, path: str) -> dict:

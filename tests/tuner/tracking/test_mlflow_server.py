@@ -110,6 +110,8 @@ def test_workers_compare_and_export_log_to_a_tracking_server(
     run_id = yaml.safe_load(out.read_text())["provenance"]["mlflow_run_id"]
     exported = client.get_run(run_id)
     assert exported.data.tags["aligntune.exported"] == "true"
-    assert [a.path for a in client.list_artifacts(run_id, "export")] == ["export/tuned.yaml"]
+    # the exported config and the export gate's table (tuned vs paper default on the hold-out)
+    assert [a.path for a in client.list_artifacts(run_id, "export")] == [
+        "export/gate.md", "export/tuned.yaml"]
     copy = client.download_artifacts(run_id, "export/tuned.yaml", str(tmp_path))
     assert Path(copy).read_text() == out.read_text()
