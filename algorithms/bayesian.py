@@ -394,6 +394,14 @@ def _candidate_axes_v(box: Box, step_v: float) -> list[np.ndarray]:
     return axes
 
 
+def box_around(centre: Observation, half_v: float, bounds_v: tuple[float, float]) -> Box:
+    """The box ``centre +- half_v`` on each axis, clipped to ``bounds_v`` (V)."""
+    return tuple(
+        (clip_v(c - half_v, bounds_v), clip_v(c + half_v, bounds_v))
+        for c in (centre.x_v, centre.y_v)
+    )
+
+
 def in_box(observation: Observation, box: Box) -> bool:
     """Whether ``observation`` lies inside ``box`` (edges included)."""
     (x_low, x_high), (y_low, y_high) = box
@@ -469,11 +477,7 @@ class LocalBO(Aligner):
 
     def search_box(self, centre: Observation, bounds_v: tuple[float, float]) -> Box:
         """The box ``centre +- box_half_width_v`` clipped to ``bounds_v`` (V)."""
-        half_v = self.params.box_half_width_v
-        return tuple(
-            (clip_v(c - half_v, bounds_v), clip_v(c + half_v, bounds_v))
-            for c in (centre.x_v, centre.y_v)
-        )
+        return box_around(centre, self.params.box_half_width_v, bounds_v)
 
     def max_steps(self) -> int:
         # the seed's best point is always in the box, so at most n_initial - 1 random points

@@ -36,13 +36,13 @@ import numpy as np
 import torch
 from pydantic import Field
 
-from algorithms.bayesian import BayesianLoopParams, Box, Surrogate, in_box
+from algorithms.bayesian import BayesianLoopParams, Box, Surrogate, box_around, in_box
 from algorithms.base import Aligner, register
 from algorithms.botorch_compat import cached_threadpool_limits
 from algorithms.cross import CrossSeedParams, seed_cross_scan
 from algorithms.hints import SearchHint
 from algorithms.motion import MotionModel
-from algorithms.stage import Observation, Stage, best_of, clip_v, sample
+from algorithms.stage import Observation, Stage, best_of, sample
 
 #: The HS regimes' slew rate (V/s) and settling time (s), for ``motion=None``.
 HS_SLEW_V_PER_S = 3317.0
@@ -197,11 +197,7 @@ class CostAwareBO(Aligner):
 
     def search_box(self, centre: Observation, bounds_v: tuple[float, float]) -> Box:
         """The box ``centre +- box_half_width_v`` clipped to ``bounds_v`` (V)."""
-        half_v = self.params.box_half_width_v
-        return tuple(
-            (clip_v(c - half_v, bounds_v), clip_v(c + half_v, bounds_v))
-            for c in (centre.x_v, centre.y_v)
-        )
+        return box_around(centre, self.params.box_half_width_v, bounds_v)
 
     def max_steps(self) -> int:
         p = self.params
