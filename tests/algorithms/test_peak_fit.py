@@ -20,26 +20,7 @@ from algorithms.peak_fit import (
 )
 from algorithms.planning import lowering_moves
 from algorithms.stage import Observation
-
-
-def _load_gaussian_stage():
-    """This folder's conftest by path ("conftest" alone may name another folder's)."""
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    name = "_algorithms_conftest"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(
-            name, Path(__file__).with_name("conftest.py")
-        )
-        sys.modules[name] = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(sys.modules[name])
-    module = sys.modules[name]
-    return module.GaussianStage, module.Lobe
-
-
-GaussianStage, Lobe = _load_gaussian_stage()
+from tests.algorithms.conftest import GaussianStage, Lobe
 
 RESET = MotionModel(slew_v_per_s=3317.0, settle_s=0.01503, hysteresis="reset")
 BOUNDS = (0.0, 120.0)

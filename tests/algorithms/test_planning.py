@@ -12,26 +12,7 @@ import pytest
 from algorithms.base import make_aligner
 from algorithms.motion import MotionModel
 from algorithms.planning import forward_order, lowering_moves, order_cost_s, plan_order
-
-
-def _load_gaussian_stage():
-    """This folder's conftest by path ("conftest" alone may name another folder's)."""
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    name = "_algorithms_conftest"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(
-            name, Path(__file__).with_name("conftest.py")
-        )
-        sys.modules[name] = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(sys.modules[name])
-    module = sys.modules[name]
-    return module.GaussianStage, module.Lobe
-
-
-GaussianStage, Lobe = _load_gaussian_stage()
+from tests.algorithms.conftest import GaussianStage, Lobe
 
 RESET = MotionModel(slew_v_per_s=3317.0, settle_s=0.01503, hysteresis="reset")
 APPROACH = MotionModel(slew_v_per_s=100.0, settle_s=0.1071, hysteresis="approach", margin_v=2.0)
