@@ -446,8 +446,31 @@ def bayesian_loop(
     return observations
 
 
+class CrossSeededBox:
+    """Search box, step budget and hint budget of a BO aligner seeded by the cross scan.
+
+    Shared by :class:`LocalBO` and :class:`algorithms.cost_aware_bo.CostAwareBO`:
+    both run the cross scan, then BO in a ``+- box_half_width_v`` box around its
+    best point with at most ``n_initial - 1`` extra random points.
+    """
+
+    params: LocalBOParams
+
+    def search_box(self, centre: Observation, bounds_v: tuple[float, float]) -> Box:
+        """The box ``centre +- box_half_width_v`` clipped to ``bounds_v`` (V)."""
+        return box_around(centre, self.params.box_half_width_v, bounds_v)
+
+    def max_steps(self) -> int:
+        # the seed's best point is always in the box, so at most n_initial - 1 random points
+        p = self.params
+        return p.seed_steps() + p.n_initial - 1 + p.max_iterations
+
+    def hint_steps(self) -> int:
+        return 2 * SearchHint(0.0, 0.0, 1.0).points_per_line - 1
+
+
 @register
-class LocalBO(Aligner):
+class LocalBO(CrossSeededBox, Aligner):
     """Local BO (paper Algorithm 4): cross-scan seed, then GP/EI in a +-20 V box."""
 
     name = "local_bo"
@@ -475,17 +498,6 @@ class LocalBO(Aligner):
             observations.append(sample(stage, float(x_v), float(y_v)))
         bayesian_loop(stage, observations, box, p, rng)
 
-    def search_box(self, centre: Observation, bounds_v: tuple[float, float]) -> Box:
-        """The box ``centre +- box_half_width_v`` clipped to ``bounds_v`` (V)."""
-        return box_around(centre, self.params.box_half_width_v, bounds_v)
-
-    def max_steps(self) -> int:
-        # the seed's best point is always in the box, so at most n_initial - 1 random points
-        p = self.params
-        return p.seed_steps() + p.n_initial - 1 + p.max_iterations
-
-    def hint_steps(self) -> int:
-        return 2 * SearchHint(0.0, 0.0, 1.0).points_per_line - 1
 
 
 @register

@@ -36,7 +36,7 @@ import numpy as np
 import torch
 from pydantic import Field
 
-from algorithms.bayesian import BayesianLoopParams, Box, Surrogate, box_around, in_box
+from algorithms.bayesian import BayesianLoopParams, CrossSeededBox, Surrogate, in_box
 from algorithms.base import Aligner, register
 from algorithms.botorch_compat import cached_threadpool_limits
 from algorithms.cross import CrossSeedParams, seed_cross_scan
@@ -110,7 +110,7 @@ def proximal_weight(unit_points: np.ndarray, last_unit: np.ndarray, weight: floa
 
 
 @register
-class CostAwareBO(Aligner):
+class CostAwareBO(CrossSeededBox, Aligner):
     """Cost-aware BO: GP/EI in a box around the cross-scan's best, EI per second of motion."""
 
     name = "cost_aware_bo"
@@ -194,15 +194,3 @@ class CostAwareBO(Aligner):
             if math.isfinite(scores[index]) and scores[index] < p.min_ei_per_s_rel * scale:
                 return None
         return surrogate.to_volts(surrogate.grid_unit(index))
-
-    def search_box(self, centre: Observation, bounds_v: tuple[float, float]) -> Box:
-        """The box ``centre +- box_half_width_v`` clipped to ``bounds_v`` (V)."""
-        return box_around(centre, self.params.box_half_width_v, bounds_v)
-
-    def max_steps(self) -> int:
-        p = self.params
-        return p.seed_steps() + p.n_initial - 1 + p.max_iterations
-
-    def hint_steps(self) -> int:
-        return 2 * SearchHint(0.0, 0.0, 1.0).points_per_line - 1
-

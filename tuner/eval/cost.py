@@ -23,7 +23,7 @@ when every failure is rescued by the slow but sure raster (100 % success in the
 paper's benchmark).
 
 The interval is a seeded percentile bootstrap of the mean cost
-(``scipy.stats.bootstrap``, like :func:`tuner.eval.profiles.success_interval`); a
+(``scipy.stats.bootstrap`` through :func:`tuner.eval.profiles.mean_interval`); a
 group whose runs all cost the same gets ``(value, value)``. a.u. are seconds
 divided by :data:`tuner.eval.regimes.SECONDS_PER_AU`.
 """
@@ -35,9 +35,14 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
-from tuner.eval.profiles import order_algorithms, order_regimes, solved, success_interval
+from tuner.eval.profiles import (
+    mean_interval,
+    order_algorithms,
+    order_regimes,
+    solved,
+    success_interval,
+)
 from tuner.eval.regimes import SECONDS_PER_AU
 
 #: Failure cost in seconds: one operator intervention per failed die.
@@ -72,30 +77,6 @@ def run_costs_s(
     time_s = pd.to_numeric(results["time_s"], errors="coerce").to_numpy(float)
     time_s = np.where(np.isfinite(time_s), time_s, 0.0)
     return time_s + failure_cost_s * (~solved(results)).astype(float)
-
-
-def mean_interval(
-    values: np.ndarray, confidence: float = 0.95, seed: int = 0
-) -> tuple[float, float]:
-    """Seeded percentile-bootstrap interval of the mean of ``values``.
-
-    Returns:
-        ``(low, high)``; ``(mean, mean)`` when all values are equal.
-    """
-    values = np.asarray(values, dtype=float).ravel()
-    if values.size == 0:
-        raise ValueError("mean_interval needs at least one value, got an empty array")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence={confidence!r}; expected a value in (0, 1)")
-    mean = float(values.mean())
-    if np.all(values == values[0]):
-        return mean, mean
-    result = stats.bootstrap((values,), np.mean, confidence_level=confidence,
-                             method="percentile", rng=np.random.default_rng(seed))
-    low, high = float(result.confidence_interval.low), float(result.confidence_interval.high)
-    if not (math.isfinite(low) and math.isfinite(high)):
-        return mean, mean
-    return low, high
 
 
 def expected_cost(

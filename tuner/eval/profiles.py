@@ -327,6 +327,40 @@ def profile_score(
 # ----------------------------------------------------------------------------- intervals
 
 
+def mean_interval(
+    values: np.ndarray, confidence: float = 0.95, seed: int = 0
+) -> tuple[float, float]:
+    """Seeded percentile-bootstrap interval of the mean of ``values``.
+
+    Args:
+        values: ``(n,)`` numbers (booleans count as 0/1).
+        confidence: confidence level in ``(0, 1)``.
+        seed: seed of the resampling.
+
+    Returns:
+        ``(low, high)``; ``(mean, mean)`` when all values are equal.
+    """
+    values = np.asarray(values, dtype=float).ravel()
+    if values.size == 0:
+        raise ValueError("mean_interval needs at least one value, got an empty array")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence={confidence!r}; expected a value in (0, 1)")
+    mean = float(values.mean())
+    if np.all(values == values[0]):
+        return mean, mean
+    result = stats.bootstrap(
+        (values,),
+        np.mean,
+        confidence_level=confidence,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    low, high = float(result.confidence_interval.low), float(result.confidence_interval.high)
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return mean, mean
+    return low, high
+
+
 def success_interval(
     success: np.ndarray, confidence: float = 0.95, seed: int = 0
 ) -> tuple[float, float]:
@@ -340,25 +374,9 @@ def success_interval(
     Returns:
         ``(low, high)``; ``(p, p)`` when every run succeeded or every run failed.
     """
-    values = np.asarray(success, dtype=float).ravel()
-    if values.size == 0:
+    if np.asarray(success).size == 0:
         raise ValueError("success_interval needs at least one run, got an empty array")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence={confidence!r}; expected a value in (0, 1)")
-    rate = float(values.mean())
-    if np.all(values == values[0]):
-        return rate, rate
-    result = stats.bootstrap(
-        (values,),
-        np.mean,
-        confidence_level=confidence,
-        method="percentile",
-        rng=np.random.default_rng(seed),
-    )
-    low, high = float(result.confidence_interval.low), float(result.confidence_interval.high)
-    if not (math.isfinite(low) and math.isfinite(high)):
-        return rate, rate
-    return low, high
+    return mean_interval(success, confidence, seed)
 
 
 # ----------------------------------------------------------------------------- summary
