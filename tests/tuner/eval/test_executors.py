@@ -279,6 +279,19 @@ def test_dask_cli_benchmark_writes_the_local_results(
     pd.testing.assert_frame_equal(local, remote, check_exact=True)
 
 
+def _busy_worker(client: Any, pids: dict[str, int], timeout_s: float = 30.0) -> str:
+    """A worker of ``pids`` that holds tasks (polled: under load the scheduler may lag)."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        busy = [w for w, keys in client.processing().items() if keys and w in pids]
+        if busy:
+            return busy[0]
+        time.sleep(0.05)
+    raise AssertionError(f"no worker of {sorted(pids)} held a task within {timeout_s} s")
+
+
 @pytest.mark.slow
 def test_a_worker_killed_mid_run_loses_and_duplicates_nothing(
     cluster: str, suite: list[Scenario]
@@ -298,8 +311,7 @@ def test_a_worker_killed_mid_run_loses_and_duplicates_nothing(
         for task, outcome in pairs:
             got.append((task_key(task), outcome.rows))
             if victim is None and len(got) == 2:
-                busy = [w for w, keys in client.processing().items() if keys and w in pids]
-                victim = busy[0]
+                victim = _busy_worker(client, pids)
                 os.kill(pids[victim], signal.SIGKILL)  # mid-run: it holds a running task
         after = client.run(os.getpid)
     assert victim is not None and pids[victim] not in after.values()
