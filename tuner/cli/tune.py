@@ -45,7 +45,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="sampler and hold-out seed")
     p.add_argument("--scans", type=Path,
                    help="folder of scan CSVs (default: the tuning suite, the bundled eight "
-                        "plus 18 generated scans, written once under $ALIGNTUNE_CACHE_DIR)")
+                        "plus 36 generated scans, written once under $ALIGNTUNE_CACHE_DIR)")
     p.add_argument("--holdout", type=_holdout, default=2,
                    help="number of whole scans to hold out, or their names (default 2)")
     p.add_argument("--seeds", type=positive_int, default=DEFAULT_TUNE_SEEDS,

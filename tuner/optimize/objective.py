@@ -27,9 +27,14 @@ import pandas as pd
 
 from algorithms import make_aligner
 from algorithms.config import plain
-from tuner.eval.cost import DEFAULT_FAILURE_COST_S, expected_cost, min_success_constraint
+from tuner.eval.cost import (
+    DEFAULT_FAILURE_COST_S,
+    expected_cost,
+    min_success_constraint,
+    run_costs_s,
+)
 from tuner.eval.evaluate import EvaluationSettings, run_one
-from tuner.eval.profiles import score_runs, solved, success_interval
+from tuner.eval.profiles import score_runs, solved
 from tuner.eval.regimes import get_regime
 from tuner.optimize.config import OBJECTIVES, Split, StudyConfig, training_order
 from tuner.tracking import tags as T
@@ -46,6 +51,8 @@ def cost_metrics(rows: pd.DataFrame, failure_cost_s: float) -> dict[str, float]:
     cost = expected_cost(rows, failure_cost_s) if len(rows) else {}
     nan = math.nan
     return {
+        "success_low": cost.get("success_low", nan),
+        "success_high": cost.get("success_high", nan),
         "expected_s_per_die": cost.get("expected_s_per_die", nan),
         "expected_s_per_die_ci95_low": cost.get("expected_s_low", nan),
         "expected_s_per_die_ci95_high": cost.get("expected_s_high", nan),
@@ -60,13 +67,10 @@ def trial_metrics(rows: pd.DataFrame, bounds_au: tuple[float, float],
                   failure_cost_s: float = DEFAULT_FAILURE_COST_S) -> dict[str, float]:
     """Score, expected seconds per die and summary metrics of one trial's runs under one regime."""
     done = solved(rows)
-    low, high = success_interval(done) if len(rows) else (math.nan, math.nan)
     ok = rows[rows["error"] == ""]
     return {
         "score": score_runs(rows["time_au"].to_numpy(float), done, *bounds_au),
         "success_rate": float(done.mean()) if len(rows) else math.nan,
-        "success_low": low,
-        "success_high": high,
         "mean_time_s": float(ok["time_s"].mean()),
         "median_time_s": float(ok["time_s"].median()),
         "mean_time_au": float(ok["time_au"].mean()),
@@ -150,7 +154,9 @@ class Objective:
     def _partial_value(self, partial: pd.DataFrame) -> float:
         """The objective on the scenarios run so far (what the pruner compares)."""
         if tuple(self.config.objectives) == ("expected_s",):
-            return cost_metrics(partial, self.config.failure_cost_s)["expected_s_per_die"]
+            # The point estimate only: the bootstrap interval is not needed to prune
+            # and was most of a Fix-Grad trial's time (bench/profile_trial.py).
+            return float(run_costs_s(partial, self.config.failure_cost_s).mean())
         return score_runs(partial["time_au"].to_numpy(float), solved(partial),
                           *self.config.bounds_au)
 

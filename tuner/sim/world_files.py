@@ -95,9 +95,11 @@ def manifest_frame(path: str | Path) -> Any:
 
 # ---- the tuning suite and the family-aware split
 
-#: The default tuning suite: the bundled eight plus this many generated scans
-#: (``docs/scan_world.md``: a Fix-Grad trial over them takes well under a second)...
-DEFAULT_SUITE_SIZE = 18
+#: The default tuning suite: the bundled eight plus this many generated scans, four
+#: per family. Two per family let a study fit its seed line to a handful of peak
+#: positions and lose on fresh dies (``docs/generalisation.md``); an unpruned
+#: Fix-Grad trial over 8 + 36 takes about 0.9 s (``bench/bench_tuning_trial.py``)...
+DEFAULT_SUITE_SIZE = 36
 #: ... drawn with this seed (never use it for an evaluation world).
 DEFAULT_SUITE_SEED = 2026
 

@@ -71,6 +71,18 @@ def test_expected_seconds_per_die_is_the_hand_computed_mean(
     assert sorted(calls) == [(name, 0) for name in sorted(RUNS)]
 
 
+def test_the_pruner_sees_the_running_expected_seconds_per_die(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    calls: list[tuple[str, int]] = []
+    study = _one_trial(monkeypatch, _config(failure_cost_s=10.0, report_every=1), calls)
+    # a cost per scenario in the order the objective ran them: time + 10 s if failed
+    costs = [RUNS[name][0] + (0.0 if RUNS[name][1] else 10.0) for name, _ in calls]
+    expected = {k: sum(costs[:k]) / k for k in range(1, len(costs))}  # the last is the value
+    assert study.trials[0].intermediate_values == pytest.approx(expected)
+    assert study.trials[0].value == pytest.approx(5.0)
+
+
 def test_under_noise_a_deterministic_aligner_runs_every_seed(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
