@@ -7,15 +7,18 @@ takes its best trial, and evaluates it beside the paper default, under the
 study's noise and seeds, on
 
 (a) the training scans, (b) the held-out families' scans only, and (c) a
-generated world drawn with a seed never used in tuning (default 7; the tuning
-suite's is 2026).
+generated world drawn with a seed never used in tuning (default 7, 54 scans, six
+per family; the tuning suite's seed is 2026).
 
-Prints one markdown table (success %, mean time s, expected s/die) and, with
-``--csv``, writes it. The machine may be shared: keep ``--trials`` small.
+Prints one markdown table (success %, mean time s, expected s/die) per study and,
+with ``--study-seeds 0,1,...``, runs one study per seed (each seed holds out other
+families) and ends with a line per aligner x regime: on how many studies the tuned
+config was no worse than the paper default on each set. ``--csv`` writes every row.
 
 Example::
 
     python bench/generalisation.py --algorithms fix_grad --regimes HS-H --trials 30
+    python bench/generalisation.py --algorithms fix_grad --regimes HS-H --study-seeds 0,1,2,3,4,5
 """
 
 from __future__ import annotations
@@ -100,9 +103,10 @@ def main() -> int:
     parser.add_argument("--algorithms", default="fix_grad,var_grad,local_bo")
     parser.add_argument("--regimes", default="HS-H,HS-NH")
     parser.add_argument("--trials", type=int, default=30)
-    parser.add_argument("--seed", type=int, default=0, help="study seed")
+    parser.add_argument("--study-seeds", default="0",
+                        help="study seeds, comma-separated (tune --seed: sampler and hold-out)")
     parser.add_argument("--world-seed", type=int, default=7, help="fresh world (not 2026)")
-    parser.add_argument("--world-n", type=int, default=18, help="fresh world's scans")
+    parser.add_argument("--world-n", type=int, default=54, help="fresh world's scans")
     parser.add_argument("--csv", type=Path)
     parser.add_argument("tune_args", nargs="*", help="extra 'tune' arguments after --")
     args = parser.parse_args()
@@ -115,19 +119,35 @@ def main() -> int:
         world = build_suite(folder / "world")
         for algorithm in args.algorithms.split(","):
             for regime in args.regimes.split(","):
-                study_dir = folder / f"{algorithm}-{regime}"
-                study_dir.mkdir()
-                rows += run_one(algorithm, regime, args.trials, args.seed, world, study_dir,
-                                args.tune_args)
-                frame = pd.DataFrame(rows)
-                print(markdown(frame[(frame.algorithm == algorithm) & (frame.regime == regime)]),
-                      flush=True)
+                for seed in (int(v) for v in args.study_seeds.split(",")):
+                    study_dir = folder / f"{algorithm}-{regime}-s{seed}"
+                    study_dir.mkdir()
+                    new = run_one(algorithm, regime, args.trials, seed, world, study_dir,
+                                  args.tune_args)
+                    rows += [{**row, "study_seed": seed} for row in new]
+                    print(f"study seed {seed}:\n{markdown(pd.DataFrame(new))}", flush=True)
+                    if args.csv:  # after every study: an interrupted run keeps what it measured
+                        pd.DataFrame(rows).to_csv(args.csv, index=False)
     frame = pd.DataFrame(rows)
-    if args.csv:
-        frame.to_csv(args.csv, index=False)
-    walls = frame.groupby(["algorithm", "regime"])["study_wall_s"].first().to_dict()
-    print(f"study wall time (s): {walls}")
+    print(tally(frame))
+    walls = frame.groupby(["algorithm", "regime", "study_seed"])["study_wall_s"].first()
+    print(f"study wall time (s): {walls.to_dict()}")
     return 0
+
+
+def tally(frame: pd.DataFrame) -> str:
+    """Per aligner x regime x set: studies where tuned <= paper default (expected s/die)."""
+    lines = ["| aligner | regime | set | tuned no worse | tuned - default s/die, mean (min, max) |",
+             "|---|---|---|---:|---:|"]
+    frame = frame.assign(set=frame["set"].str.replace(r"^\(b\) held-out families.*",
+                                                      "(b) held-out families", regex=True))
+    for (algorithm, regime, where), group in frame.groupby(["algorithm", "regime", "set"],
+                                                           sort=False):
+        pivot = group.pivot(index="study_seed", columns="config", values="expected_s_per_die")
+        gap = pivot["tuned"] - pivot["paper default"]
+        lines.append(f"| {algorithm} | {regime} | {where} | {int((gap <= 0).sum())}/{len(gap)} "
+                     f"| {gap.mean():+.2f} ({gap.min():+.2f}, {gap.max():+.2f}) |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

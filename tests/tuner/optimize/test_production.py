@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -268,6 +269,10 @@ def test_the_default_tuning_suite_is_written_once_into_the_cache(tmp_path: Path)
     rows = read_manifest(folder)
     assert len(rows) == 8 + DEFAULT_SUITE_SIZE
     assert len(list(folder.glob("*.csv"))) == 8 + DEFAULT_SUITE_SIZE
+    per_family = Counter(str(row["family"]) for row in rows)
+    # four scans of each of the nine families: two let a study fit a few peak positions
+    assert per_family.pop("bundled") == 8 and len(per_family) == 9
+    assert set(per_family.values()) == {4}
     stamp = (folder / MANIFEST_NAME).stat().st_mtime_ns
     assert ensure_tuning_suite(tmp_path) == folder
     assert (folder / MANIFEST_NAME).stat().st_mtime_ns == stamp  # not rewritten
