@@ -19,6 +19,9 @@ Example::
 
     python bench/generalisation.py --algorithms fix_grad --regimes HS-H --trials 30
     python bench/generalisation.py --algorithms fix_grad --regimes HS-H --study-seeds 0,1,2,3,4,5
+
+A long study (Local BO: minutes per trial) can be kept and grown over several
+invocations with ``--storage-dir DIR``; ``--trials 0`` then evaluates what is there.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import optuna
 import pandas as pd
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,17 +58,23 @@ def _figures(algorithm: str, params: dict, scenarios: list, study) -> dict[str, 
             "expected_s_low": cost["expected_s_low"], "expected_s_high": cost["expected_s_high"]}
 
 
+#: Trials a study counts as run (complete or pruned).
+FINISHED = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+
+
 def run_one(algorithm: str, regime: str, trials: int, seed: int, world: list, folder: Path,
             extra: list[str]) -> list[dict]:
-    argv = ["tune", "--algorithm", algorithm, "--regime", regime, "--trials", str(trials),
+    argv = ["tune", "--algorithm", algorithm, "--regime", regime, "--trials", str(max(trials, 1)),
             "--storage", f"sqlite:///{folder / 'optuna.db'}", "--seed", str(seed),
             "--no-tracking", "--quiet", *extra]
     args = build_parser().parse_args(argv)
     config = _config(args, algorithm, regime, None)
     started = time.perf_counter()
-    outcome = run_study(config, trials, tracking=False)
+    if trials:
+        study = run_study(config, trials, tracking=False).study
+    else:  # --trials 0: evaluate the study a previous invocation left in --storage-dir
+        study = optuna.load_study(study_name=config.name, storage=config.storage)
     wall_s = time.perf_counter() - started
-    study = outcome.study
     best = best_trial(study)
     params = best.user_attrs["aligner_params"]
     suite = build_suite(config.scans_dir)
@@ -83,6 +93,7 @@ def run_one(algorithm: str, regime: str, trials: int, seed: int, world: list, fo
             rows.append({"algorithm": algorithm, "regime": regime, "set": where,
                          "config": label, "trial": best.number if label == "tuned" else 0,
                          "scenarios": len(scenarios), "study_wall_s": round(wall_s, 1),
+                         "study_trials": len(study.get_trials(states=FINISHED)),
                          **_figures(algorithm, config_params, scenarios, study)})
     return rows
 
@@ -108,20 +119,26 @@ def main() -> int:
     parser.add_argument("--world-seed", type=int, default=7, help="fresh world (not 2026)")
     parser.add_argument("--world-n", type=int, default=54, help="fresh world's scans")
     parser.add_argument("--csv", type=Path)
+    parser.add_argument("--storage-dir", type=Path,
+                        help="keep the studies here (resumed by the next invocation; "
+                             "--trials 0 only evaluates them); default: a temporary folder")
     parser.add_argument("tune_args", nargs="*", help="extra 'tune' arguments after --")
     args = parser.parse_args()
     if args.world_seed == 2026:
         parser.error("--world-seed 2026 is the tuning suite's seed; pick another")
+    if args.trials < 0:
+        parser.error(f"--trials {args.trials}; expected 0 (evaluate only) or more")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         write_world(folder / "world", args.world_n, args.world_seed)
         world = build_suite(folder / "world")
+        studies = args.storage_dir or folder
         for algorithm in args.algorithms.split(","):
             for regime in args.regimes.split(","):
                 for seed in (int(v) for v in args.study_seeds.split(",")):
-                    study_dir = folder / f"{algorithm}-{regime}-s{seed}"
-                    study_dir.mkdir()
+                    study_dir = studies / f"{algorithm}-{regime}-s{seed}"
+                    study_dir.mkdir(parents=True, exist_ok=True)
                     new = run_one(algorithm, regime, args.trials, seed, world, study_dir,
                                   args.tune_args)
                     rows += [{**row, "study_seed": seed} for row in new]
