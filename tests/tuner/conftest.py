@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import signal
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -16,3 +18,18 @@ def scans(tmp_path_factory: pytest.TempPathFactory) -> Path:
     for name in ("scan_01", "scan_04", "scan_07"):
         (folder / f"{name}.csv").write_bytes((bundled_scans_dir() / f"{name}.csv").read_bytes())
     return folder
+
+
+def _take_ctrl_c() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.fixture
+def interruptible() -> Callable[[], None]:
+    """A ``preexec_fn`` for a child the test will Ctrl-C (``send_signal(SIGINT)``).
+
+    A test runner started as a background job of a non-interactive shell inherits
+    SIGINT ignored, and so would the child: Python then installs no KeyboardInterrupt
+    handler and the signal is lost. The child gets the default disposition back.
+    """
+    return _take_ctrl_c

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import optuna
@@ -239,14 +240,15 @@ def test_bad_tune_arguments_are_one_line_exit_2(
 
 @pytest.mark.slow
 def test_ctrl_c_keeps_completed_trials_and_the_same_command_resumes(
-    tmp_path: Path, scans: Path
+    tmp_path: Path, scans: Path, interruptible: Callable[[], None]
 ) -> None:
     storage = f"sqlite:///{tmp_path}/optuna.db"
     command = [sys.executable, "-m", "tuner.cli", "tune", "--algorithm", "local_bo",
                "--regime", "HS-NH", "--trials", "50", "--storage", storage, "--scans", str(scans),
                "--holdout", "1", "--no-tracking", "--quiet"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(command, cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(command, cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=interruptible)
     # Interrupt only once a trial has completed and the next one is running (so the
     # FAIL below is the interrupted trial); a slow machine waits longer, never less.
     deadline = time.monotonic() + 600

@@ -13,6 +13,7 @@ import signal
 import socket
 import subprocess
 import sys
+from collections.abc import Callable
 from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 from typing import Any
@@ -227,12 +228,13 @@ def test_stop_closes_an_idle_connection(scenario: Any) -> None:
 
 
 @pytest.mark.slow
-def test_emulate_command_serves_until_interrupted() -> None:
+def test_emulate_command_serves_until_interrupted(interruptible: Callable[[], None]) -> None:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     process = subprocess.Popen(
         [sys.executable, "-m", "tuner.cli", "emulate", "--scenario", SCENARIO, "--port", "0",
          "--duration-s", "60"],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=interruptible,
     )
     try:
         first = process.stdout.readline()

@@ -104,8 +104,11 @@ def test_workers_compare_and_export_log_to_a_tracking_server(
     assert "fix_grad,HS-NH,fix_grad-HS-NH" in compare.stdout
 
     out = tmp_path / "tuned.yaml"
+    # Two workers make the 4-trial study's best trial vary, and with it the gate's verdict
+    # on one held-out scan: this test is about what export logs, so it allows a regression.
     export = _aligntune("export", "--study-name", "fix_grad-HS-NH", "--storage", storage,
-                        "--out", str(out), "--tracking-uri", server, cwd=tmp_path)
+                        "--out", str(out), "--tracking-uri", server, "--allow-regression",
+                        cwd=tmp_path)
     assert export.returncode == 0, export.stderr
     run_id = yaml.safe_load(out.read_text())["provenance"]["mlflow_run_id"]
     exported = client.get_run(run_id)
