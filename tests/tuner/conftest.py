@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import os
 import signal
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
+from tuner.errors import StudyError
+from tuner.optimize.storage import open_storage
 from tuner.sim.scans import bundled_scans_dir
+
+#: The PostgreSQL server of the multi-worker and client tests (trust auth on this machine kind).
+POSTGRES_URL = os.environ.get("ALIGNTUNE_TEST_POSTGRES",
+                              "postgresql://postgres@127.0.0.1:5432/test")
 
 
 @pytest.fixture(scope="module")
@@ -18,6 +25,19 @@ def scans(tmp_path_factory: pytest.TempPathFactory) -> Path:
     for name in ("scan_01", "scan_04", "scan_07"):
         (folder / f"{name}.csv").write_bytes((bundled_scans_dir() / f"{name}.csv").read_bytes())
     return folder
+
+
+@pytest.fixture(scope="module")
+def postgres() -> str:
+    """The bare PostgreSQL URL (no driver named); skip without a server, fail without one under CI."""
+    assert POSTGRES_URL.startswith("postgresql://"), "the point is a URL naming no driver"
+    try:
+        open_storage(POSTGRES_URL)
+    except StudyError as exc:
+        if os.environ.get("CI"):
+            pytest.fail(f"PostgreSQL is required under CI: {exc}")
+        pytest.skip(f"no PostgreSQL: {exc}")
+    return POSTGRES_URL
 
 
 def _take_ctrl_c() -> None:

@@ -41,21 +41,7 @@ from tuner.optimize.run import run_study
 pytestmark = pytest.mark.xdist_group("postgres")
 
 State = optuna.trial.TrialState
-POSTGRES_URL = os.environ.get("ALIGNTUNE_TEST_POSTGRES",
-                              "postgresql://postgres@127.0.0.1:5432/test")
 WAIT_S = 300.0  # upper bound on any wait below; never asserted on
-
-
-@pytest.fixture(scope="module")
-def postgres() -> str:
-    """The PostgreSQL storage URL; skip without a server, fail without one under CI."""
-    try:
-        open_storage(POSTGRES_URL)
-    except StudyError as exc:
-        if os.environ.get("CI"):
-            pytest.fail(f"PostgreSQL is required under CI: {exc}")
-        pytest.skip(f"no PostgreSQL: {exc}")
-    return POSTGRES_URL
 
 
 @pytest.fixture

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import subprocess
 import sys
 import uuid
@@ -20,24 +19,7 @@ import optuna
 import pytest
 import sqlalchemy
 
-from tuner.errors import StudyError
 from tuner.optimize.storage import open_storage
-
-POSTGRES_URL = os.environ.get("ALIGNTUNE_TEST_POSTGRES",
-                              "postgresql://postgres@127.0.0.1:5432/test")
-
-
-@pytest.fixture(scope="module")
-def postgres() -> str:
-    """The bare PostgreSQL URL; skip without a server, fail without one under CI."""
-    assert POSTGRES_URL.startswith("postgresql://"), "the point is a URL naming no driver"
-    try:
-        open_storage(POSTGRES_URL)
-    except StudyError as exc:
-        if os.environ.get("CI"):
-            pytest.fail(f"PostgreSQL is required under CI: {exc}")
-        pytest.skip(f"no PostgreSQL: {exc}")
-    return POSTGRES_URL
 
 
 @pytest.fixture(scope="module")
