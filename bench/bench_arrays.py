@@ -115,43 +115,11 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
 
 
 def plot_paths(paths: dict, die_seed: int, path: str) -> None:
-    """Die ``die_seed``'s search paths in x, y and tilt, and the worst channel per step."""
-    from tuner.report.plots import algorithm_colour, save_png
-    from matplotlib.figure import Figure
+    """Die ``die_seed``'s search paths in x, y and tilt, and the worst channel per move."""
+    from tuner.report.plots import plot_array_paths
 
-    die = make_die(die_seed)
-    truth = die.truth
-    geometry = die.geometry
-    fig = Figure(figsize=(15, 4.6))
-    axes = fig.subplots(1, 4)
-    best_x, best_y, best_d = truth.best_pose_v
-    for name, trace in sorted(paths.items(), key=lambda item: item[0] != "array_bo"):
-        moves = trace.moves_array_v()
-        x, y, d = moves[:, 0], 0.5 * (moves[:, 1] + moves[:, 2]), moves[:, 2] - moves[:, 1]
-        tilt = np.array([geometry.tilt_rad(v) * 1e3 for v in d])
-        colour = algorithm_colour(name)
-        label = f"{name} ({trace.steps} steps)"
-        axes[0].plot(x, y, "-o", ms=2.5, lw=0.8, color=colour, label=label)
-        axes[1].plot(y, tilt, "-o", ms=2.5, lw=0.8, color=colour)
-        axes[2].plot(x, tilt, "-o", ms=2.5, lw=0.8, color=colour)
-        powers = trace.powers_array_w() / np.asarray(truth.own_max_w)
-        axes[3].plot(np.arange(1, trace.steps + 1), 100 * powers.min(axis=1), "-", lw=1.0,
-                     color=colour)
-    best_tilt = geometry.tilt_rad(best_d) * 1e3
-    for ax, (a, b) in zip(axes[:3], [(best_x, best_y), (best_y, best_tilt), (best_x, best_tilt)]):
-        ax.plot([a], [b], "k*", ms=12, label="best worst-channel pose")
-    axes[0].set(xlabel="x (V)", ylabel="y = (y1 + y2) / 2 (V)", title="x-y")
-    axes[1].set(xlabel="y (V)", ylabel="tilt (mrad)", title="y-tilt")
-    axes[2].set(xlabel="x (V)", ylabel="tilt (mrad)", title="x-tilt")
-    axes[3].set(xlabel="step", ylabel="worst channel (% of own max)", ylim=(0, 102),
-                title="worst channel per reading")
-    axes[3].axhline(95, color="grey", lw=0.8, ls="--")
-    axes[0].legend(fontsize=7, loc="best")
-    fig.suptitle(
-        f"{die.die_id} ({die.design}, die rotation {die.die_rotation_rad * 1e3:+.2f} mrad, "
-        f"8 channels at 127 um): search paths in the three coordinates", fontsize=10)
-    fig.tight_layout()
-    save_png(fig, path)
+    plot_array_paths(make_die(die_seed),
+                     {name: trace.moves_array_v() for name, trace in paths.items()}, path)
 
 
 def main() -> None:
