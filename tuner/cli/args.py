@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
-from typing import NoReturn
+from typing import NoReturn, TypeVar
 
 from tuner.tracking.uris import mask_uri
+
+T = TypeVar("T")
 
 EXIT_USAGE = 2
 DEFAULT_STORAGE = "sqlite:///runs/optuna.db"
@@ -69,15 +71,19 @@ def comma_list(text: str) -> list[str]:
     return [item.strip() for item in text.split(",") if item.strip()]
 
 
+def number_pair(text: str, convert: Callable[[str], T], expected: str) -> tuple[T, T]:
+    """Two comma-separated numbers, ``convert`` ed; else an argparse error ending in ``expected``."""
+    try:
+        first, second = (convert(p) for p in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected {expected}") from None
+    return first, second
+
+
 def noise_pair(text: str) -> tuple[float, float]:
     """An argparse type: ``REL,ABS_W`` meter noise (``0.01,1e-9``: 1 % plus 1 nW), both >= 0."""
-    parts = text.split(",")
-    try:
-        relative, absolute_w = (float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: expected REL,ABS_W, two numbers such as 0.01,1e-9 (1 % plus 1 nW)"
-        ) from None
+    relative, absolute_w = number_pair(
+        text, float, "REL,ABS_W, two numbers such as 0.01,1e-9 (1 % plus 1 nW)")
     if not (relative >= 0.0 and absolute_w >= 0.0) or not all(
         v < float("inf") for v in (relative, absolute_w)
     ):

@@ -15,7 +15,7 @@ from typing import Any
 
 from algorithms.config import plain
 from tuner.cli import bench
-from tuner.cli.args import DEFAULT_STORAGE, noise_pair, non_negative_int
+from tuner.cli.args import DEFAULT_STORAGE, noise_pair, non_negative_int, number_pair
 from tuner.errors import CliError
 
 DEFAULT_REGIME = "HS-H"
@@ -24,14 +24,7 @@ CENTRE_WINDOW_V = (60, 60)
 
 
 def _window(text: str) -> tuple[int, int]:
-    parts = text.split(",")
-    try:
-        x, y = (int(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: expected two integer offsets in volts, X,Y (e.g. 60,60)"
-        ) from None
-    return x, y
+    return number_pair(text, int, "two integer offsets in volts, X,Y (e.g. 60,60)")
 
 
 
