@@ -89,3 +89,19 @@ def noise_pair(text: str) -> tuple[float, float]:
     ):
         raise argparse.ArgumentTypeError(f"{text!r}: expected REL,ABS_W both finite and >= 0")
     return relative, absolute_w
+
+
+#: How aligner compute time enters the alignment time (``--compute``).
+COMPUTE_MODES = ("measured", "excluded", "fixed")
+
+
+def add_compute_option(p: argparse.ArgumentParser) -> None:
+    """``--compute measured|excluded|fixed`` (default measured)."""
+    p.add_argument("--compute", choices=COMPUTE_MODES, default="measured",
+                   help="how aligner compute time enters the alignment time")
+
+
+def add_tracking_options(p: argparse.ArgumentParser) -> None:
+    """``--tracking-uri URI`` and ``--no-tracking``."""
+    p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
+    p.add_argument("--no-tracking", action="store_true", help="do not log to MLflow")

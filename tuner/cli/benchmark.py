@@ -8,7 +8,14 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from tuner.cli.args import comma_list, noise_pair, non_negative_float, positive_int
+from tuner.cli.args import (
+    add_compute_option,
+    add_tracking_options,
+    comma_list,
+    noise_pair,
+    non_negative_float,
+    positive_int,
+)
 from tuner.errors import CliError
 
 
@@ -238,12 +245,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="run on this Dask scheduler's workers instead (ignores --jobs)")
     p.add_argument("--out", type=Path, help="output folder (default runs/benchmarks/<time>)")
     p.add_argument("--save-paths", action="store_true", help="also write paths.jsonl")
-    p.add_argument(
-        "--compute",
-        choices=["measured", "excluded", "fixed"],
-        default="measured",
-        help="how aligner compute time enters the alignment time",
-    )
+    add_compute_option(p)
     p.add_argument(
         "--compute-s-per-move",
         type=non_negative_float,
@@ -255,8 +257,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "under noise every aligner runs every seed)")
     p.add_argument("--failure-cost-s", type=non_negative_float, default=60.0,
                    help="seconds per failed die in the expected-seconds table (default 60)")
-    p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
-    p.add_argument("--no-tracking", action="store_true", help="do not log the run to MLflow")
+    add_tracking_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--physics", default="ideal",
                    help="piezo physics of the card: ideal (default), realistic or FILE.yaml")

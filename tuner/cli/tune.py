@@ -8,7 +8,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from tuner.cli.args import DEFAULT_STORAGE, comma_list, noise_pair, non_negative_float, positive_int
+from tuner.cli.args import (
+    DEFAULT_STORAGE,
+    add_compute_option,
+    add_tracking_options,
+    comma_list,
+    noise_pair,
+    non_negative_float,
+    positive_int,
+)
 from tuner.errors import StudyError
 from tuner.tracking.uris import mask_uri, sqlite_file
 
@@ -68,12 +76,11 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--holdout-families", type=_holdout, default=DEFAULT_HOLDOUT_FAMILIES,
                    help="generated families held out whole, a count or names (default "
                         f"{DEFAULT_HOLDOUT_FAMILIES}; needs a suite with manifest.yaml)")
-    p.add_argument("--compute", choices=["measured", "excluded", "fixed"], default="measured")
+    add_compute_option(p)
     p.add_argument("--heartbeat-s", type=positive_int, default=None,
                    help="database heartbeat (s): a trial silent for twice this is failed on "
                         "the next run (default $ALIGNTUNE_HEARTBEAT_S or 30)")
-    p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
-    p.add_argument("--no-tracking", action="store_true", help="do not log to MLflow")
+    add_tracking_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--physics", default="ideal",
                    help="piezo physics of the simulated card: ideal (default), realistic "

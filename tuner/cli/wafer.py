@@ -6,7 +6,7 @@ import argparse
 from datetime import datetime
 from pathlib import Path
 
-from tuner.cli.args import positive_int
+from tuner.cli.args import add_compute_option, add_tracking_options, positive_int
 from tuner.errors import CliError
 
 
@@ -105,10 +105,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
     p.add_argument("--prior", choices=PRIORS, default="affine", help="spatial prior")
     p.add_argument("--out", type=Path, help="output folder (default runs/wafers/<time>)")
-    p.add_argument("--compute", choices=["measured", "excluded", "fixed"], default="measured",
-                   help="how aligner compute time enters the alignment time")
-    p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")
-    p.add_argument("--no-tracking", action="store_true", help="do not log the run to MLflow")
+    add_compute_option(p)
+    add_tracking_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--physics", default="ideal",
                    help="piezo physics of the card: ideal (default), realistic or FILE.yaml")
