@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 from algorithms.errors import StageFaultError
+from algorithms.verdict import Verdict
 
 #: Travel range of each axis in volts (paper section 3.1: 0-120 V = 15 um).
 STAGE_MIN_V = 0.0
@@ -75,6 +76,8 @@ class Trace:
             of ``moves_v``); empty on a simulated stage.
         measure_latency_s: wall seconds of each measurement on a real bench (one
             per entry of ``powers_w``); empty on a simulated stage.
+        verdict: the aligner's own judgement of the run
+            (:class:`~algorithms.verdict.Verdict`); ``None`` until the aligner sets it.
     """
 
     moves_v: list[tuple[float, float]] = field(default_factory=list)
@@ -85,6 +88,7 @@ class Trace:
     tail_compute_s: float = 0.0
     move_latency_s: list[float] = field(default_factory=list)
     measure_latency_s: list[float] = field(default_factory=list)
+    verdict: Verdict | None = None
 
     @property
     def steps(self) -> int:
