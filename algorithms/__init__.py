@@ -2,11 +2,20 @@
 
 This package imports numpy, scipy, torch, botorch and pydantic only, so a
 production controller can run an exported config without the tuning stack.
+Aligner modules load lazily by name (:data:`algorithms.base.ALIGNER_MODULES`):
+``import algorithms`` and running a gradient or fit config never import torch.
 """
 
 from __future__ import annotations
 
-from algorithms.base import REGISTRY, Aligner, AlignerParams, make_aligner, register
+from algorithms.base import (
+    ALIGNER_MODULES,
+    REGISTRY,
+    Aligner,
+    AlignerParams,
+    make_aligner,
+    register,
+)
 from algorithms.config import (
     SCHEMA_VERSION,
     ConfigFile,
@@ -25,6 +34,7 @@ from algorithms.errors import (
 from algorithms.stage import Observation, Stage, Trace, TracingStage
 
 __all__ = [
+    "ALIGNER_MODULES",
     "REGISTRY",
     "SCHEMA_VERSION",
     "ConfigFile",
@@ -46,12 +56,3 @@ __all__ = [
     "make_aligner",
     "register",
 ]
-
-# Importing the aligner modules registers them, in the paper's order.
-from algorithms import bayesian, cross, gradient, raster  # noqa: E402,F401
-
-# Beyond the paper, registered after the paper's seven.
-from algorithms import cost_aware_bo, peak_fit  # noqa: E402,F401
-
-# The fiber-array aligners (stage_kind = "array"), after the paper's seven.
-from algorithms import array_aligners, array_bo  # noqa: E402,F401

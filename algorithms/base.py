@@ -8,6 +8,7 @@ the model, so nothing else can drift from them. :meth:`Aligner.run` drives any
 
 from __future__ import annotations
 
+import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping
 from typing import Any, ClassVar
@@ -143,10 +144,35 @@ class Aligner(ABC):
         return f"{type(self).__name__}({self.params!r})"
 
 
-class Registry(Mapping[str, type[Aligner]]):
-    """Aligner classes by name; refuses a second class under the same name."""
+#: Every aligner by name -> the module that defines and registers it, in the
+#: order tables list them (the paper's seven first). A module is imported only
+#: when one of its aligners is asked for, so a controller running a gradient or
+#: fit config never loads torch. Adding an aligner is one line here.
+ALIGNER_MODULES: dict[str, str] = {
+    "ref_coarse": "algorithms.raster",
+    "ref_coarse_fine": "algorithms.raster",
+    "cross": "algorithms.cross",
+    "local_bo": "algorithms.bayesian",
+    "global_bo": "algorithms.bayesian",
+    "var_grad": "algorithms.gradient",
+    "fix_grad": "algorithms.gradient",
+    "cost_aware_bo": "algorithms.cost_aware_bo",
+    "peak_fit": "algorithms.peak_fit",
+    "array_peak_fit": "algorithms.array_aligners",
+    "array_fix_grad": "algorithms.array_aligners",
+    "array_bo": "algorithms.array_bo",
+}
 
-    def __init__(self) -> None:
+
+class Registry(Mapping[str, type[Aligner]]):
+    """Aligner classes by name, imported on first use; refuses a second class under a name.
+
+    Args:
+        modules: name -> defining module of the known aligners, in listing order.
+    """
+
+    def __init__(self, modules: Mapping[str, str] | None = None) -> None:
+        self._modules: dict[str, str] = dict(modules or {})
         self._classes: dict[str, type[Aligner]] = {}
 
     def register(self, cls: type[Aligner]) -> type[Aligner]:
@@ -156,29 +182,45 @@ class Registry(Mapping[str, type[Aligner]]):
                 f"aligner name {cls.name!r} is already registered to "
                 f"{self._classes[cls.name].__qualname__}"
             )
+        module = self._modules.get(cls.name)
+        if module is not None and cls.__module__ != module:
+            raise ValueError(
+                f"aligner name {cls.name!r} is reserved for {module}, "
+                f"got {cls.__module__}.{cls.__qualname__}"
+            )
         self._classes[cls.name] = cls
         return cls
 
     def __getitem__(self, name: str) -> type[Aligner]:
+        if name not in self._classes and name in self._modules:
+            importlib.import_module(self._modules[name])
         try:
             return self._classes[name]
         except KeyError:
             raise ConfigError(
-                f"unknown aligner {name!r}; expected one of {', '.join(self._classes)}"
+                f"unknown aligner {name!r}; expected one of {', '.join(self)}"
             ) from None
 
+    def __contains__(self, name: object) -> bool:
+        return name in self._modules or name in self._classes
+
     def __iter__(self) -> Iterator[str]:
-        return iter(self._classes)
+        """Every name without importing anything: the table's, then any registered beyond it."""
+        yield from self._modules
+        yield from (name for name in self._classes if name not in self._modules)
 
     def __len__(self) -> int:
-        return len(self._classes)
+        return sum(1 for _ in self)
 
     def of_kind(self, stage_kind: str = "single") -> list[str]:
-        """Names of the aligners that drive a ``stage_kind`` stage, in registration order."""
-        return [name for name, cls in self._classes.items() if cls.stage_kind == stage_kind]
+        """Names of the aligners that drive a ``stage_kind`` stage, in listing order.
+
+        Imports every aligner module (the tuner's view; a controller asks by name).
+        """
+        return [name for name in self if self[name].stage_kind == stage_kind]
 
 
-REGISTRY = Registry()
+REGISTRY = Registry(ALIGNER_MODULES)
 register = REGISTRY.register
 
 
