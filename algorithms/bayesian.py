@@ -84,6 +84,7 @@ from algorithms import gp
 from algorithms.base import Aligner, AlignerParams, register
 from algorithms.botorch_compat import (
     cached_threadpool_limits,
+    closed_form_supported,
     ei_helper,
     lean_fitting,
     log_ei_helper,
@@ -206,6 +207,8 @@ class Surrogate:
         self._model: SingleTaskGP | None = None
         self._data: tuple[np.ndarray, np.ndarray] | None = None
         self.posterior: gp.Posterior | None = None
+        #: Both private-API checks passed (else BoTorch's own fit and EI are used).
+        self.closed_form = closed_form_supported()
 
     def suggest(self, observations: list[Observation]) -> tuple[float, float]:
         """Fit the GP to ``observations`` and return the EI-maximising point (V).
@@ -276,6 +279,8 @@ class Surrogate:
         train_x, train_y = self._training_data(observations)
         self._data = (train_x, train_y)
         self._model = None
+        if not self.closed_form:
+            return self._fit_reference()
         if self._raw is not None:
             self._fits += 1
             refit = self._fits % self.params.refit_every == 0
@@ -301,6 +306,18 @@ class Surrogate:
         with lean_fitting():
             model = self._botorch_fit(first)
         return gp.Hyper.from_state_dict(dict(model.named_parameters()), spec).raw
+
+    def _fit_reference(self) -> torch.Tensor:
+        """BoTorch's own fit from its priors (no private API); ``best_f`` in outcome units."""
+        self.fit_count += 1
+        self.posterior = None
+        model = self._new_model(None)
+        try:
+            fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
+        except ModelFittingError:
+            pass  # BoTorch's retries failed: keep the prior hyperparameters
+        self._model = model.eval()
+        return torch.tensor(self._data[1].max(), dtype=DTYPE)
 
     def _botorch_fit(self, first: bool) -> SingleTaskGP:
         model = self._new_model(None if first else self._raw)
@@ -355,10 +372,26 @@ class Surrogate:
 
     def grid_acquisition(self, best_f: torch.Tensor) -> torch.Tensor:
         """EI (or LogEI) on every grid candidate, one value each (model outcome units)."""
+        if not self.closed_form:
+            return self._reference_grid_acquisition(best_f)
         u, sigma = self.grid_ei(best_f)
         if self.params.acquisition == "logei":
             return log_ei_helper(u) + sigma.log()
         return sigma * ei_helper(u)
+
+    @torch.no_grad()
+    def _reference_grid_acquisition(self, best_f: torch.Tensor) -> torch.Tensor:
+        """BoTorch's ``ExpectedImprovement`` / ``LogExpectedImprovement`` on the grid."""
+        acqf = self._acquisition_function(best_f)
+        return torch.cat([acqf(chunk.unsqueeze(-2)) for chunk in self.grid.split(4096)])
+
+    def _acquisition_function(self, best_f: torch.Tensor) -> ExpectedImprovement:
+        acqf_class = (
+            LogExpectedImprovement if self.params.acquisition == "logei" else ExpectedImprovement
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NumericsWarning)  # legacy-EI advice
+            return acqf_class(self.model, best_f=best_f)
 
     @property
     def grid(self) -> torch.Tensor:
@@ -366,12 +399,7 @@ class Surrogate:
         return torch.cartesian_prod(*(torch.as_tensor(a, dtype=DTYPE) for a in self._axes))
 
     def _optimize_acqf(self, best_f: torch.Tensor) -> torch.Tensor:
-        acqf_class = (
-            LogExpectedImprovement if self.params.acquisition == "logei" else ExpectedImprovement
-        )
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", NumericsWarning)  # legacy-EI advice
-            acqf = acqf_class(self.model, best_f=best_f)
+        acqf = self._acquisition_function(best_f)
         bounds = torch.tensor([[0.0, 0.0], [1.0, 1.0]], dtype=DTYPE)
         candidate, _ = optimize_acqf(
             acqf,
@@ -446,6 +474,18 @@ def bayesian_loop(
     return observations
 
 
+class BoTorchBacked:
+    """Mixin of the BO aligners: building one runs the private-API checks (once a process).
+
+    A failed check warns once and the aligner runs BoTorch's own path
+    (:func:`~algorithms.botorch_compat.closed_form_supported`).
+    """
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)
+        closed_form_supported()
+
+
 class CrossSeededBox:
     """Search box, step budget and hint budget of a BO aligner seeded by the cross scan.
 
@@ -470,7 +510,7 @@ class CrossSeededBox:
 
 
 @register
-class LocalBO(CrossSeededBox, Aligner):
+class LocalBO(BoTorchBacked, CrossSeededBox, Aligner):
     """Local BO (paper Algorithm 4): cross-scan seed, then GP/EI in a +-20 V box."""
 
     name = "local_bo"
@@ -501,7 +541,7 @@ class LocalBO(CrossSeededBox, Aligner):
 
 
 @register
-class GlobalBO(Aligner):
+class GlobalBO(BoTorchBacked, Aligner):
     """Global BO (paper Algorithm 5): Latin hypercube over 0-120 V, then GP/EI."""
 
     name = "global_bo"

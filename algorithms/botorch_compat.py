@@ -17,12 +17,17 @@ Two private pieces are used, both for speed, neither changing a number:
 raises :class:`BotorchCompatError` naming what changed; the test suite calls it
 (``tests/algorithms/test_botorch_compat.py``), so an upgrade of the pinned
 BoTorch fails there with that message instead of deep inside a BO run.
+:func:`closed_form_supported` runs it and :func:`algorithms.gp.model_spec` when
+the first BO aligner is built: if either fails, one warning says so and the BO
+aligners take BoTorch's own path (``fit_gpytorch_mll`` and its
+``ExpectedImprovement``) instead of failing every run.
 """
 
 from __future__ import annotations
 
 import inspect
 import threading
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from functools import lru_cache
@@ -33,11 +38,7 @@ from botorch.optim.utils import timeout as _timeout
 from gpytorch import settings as gpytorch_settings
 from threadpoolctl import ThreadpoolController
 
-from algorithms.errors import AligntuneError
-
-
-class BotorchCompatError(AligntuneError, RuntimeError):
-    """The installed BoTorch no longer has a private function aligntune relies on."""
+from algorithms.errors import AligntuneError, BotorchCompatError, BotorchCompatWarning
 
 
 def ei_helper(u: torch.Tensor) -> torch.Tensor:
@@ -144,6 +145,39 @@ def check_private_api() -> None:
             f"botorch {version}: botorch.optim.utils.timeout no longer calls "
             "threadpool_limits(...); patching it would change nothing"
         )
+
+
+#: What a failing check may raise: its own errors, or a private attribute gone or changed.
+_CHECK_FAILURES = (AligntuneError, AttributeError, TypeError, ImportError)
+
+
+@lru_cache(maxsize=1)
+def closed_form_supported() -> bool:
+    """Whether the fast path may run: both private-API checks pass (run once a process).
+
+    The checks are :func:`check_private_api` (BoTorch's EI helpers and BLAS
+    limit hook) and :func:`algorithms.gp.model_spec` (BoTorch's default
+    ``SingleTaskGP`` is the model :mod:`algorithms.gp` computes in closed form).
+    A failure emits one :class:`~algorithms.errors.BotorchCompatWarning` naming it.
+
+    Returns:
+        True when the closed-form fit, grid posterior and EI helpers may be used;
+        False when the BO aligners must use BoTorch's public fit and acquisition.
+    """
+    from algorithms import gp
+
+    try:
+        check_private_api()
+        gp.model_spec()
+    except _CHECK_FAILURES as error:
+        warnings.warn(
+            f"{error}; the BO aligners fall back to BoTorch's own fit_gpytorch_mll and "
+            "ExpectedImprovement (the same model, slower)",
+            BotorchCompatWarning,
+            stacklevel=2,
+        )
+        return False
+    return True
 
 
 class _LeanFitting:

@@ -36,7 +36,13 @@ import numpy as np
 import torch
 from pydantic import Field
 
-from algorithms.bayesian import BayesianLoopParams, CrossSeededBox, Surrogate, in_box
+from algorithms.bayesian import (
+    BayesianLoopParams,
+    BoTorchBacked,
+    CrossSeededBox,
+    Surrogate,
+    in_box,
+)
 from algorithms.base import Aligner, register
 from algorithms.botorch_compat import cached_threadpool_limits
 from algorithms.cross import CrossSeedParams, seed_cross_scan
@@ -110,7 +116,7 @@ def proximal_weight(unit_points: np.ndarray, last_unit: np.ndarray, weight: floa
 
 
 @register
-class CostAwareBO(CrossSeededBox, Aligner):
+class CostAwareBO(BoTorchBacked, CrossSeededBox, Aligner):
     """Cost-aware BO: GP/EI in a box around the cross-scan's best, EI per second of motion."""
 
     name = "cost_aware_bo"

@@ -26,3 +26,15 @@ class StageFaultError(AlignmentError):
 
 class ConfigError(AligntuneError, ValueError):
     """An aligner configuration (parameters or exported file) failed validation."""
+
+
+class GPFitError(AligntuneError, RuntimeError):
+    """The closed-form fit could not run (a covariance not positive definite, a failed search)."""
+
+
+class BotorchCompatError(AligntuneError, RuntimeError):
+    """The installed BoTorch no longer has a private function aligntune relies on."""
+
+
+class BotorchCompatWarning(UserWarning):
+    """A private-API check failed: the BO aligners use BoTorch's own (slower) path instead."""

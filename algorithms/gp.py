@@ -40,7 +40,7 @@ from scipy.linalg import cho_solve, solve_triangular
 from scipy.linalg.lapack import dpotrf, dtrtri
 from scipy.optimize import minimize
 
-from algorithms.errors import AligntuneError
+from algorithms.errors import GPFitError
 
 _LOG_2PI = math.log(2.0 * math.pi)
 _HALF_LOG_2PI = math.log(math.sqrt(2.0 * math.pi))  # as torch's Normal.log_prob has it
@@ -48,10 +48,6 @@ _HALF_LOG_2PI = math.log(math.sqrt(2.0 * math.pi))  # as torch's Normal.log_prob
 _CAP_MESSAGE = re.compile(
     "TOTAL NO. (of|OF) (ITERATIONS REACHED LIMIT|(f AND g|F,G) EVALUATIONS EXCEEDS LIMIT)"
 )
-
-
-class GPFitError(AligntuneError, RuntimeError):
-    """The closed-form fit could not run (a covariance not positive definite, a failed search)."""
 
 
 @dataclass(frozen=True)
