@@ -36,6 +36,7 @@ import numpy as np
 import torch
 from pydantic import Field
 
+from algorithms.base import Aligner, register
 from algorithms.bayesian import (
     BayesianLoopParams,
     BoTorchBacked,
@@ -43,7 +44,6 @@ from algorithms.bayesian import (
     Surrogate,
     in_box,
 )
-from algorithms.base import Aligner, register
 from algorithms.botorch_compat import cached_threadpool_limits
 from algorithms.cross import CrossSeedParams, seed_cross_scan
 from algorithms.hints import SearchHint
