@@ -12,10 +12,11 @@ A config file is what the tuner hands to a production controller::
     provenance:        # free mapping: study, trial, scores, versions, ...
       study: fix_grad-HS-H
 
-The file is read with ``yaml.safe_load`` only and checked strictly: unknown or
-missing keys, wrong types (a string where a number is expected is an error,
-not a coercion), out-of-range values and a newer ``schema_version`` raise
-:class:`~algorithms.errors.ConfigError` naming the field and the value.
+The file is read with :func:`algorithms.yaml_files.parse_yaml` (``SafeLoader``,
+guarded) and checked strictly: unknown or missing keys, wrong types (a string
+where a number is expected is an error, not a coercion), out-of-range values
+and a newer ``schema_version`` raise :class:`~algorithms.errors.ConfigError`
+naming the field and the value.
 Floats are written with ``repr`` precision, so dump -> load round-trips exactly.
 """
 
@@ -34,6 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from algorithms.base import REGISTRY, Aligner, AlignerParams
 from algorithms.errors import ConfigError
 from algorithms.files import atomic_write_text
+from algorithms.yaml_files import parse_yaml, read_text, yaml_problem  # noqa: F401 (re-exported)
 
 #: Version of the file layout this code writes and the newest it reads.
 SCHEMA_VERSION = 1
@@ -340,30 +342,13 @@ def config_from_mapping(data: Any, source: str = "<config>") -> ConfigFile:
     )
 
 
-def yaml_problem(exc: yaml.YAMLError) -> str:
-    """Where and what a YAML error is: ``" at line L, column C: problem"`` (1-based).
-
-    The location is left out when PyYAML gives none; the problem falls back to
-    the first line of the message.
-    """
-    mark = getattr(exc, "problem_mark", None)
-    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-    lines = str(exc).strip().splitlines()
-    problem = getattr(exc, "problem", None) or (lines[0] if lines else type(exc).__name__)
-    return f"{where}: {problem}"
-
-
 def parse_config(text: str, source: str = "<string>") -> ConfigFile:
-    """Parse config YAML text (``yaml.safe_load``) into a :class:`ConfigFile`.
+    """Parse config YAML text (:func:`algorithms.yaml_files.parse_yaml`) into a :class:`ConfigFile`.
 
     Raises:
         ConfigError: invalid YAML or an invalid config (see :func:`config_from_mapping`).
     """
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{source}: not valid YAML{yaml_problem(exc)}") from None
-    return config_from_mapping(data, source)
+    return config_from_mapping(parse_yaml(text, source), source)
 
 
 def read_config(path: str | os.PathLike[str]) -> ConfigFile:
@@ -373,17 +358,7 @@ def read_config(path: str | os.PathLike[str]) -> ConfigFile:
         ConfigError: unreadable file, invalid YAML or an invalid config.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(
-            f"cannot read config {str(path)!r}: {exc.strerror or exc}"
-        ) from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"cannot read config {str(path)!r}: not UTF-8 text ({exc.reason})"
-        ) from None
-    return parse_config(text, str(path))
+    return parse_config(read_text(path, "config"), str(path))
 
 
 def load_config(path: str | os.PathLike[str]) -> Aligner:

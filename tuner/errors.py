@@ -8,7 +8,7 @@ names the bad value and what was expected. The controller-side errors
 
 from __future__ import annotations
 
-from algorithms.errors import AligntuneError
+from algorithms.errors import AligntuneError, ConfigError
 
 
 class TunerError(AligntuneError):
@@ -49,3 +49,11 @@ class ClusterError(TunerError):
 
 class GateError(ExportError):
     """The export gate refused a tuned config: it costs more seconds per die than the default."""
+
+
+class PhysicsConfigError(ConfigError):
+    """A physics model (name, file or values) that failed validation."""
+
+
+class WorldError(AligntuneError, ValueError):
+    """A bad world request (unknown family, bad size or seed, a clashing folder)."""

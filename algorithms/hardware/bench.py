@@ -1,7 +1,7 @@
 """The bench file: which instruments drive the card, and the limits they must respect.
 
-A bench file is YAML, read with ``yaml.safe_load`` and validated strictly (unknown
-keys, wrong types and inconsistent limits raise
+A bench file is YAML, read with :func:`algorithms.yaml_files.read_yaml` and
+validated strictly (unknown keys, wrong types and inconsistent limits raise
 :class:`~algorithms.errors.ConfigError` naming the field and the value)::
 
     schema_version: 1
@@ -33,15 +33,14 @@ controller past its own limit is refused on load.
 from __future__ import annotations
 
 import os
-from pathlib import Path
 from typing import Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from algorithms.base import validation_message
 from algorithms.errors import ConfigError
 from algorithms.stage import STAGE_MAX_V, STAGE_MIN_V
+from algorithms.yaml_files import read_yaml
 
 #: Version of the bench-file layout this code reads.
 BENCH_SCHEMA_VERSION = 1
@@ -253,16 +252,4 @@ def read_bench(path: str | os.PathLike[str]) -> BenchConfig:
     Raises:
         ConfigError: unreadable file, invalid YAML or an invalid bench.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read bench file {str(path)!r}: {exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{path}: not valid YAML{where}: {problem}") from None
-    return bench_from_mapping(data, str(path))
+    return bench_from_mapping(read_yaml(path, "bench file"), str(path))

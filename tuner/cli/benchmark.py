@@ -112,18 +112,11 @@ def read_config_file(path: Path | None, algorithms: list[str]) -> dict[str, dict
     configs: dict[str, dict[str, Any]] = {name: {} for name in algorithms}
     if path is None:
         return configs
-    import yaml
+    from algorithms.yaml_files import parse_yaml, read_text
 
-    from algorithms.config import yaml_problem
-
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise CliError(
-            f"cannot read --config {str(path)!r}: {exc.strerror}; expected a YAML file"
-        ) from None
-    except yaml.YAMLError as exc:
-        raise CliError(f"--config {str(path)!r} is not valid YAML{yaml_problem(exc)}") from None
+    source = f"--config {str(path)!r}"
+    text = read_text(path, "--config", CliError)
+    data = parse_yaml(text, source, CliError, invalid="{source} is not valid YAML{problem}")
     if isinstance(data, dict) and "algorithm" in data and "params" in data:
         data = {data["algorithm"]: data["params"]}
     if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):

@@ -78,17 +78,14 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from algorithms.errors import ConfigError
 from algorithms.motion import MotionModel
 from algorithms.stage import STAGE_MAX_V, STAGE_MIN_V
+from algorithms.yaml_files import read_yaml
+from tuner.errors import PhysicsConfigError
 
 #: Volts of drive per micrometre of travel (0-120 V = 15 um).
 V_PER_UM = 8.0
 STROKE_V = STAGE_MAX_V - STAGE_MIN_V
-
-
-class PhysicsConfigError(ConfigError):
-    """A physics model (name, file or values) that failed validation."""
 
 
 def play(v: float, z: float, r: float) -> float:
@@ -319,12 +316,7 @@ def load_physics(spec: str | Path | PhysicsConfig | None) -> PhysicsConfig:
         raise PhysicsConfigError(
             f"physics {text!r} is neither 'ideal', 'realistic' nor a YAML file"
         )
-    import yaml
-
-    try:
-        data: Any = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise PhysicsConfigError(f"physics file {text!r} could not be read: {exc}") from None
+    data: Any = read_yaml(path, "physics file", PhysicsConfigError)
     if not isinstance(data, dict):
         raise PhysicsConfigError(f"physics file {text!r} must hold a mapping, got {data!r}")
     data.setdefault("name", path.stem)

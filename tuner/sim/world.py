@@ -39,8 +39,8 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from algorithms.errors import AligntuneError
 from algorithms.stage import VOLTS_PER_UM
+from tuner.errors import WorldError
 from tuner.sim.scans import Scan
 from tuner.sim.synthetic import (
     BUNDLED_STEP_V,
@@ -57,10 +57,6 @@ WORLD_VERSION = "world-v1"
 MANIFEST_NAME = "manifest.yaml"
 #: FWHM of a loopback peak over its MFD, both in the same unit: ``sqrt(ln 2) / 2``.
 FWHM_PER_MFD = math.sqrt(math.log(2.0)) / 2.0
-
-
-class WorldError(AligntuneError, ValueError):
-    """A bad world request (unknown family, bad size or seed, a clashing folder)."""
 
 
 class HigherOrderMode(BaseModel):

@@ -17,6 +17,7 @@ import numpy as np
 import yaml
 
 from algorithms.files import atomic_write, atomic_write_text
+from algorithms.yaml_files import read_yaml
 from tuner.sim.scans import Scan, bundled_scans_dir, write_scan
 from tuner.sim.synthetic import BUNDLED_SPECS
 from tuner.sim.world import (
@@ -76,10 +77,7 @@ def read_manifest(path: str | Path) -> list[dict[str, Any]]:
     """The scan rows of a ``manifest.yaml`` (or of the one inside folder ``path``)."""
     path = Path(path)
     path = path / MANIFEST_NAME if path.is_dir() else path
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as error:
-        raise WorldError(f"{path}: cannot read the scan manifest: {error}") from None
+    data = read_yaml(path, "scan manifest", WorldError)
     if not isinstance(data, dict) or not isinstance(data.get("scans"), list):
         raise WorldError(f"{path}: expected a mapping with a 'scans' list")
     return data["scans"]
