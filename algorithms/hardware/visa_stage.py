@@ -27,6 +27,7 @@ the last good position.
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 import time
@@ -40,6 +41,8 @@ from algorithms.stage import RESOLUTION_V, STAGE_MIN_V
 #: Targets this far outside a limit (V) are accepted and clamped (as the simulated card).
 LIMIT_TOLERANCE_V = 1e-9
 _READBACK = re.compile(r"^\[\s*([-+]?\d+(?:\.\d*)?)\s*\]$")
+#: The instrument dialogue: DEBUG each command and answer, WARNING each retry.
+logger = logging.getLogger(__name__)
 
 
 class _Garbled(Exception):
@@ -133,6 +136,7 @@ class VisaStage:
                     self.identities[role] = self._query(role, config.idn_query, str)
             self._setup_meter()
             self._position_v = self._read_position()
+            logger.info("bench %s open at %s V", self.bench.name or "(unnamed)", self._position_v)
         except BaseException:
             self.close()
             raise
@@ -176,6 +180,7 @@ class VisaStage:
     # --- I/O ------------------------------------------------------------------------------
 
     def _write(self, role: str, command: str) -> None:
+        logger.debug("%s <- %s", self._name(role), command)
         try:
             self._sessions[role].write(command)
         except Exception as exc:  # noqa: BLE001
@@ -190,12 +195,16 @@ class VisaStage:
         reason = ""
         for attempt in range(config.retries + 1):
             if attempt:
+                logger.warning("%s: %r failed (%s); retry %d of %d on a reopened session",
+                               self._name(role), command, reason, attempt, config.retries)
                 self._reconnect(role)
             answer = None
             try:
                 session = self._sessions[role]
+                logger.debug("%s <- %s", self._name(role), command)
                 session.write(command)
                 answer = session.read()
+                logger.debug("%s -> %r", self._name(role), answer)
                 value = parse(answer.strip())
             except _Garbled as exc:
                 reason = str(exc)

@@ -9,6 +9,7 @@ expected, and exits with status 2 (no traceback).
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from collections.abc import Sequence
 
@@ -17,13 +18,39 @@ from tuner.cli import bench, benchmark, catalog, compare, export, scans, tune, w
 from tuner.cli.args import EXIT_USAGE, Parser, one_line
 
 
+#: The values of ``--log-level``, quietest last.
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``aligntune`` parser with every subcommand."""
     parser = Parser(prog="aligntune", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--log-level", type=str.upper, choices=LOG_LEVELS, default="WARNING",
+        help="how much of the instrument dialogue, workers and executors to log on stderr "
+             "(default WARNING)",
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     for group in (catalog, scans, benchmark, tune, compare, export, bench, wafer):
         group.add_parser(sub)
     return parser
+
+
+def configure_logging(level: str) -> None:
+    """Log aligntune's own records (``algorithms.*``, ``tuner.*``) at ``level`` on stderr.
+
+    Other libraries stay at WARNING. Calling it again only changes the level.
+    """
+    root = logging.getLogger()
+    if not any(getattr(handler, "aligntune", False) for handler in root.handlers):
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("aligntune: %(levelname)s: %(name)s: %(message)s"))
+        handler.aligntune = True  # type: ignore[attr-defined]
+        root.addHandler(handler)
+    if root.level == logging.NOTSET or root.level < logging.WARNING:
+        root.setLevel(logging.WARNING)
+    for name in ("algorithms", "tuner"):
+        logging.getLogger(name).setLevel(level)
 
 
 def _quiet_libraries() -> None:
@@ -39,6 +66,7 @@ def _quiet_libraries() -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``aligntune`` console script."""
     args = build_parser().parse_args(argv)
+    configure_logging(args.log_level)
     _quiet_libraries()
     try:
         return args.func(args)

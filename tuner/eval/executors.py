@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import threading
 import uuid
@@ -57,6 +58,8 @@ FirstFn = Callable[[Any], bool]  # task -> start it first?
 
 #: Seconds to wait for a scheduler (and for its first worker) before giving up.
 CONNECT_TIMEOUT_S = 10.0
+
+logger = logging.getLogger(__name__)
 
 
 def keep(shared: Any) -> Any:
@@ -200,6 +203,7 @@ class LocalExecutor(Executor):
             for task in tasks:
                 yield task, run(state, task)
             return
+        logger.info("%d tasks on %d local worker processes", len(tasks), self.jobs)
         spawn = get_context("spawn")
         with ProcessPoolExecutor(self.jobs, spawn, _init_local, (setup, shared)) as pool:
             futures = {pool.submit(_call_local, run, task): task for task in _ordered(tasks, first)}
@@ -289,6 +293,7 @@ class DaskExecutor(Executor):
                 f"cannot reach the Dask scheduler at {self.address!r} ({reason}); "
                 "expected a running `dask scheduler` at that address"
             ) from None
+        logger.info("connected to the Dask scheduler at %s", self.address)
         try:
             client.wait_for_workers(1, timeout=self.connect_timeout_s)
             fingerprints = client.run(code_fingerprint)

@@ -11,6 +11,7 @@ results and Optuna's history and importance plots.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 import warnings
@@ -28,6 +29,8 @@ from tuner.errors import StudyError, TrackingError
 from tuner.optimize.config import Split, StudyConfig, load_scenarios, split_scenarios
 from tuner.optimize.objective import Objective
 from tuner.optimize.optuna_rdb import rdb_backend
+
+logger = logging.getLogger(__name__)
 from tuner.optimize.samplers import make_pruner, make_sampler, process_seed
 from tuner.optimize.storage import open_storage
 from tuner.optimize.wafer_objective import make_objective
@@ -170,7 +173,7 @@ def _close_abandoned_parent_runs(tracker: Any) -> None:
     try:
         tracker.close_abandoned_parent_runs()
     except TrackingError as exc:
-        warnings.warn(f"could not close abandoned parent runs: {exc}", stacklevel=2)
+        logger.warning("could not close abandoned parent runs: %s", exc)
 
 
 def record_stale_trials(study: optuna.Study, objective: Objective) -> None:
@@ -252,6 +255,7 @@ def _run_workers(config: StudyConfig, n_trials: int, n_workers: int, tracking_ur
     ]
     for worker in workers:
         worker.start()
+        logger.info("%s started (pid %s)", worker.name, worker.pid)
     try:
         while any(w.is_alive() for w in workers):
             time.sleep(0.5)
@@ -266,6 +270,8 @@ def _run_workers(config: StudyConfig, n_trials: int, n_workers: int, tracking_ur
         raise
     finally:
         done[:] = shared[:]
+    for worker in workers:
+        logger.info("%s ended: %s", worker.name, _exit_text(worker.exitcode))
     failed = [w for w in workers if w.exitcode != 0]
     if failed:
         codes = ", ".join(f"{w.name} {_exit_text(w.exitcode)}" for w in failed)
