@@ -54,7 +54,8 @@ def test_an_alias_bomb_is_refused_before_it_expands() -> None:
 
 
 def test_a_python_tag_is_not_valid_yaml() -> None:
-    with pytest.raises(ConfigError, match="x.yaml: not valid YAML at line 1, column 1: could not determine a constructor"):
+    expected = "x.yaml: not valid YAML at line 1, column 1: could not determine a constructor"
+    with pytest.raises(ConfigError, match=expected):
         parse_yaml("!!python/object/apply:os.system [echo hi]\n", "x.yaml")
 
 
@@ -98,8 +99,8 @@ def test_the_callers_error_type_is_raised(tmp_path: Path) -> None:
         parse_yaml("a: [\n", "x.yaml", _OwnError)
     with pytest.raises(_OwnError, match="cannot read"):
         read_text(tmp_path / "nope.yaml", error=_OwnError)
-    with pytest.raises(_OwnError, match=r"^--config 'x' is not valid YAML at line"):
-        parse_yaml("a: [\n", "--config 'x'", _OwnError, invalid="{source} is not valid YAML{problem}")
+    with pytest.raises(_OwnError, match=r"^--config 'x' is not valid at line"):
+        parse_yaml("a: [\n", "--config 'x'", _OwnError, invalid="{source} is not valid{problem}")
 
 
 def test_a_validation_error_is_one_line_naming_field_and_value(tmp_path: Path) -> None:

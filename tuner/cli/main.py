@@ -17,7 +17,6 @@ from algorithms.errors import AligntuneError
 from tuner.cli import bench, benchmark, catalog, compare, export, scans, tune, wafer
 from tuner.cli.args import EXIT_USAGE, Parser, one_line
 
-
 #: The values of ``--log-level``, quietest last.
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 

@@ -266,8 +266,9 @@ def _run(args: argparse.Namespace, config: Any) -> None:
     from tuner.optimize.run import run_study
 
     preflight(config, args.tracking_uri, not args.no_tracking)
-    with tqdm(total=args.trials, desc=config.name, unit="trial", disable=args.quiet,
-              file=sys.stderr) as bar:
+    # disable=None: the bar is drawn only when stderr is a terminal
+    with tqdm(total=args.trials, desc=config.name, unit="trial",
+              disable=True if args.quiet else None, file=sys.stderr) as bar:
         def progress(done: int, asked: int) -> None:
             bar.update(done - bar.n)
 

@@ -84,7 +84,9 @@ def run_benchmark(
 
     n_runs = len(make_tasks(configs, len(scenarios), seeds, all_seeds=is_noisy(settings)))
     started = time.perf_counter()
-    with tqdm(total=n_runs, desc="benchmark", unit="run", disable=not progress) as bar:
+    # disable=None: tqdm draws only on a terminal (a redirected log gets no \r frames)
+    disable = None if progress else True
+    with tqdm(total=n_runs, desc="benchmark", unit="run", disable=disable) as bar:
         evaluation = evaluate(
             configs, scenarios, settings, seeds=seeds, jobs=jobs, progress=bar.update,
             executor=executor,

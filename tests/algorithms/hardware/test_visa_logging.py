@@ -1,4 +1,4 @@
-"""The instrument dialogue goes to stdlib logging: DEBUG each command and answer, WARNING each retry."""
+"""The instrument dialogue goes to stdlib logging: DEBUG commands and answers, WARNING retries."""
 
 from __future__ import annotations
 

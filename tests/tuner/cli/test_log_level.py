@@ -1,4 +1,4 @@
-"""``aligntune --log-level``: aligntune's loggers at the level asked, one stderr handler, bad values."""
+"""`aligntune --log-level`: aligntune's loggers at the level asked, one handler, bad values."""
 
 from __future__ import annotations
 
