@@ -7,8 +7,8 @@ iterations without improvement of the best observed power, then move to the
 best OBSERVED point.
 
 The surrogate (:class:`Surrogate`) is built for speed without giving up the
-exact model (a decision takes 2-4 ms against 20-35 ms before and 90-170 ms for
-a plain BoTorch loop, ``bench/bench_bo.py``):
+exact model (per-decision figures against a plain BoTorch loop:
+``docs/bo_speed.md``, ``bench/bench_bo.py``):
 
 * inputs are scaled to the unit square of the search box by hand (the box is
   fixed, so a ``Normalize`` transform would only add work); outcomes are
@@ -27,9 +27,9 @@ a plain BoTorch loop, ``bench/bench_bo.py``):
   positive definite) is handed to ``fit_gpytorch_mll`` with its retry policy;
   if every attempt fails, the warm-started hyperparameters are used as they
   are. ``gp_backend="botorch"`` runs ``fit_gpytorch_mll`` every time (the
-  previous default; same traces on the tests, 99.5 % of the default suite's
-  runs identical, the rest differ by floating-point divergence of the chained
-  warm starts: success and accuracy unchanged). :attr:`Surrogate.model` is
+  previous default; same traces on the tests, nearly all of the default
+  suite's runs identical, the rest differ by floating-point divergence of the
+  chained warm starts: ``docs/bo_speed.md``). :attr:`Surrogate.model` is
   always the BoTorch ``SingleTaskGP`` with the fitted hyperparameters;
 * with ``candidate_strategy="grid"`` (default) the acquisition is evaluated on a
   dense grid over the box (``candidate_step_v``): the exact GP posterior mean
@@ -44,9 +44,8 @@ Already-measured points: with the grid strategy and ``skip_measured=True``
 (default) the grid point nearest each observation is masked out, so EI picks
 the best point not yet measured. Without the mask EI on a noisy GP often keeps
 choosing the best observed point (its posterior mean sits above ``best_f``),
-each repeat brings no improvement and ``patience`` ends the run early: on the
-bench's real scenarios Global BO succeeded in 79 % of runs unmasked against
-100 % with ``optimize_acqf``. ``optimize_acqf`` (and ``skip_measured=False``)
+each repeat brings no improvement and ``patience`` ends the run early (the
+success it cost Global BO: ``docs/bo_speed.md``). ``optimize_acqf`` (and ``skip_measured=False``)
 take EI's choice as it is, repeats included; a repeat that brings no
 improvement counts toward ``patience`` like any other.
 
@@ -215,7 +214,7 @@ class Surrogate:
 
         BLAS runs on one thread meanwhile (as BoTorch's own fits do): the
         matrices are tiny, and on a busy machine threaded BLAS made each
-        closed-form fit 10-100x slower.
+        closed-form fit many times slower.
         """
         with cached_threadpool_limits(1, "blas"):
             return self._suggest(observations)

@@ -9,7 +9,7 @@ Two private pieces are used, both for speed, neither changing a number:
   BoTorch's exact values (tested).
 * ``botorch.optim.utils.timeout.threadpool_limits``: BoTorch wraps each
   L-BFGS-B call of a GP fit in ``threadpool_limits(1, "blas")``, which scans
-  the process's loaded libraries every time (~1.5 ms a fit).
+  the process's loaded libraries every time (its cost: ``docs/bo_speed.md``).
   :func:`patch_threadpool_limits` swaps in one that reuses a controller found
   once; the limit itself is applied as before.
 
@@ -227,7 +227,7 @@ def lean_fitting() -> Iterator[None]:
     * ``torch.distributions`` argument validation is off for the distributions
       made inside (the GP's priors and each marginal-likelihood evaluation's
       normal): our inputs are finite by construction (the stage checks them),
-      and the checks cost about 15 % of a warm-started fit.
+      and the checks are a measurable share of a warm-started fit.
     * BoTorch's ``threadpool_limits(1, "blas")`` around each L-BFGS-B call
       uses one controller found once (:func:`patch_threadpool_limits`).
     * GPyTorch's ``settings.debug`` shape checks (on inputs we build) are off.

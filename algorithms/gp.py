@@ -10,8 +10,8 @@ the same objective as ``fit_gpytorch_mll`` on an ``ExactMarginalLogLikelihood``
 (log marginal likelihood plus log priors, divided by ``n``) over the same raw
 parameters with the same SciPy L-BFGS-B, but the objective and its gradient are
 evaluated here in closed form (Rasmussen & Williams eq. 2.30 and 5.9) with
-numpy: about 30 us an evaluation for 20 points against 1.5-2 ms through
-GPyTorch's autograd graph. The model stays BoTorch's: :func:`botorch_model`
+numpy, far cheaper than through GPyTorch's autograd graph (figures:
+``docs/bo_speed.md``, ``bench/bench_bo.py``). The model stays BoTorch's: :func:`botorch_model`
 builds the ``SingleTaskGP`` with these hyperparameters, the tests pin that its
 posterior, EI and marginal likelihood equal the numbers computed here.
 
@@ -19,8 +19,8 @@ The posterior on a candidate grid (a Cartesian product of two axes) uses the
 RBF kernel's separability: the cross-covariance of every grid point with the
 data is ``kx[i, k] * ky[j, k]``, so only ``(nx + ny) n`` exponentials are taken
 instead of ``nx ny n``, and mean and variance come from two small matrix
-products (:meth:`Posterior.on_grid`; 7x faster than forming the cross-covariance
-on the 121 x 121 grid).
+products (:meth:`Posterior.on_grid`, rather than forming the cross-covariance
+on the whole grid).
 
 The priors and constraints are read from a ``SingleTaskGP`` built once
 (:func:`model_spec`), so a BoTorch that changes them changes them here too;

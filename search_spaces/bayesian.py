@@ -32,11 +32,11 @@ def suggest_bo_loop(
     - ``min_improvement_rel`` 0-0.05 (paper 0): relative gain that counts.
     - ``acquisition`` ei / logei; ``outcome_transform`` standardize / log.
     - ``log_floor_rel`` 1e-4-0.1 (log; paper 1e-3), only with ``"log"``.
-    - ``fit_maxiter`` 1-16 (log int; default 4): L-BFGS-B cap per warm fit (with
-      the closed-form fit each L-BFGS iteration costs ~0.3-0.5 ms; 16 is already 4x).
-    - ``refit_every`` 1-4 (default 1): hyperparameter fits every k iterations; on
-      the default suite k = 2 cut Global BO's compute by 20 % and its success by
-      about 4 points, so it is the tuner's call, not a default.
+    - ``fit_maxiter`` 1-16 (log int; default 4): L-BFGS-B cap per warm fit (its
+      compute per iteration: ``docs/bo_speed.md``).
+    - ``refit_every`` 1-4 (default 1): hyperparameter fits every k iterations;
+      fewer fits cut compute and cost success (``docs/bo_speed.md``), so it is
+      the tuner's call, not a default.
     - ``candidate_step_v`` in the given range (log, V).
 
     Args:
