@@ -1,4 +1,4 @@
-"""Benchmark: fiber-array alignment of 8 channels under die rotation (issue 18).
+"""Benchmark: fiber-array alignment of 8 channels under die rotation.
 
 Runs every array aligner (``stage_kind == "array"``) on seeded dies of the
 simulated array card (:mod:`tuner.sim.array_card`: 8 channels at 127 um, die

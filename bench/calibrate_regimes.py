@@ -1,4 +1,4 @@
-"""Fit the HS and LS hardware constants to the paper's Table 3 (issue 3, item 5).
+"""Fit the HS and LS hardware constants to the paper's Table 3.
 
 Ref-Coarse, Ref-Coarse+Fine and Cross spend essentially no compute time, so
 their alignment time is motion and settling only. Under Eq. 2-3 a trace's time

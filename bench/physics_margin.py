@@ -1,4 +1,4 @@
-"""Final position error vs approach margin under the realistic piezo model (issue 12).
+"""Final position error vs approach margin under the realistic piezo model.
 
 Part 1 (open loop, replayed): each aligner's commanded moves on the bundled
 suite (ideal card, seed 0) are replayed through :class:`tuner.sim.physics.PiezoCard`

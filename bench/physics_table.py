@@ -1,4 +1,4 @@
-"""The physics benchmark table (issue 12, item 3): ideal vs realistic card, from two runs.
+"""The physics benchmark table: ideal vs realistic card, from two runs.
 
 Reads the ``results.csv`` of two ``aligntune benchmark`` runs over the same
 aligners, regimes and scenarios, one without ``--physics`` (the ideal card) and

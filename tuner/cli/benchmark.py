@@ -81,7 +81,7 @@ def die_seeds(text: str) -> list[int]:
 
 
 def add_array_options(p: argparse.ArgumentParser, dies_default: str, dies_help: str) -> None:
-    """``--channels``, ``--die-rotation-mrad``, ``--dies``, ``--loopback`` (issue 18)."""
+    """``--channels``, ``--die-rotation-mrad``, ``--dies``, ``--loopback``."""
     p.add_argument("--channels", type=positive_int,
                    help="fiber array of N channels on the simulated array card (array aligners)")
     p.add_argument("--die-rotation-mrad", type=non_negative_float, default=5.0,

@@ -69,7 +69,7 @@ class StudyConfig:
             stale. Default :func:`default_heartbeat_s`.
         physics: piezo physics of the simulated card: ``ideal`` (the paper's),
             ``realistic`` or a YAML file (:func:`tuner.sim.physics.load_physics`).
-        channels: fiber array of this many channels (issue 18; None: single fibre,
+        channels: fiber array of this many channels (None: single fibre,
             the scan suite). With it the problems are seeded dies of the array card:
             ``train_dies`` to train on, ``heldout_dies`` held out (the hold-out is
             those dies, whatever ``holdout`` says).
@@ -87,7 +87,7 @@ class StudyConfig:
         holdout_families: on a suite with a manifest, families held out whole:
             a count (chosen with ``seed`` among the generated families) or names.
             Ignored (count) or refused (names) on a folder without a manifest.
-        wafer: tune for wafer runs (issue 14): the problems are simulated wafers
+        wafer: tune for wafer runs: the problems are simulated wafers
             (:func:`tuner.wafer.campaign.run_wafer`, campaign seed ``seed``),
             training wafers ``0..train_wafers-1``, held-out wafers
             ``1000..1000+heldout_wafers-1``; the objective is expected seconds per

@@ -1,4 +1,4 @@
-"""The trial function of a wafer study (``aligntune tune --wafer``, issue 14).
+"""The trial function of a wafer study (``aligntune tune --wafer``).
 
 Each trial suggests an aligner's parameters (as :class:`~tuner.optimize.objective.Objective`
 does), runs :func:`tuner.wafer.campaign.run_wafer` on every *training* wafer
