@@ -44,8 +44,8 @@ Already-measured points: with the grid strategy and ``skip_measured=True``
 (default) the grid point nearest each observation is masked out, so EI picks
 the best point not yet measured. Without the mask EI on a noisy GP often keeps
 choosing the best observed point (its posterior mean sits above ``best_f``),
-each repeat brings no improvement and ``patience`` ends the run early (the
-success it cost Global BO: ``docs/bo_speed.md``). ``optimize_acqf`` (and ``skip_measured=False``)
+each repeat brings no improvement and ``patience`` ends the run early (what
+it cost Global BO: ``docs/bo_speed.md``). ``optimize_acqf`` (and ``skip_measured=False``)
 take EI's choice as it is, repeats included; a repeat that brings no
 improvement counts toward ``patience`` like any other.
 
@@ -378,6 +378,11 @@ class Surrogate:
             return log_ei_helper(u) + sigma.log()
         return sigma * ei_helper(u)
 
+    @property
+    def grid(self) -> torch.Tensor:
+        """Candidate grid, ``n x 2`` in the unit square of the box."""
+        return torch.cartesian_prod(*(torch.as_tensor(a, dtype=DTYPE) for a in self._axes))
+
     @torch.no_grad()
     def _reference_grid_acquisition(self, best_f: torch.Tensor) -> torch.Tensor:
         """BoTorch's ``ExpectedImprovement`` / ``LogExpectedImprovement`` on the grid."""
@@ -391,11 +396,6 @@ class Surrogate:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", NumericsWarning)  # legacy-EI advice
             return acqf_class(self.model, best_f=best_f)
-
-    @property
-    def grid(self) -> torch.Tensor:
-        """Candidate grid, ``n x 2`` in the unit square of the box."""
-        return torch.cartesian_prod(*(torch.as_tensor(a, dtype=DTYPE) for a in self._axes))
 
     def _optimize_acqf(self, best_f: torch.Tensor) -> torch.Tensor:
         acqf = self._acquisition_function(best_f)
