@@ -29,8 +29,6 @@ from tuner.errors import StudyError, TrackingError
 from tuner.optimize.config import Split, StudyConfig, load_scenarios, split_scenarios
 from tuner.optimize.objective import Objective
 from tuner.optimize.optuna_rdb import rdb_backend
-
-logger = logging.getLogger(__name__)
 from tuner.optimize.samplers import make_pruner, make_sampler, process_seed
 from tuner.optimize.storage import open_storage
 from tuner.optimize.wafer_objective import make_objective
@@ -38,6 +36,8 @@ from tuner.optimize.study import best_trial, create_or_load, paper_default_trial
 from tuner.tracking import tags as T
 from tuner.tracking.names import objective_metric_names
 from tuner.tracking.uris import absolute_url, check_tracking_uri, mask_uri, resolve_tracking_uri
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
