@@ -63,7 +63,11 @@ def _closed_form_forbidden(*args, **kwargs):
     raise AssertionError("the closed-form path ran after a failed check")
 
 
-@pytest.mark.parametrize("name", ["local_bo", "global_bo", "cost_aware_bo"])
+@pytest.mark.parametrize("name", [
+    "local_bo",
+    pytest.param("global_bo", marks=pytest.mark.slow),
+    pytest.param("cost_aware_bo", marks=pytest.mark.slow),
+])
 def test_a_failed_check_falls_back_to_botorch_with_one_warning(
     failing_check, monkeypatch, gaussian_stage_factory, name
 ) -> None:
