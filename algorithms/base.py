@@ -193,12 +193,23 @@ class Registry(Mapping[str, type[Aligner]]):
 
     def __getitem__(self, name: str) -> type[Aligner]:
         if name not in self._classes and name in self._modules:
-            importlib.import_module(self._modules[name])
+            self._load(name)
         try:
             return self._classes[name]
         except KeyError:
             raise ConfigError(
                 f"unknown aligner {name!r}; expected one of {', '.join(self)}"
+            ) from None
+
+    def _load(self, name: str) -> None:
+        """Import the module of ``name`` (it registers its aligners)."""
+        module = self._modules[name]
+        try:
+            importlib.import_module(module)
+        except ImportError as error:
+            raise ConfigError(
+                f"aligner {name!r} needs {module}, which cannot be imported ({error}); "
+                "expected the packages of aligntune's base install"
             ) from None
 
     def __contains__(self, name: object) -> bool:

@@ -141,3 +141,10 @@ def test_a_name_beyond_the_table_is_listed_after_it() -> None:
 def test_an_unknown_name_is_a_config_error_listing_the_names() -> None:
     with pytest.raises(ConfigError, match="unknown aligner 'nope'; expected one of ref_coarse, "):
         REGISTRY["nope"]
+
+
+def test_a_module_that_cannot_be_imported_is_one_config_error() -> None:
+    fresh = Registry({"ghost": "algorithms.no_such_module"})
+    with pytest.raises(ConfigError, match=r"aligner 'ghost' needs algorithms.no_such_module, "
+                                          r"which cannot be imported \(No module named"):
+        fresh["ghost"]
