@@ -8,6 +8,7 @@ the model, so nothing else can drift from them. :meth:`Aligner.run` drives any
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping
 from typing import Any, ClassVar
@@ -19,6 +20,7 @@ from algorithms.errors import ConfigError
 from algorithms.hints import SearchHint
 from algorithms.motion import MotionModel
 from algorithms.stage import Stage, Trace, TracingStage
+from algorithms.verdict import assess
 
 
 class AlignerParams(BaseModel):
@@ -111,8 +113,9 @@ class Aligner(ABC):
                 without :attr:`uses_hint` ignore it.
 
         Returns:
-            The trace: every move (the final one included), every measurement
-            and the CPU time spent deciding.
+            The trace: every move (the final one included), every measurement,
+            the CPU time spent deciding and the verdict (the aligner's own, else
+            :func:`algorithms.verdict.assess` of its readings).
         """
         tracing = TracingStage(stage)
         try:
@@ -125,7 +128,12 @@ class Aligner(ABC):
             # Keep what was done so far: the harness reports partial steps.
             exc.partial_trace = tracing.finish()  # type: ignore[attr-defined]
             raise
-        return tracing.finish()
+        trace = tracing.finish()
+        if trace.verdict is None:  # the aligner gave none: judge its readings
+            started_s = time.process_time()
+            trace.verdict = assess(trace, tracing.bounds_v)
+            trace.tail_compute_s += time.process_time() - started_s
+        return trace
 
     @abstractmethod
     def _search(self, stage: Stage, rng: np.random.Generator) -> None:

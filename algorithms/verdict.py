@@ -17,6 +17,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
+import numpy as np
+
 #: The verdict labels, in the order reports list them.
 VERDICT_LABELS: tuple[str, ...] = ("ok", "suspect", "no_light")
 VerdictLabel = Literal["ok", "suspect", "no_light"]
@@ -54,3 +56,121 @@ class Verdict:
     def as_dict(self) -> dict[str, Any]:
         """The verdict as plain values (for JSON, CSV rows and MLflow)."""
         return asdict(self)
+
+
+#: A run saw light when its brightest reading exceeds this many times its floor.
+LIGHT_RATIO = 5.0
+#: Percentile of a run's readings taken as the floor it measured.
+FLOOR_PERCENTILE = 5.0
+#: A reading brighter than the final one by more than this fraction is "brighter".
+BRIGHTER_TOLERANCE = 0.05
+#: A brighter reading within this distance (V) of the final position: not a local maximum.
+LOCAL_RADIUS_V = 12.0
+#: Readings within this fraction of the brightest count as the top of the peak ...
+FLAT_TOLERANCE = 0.005
+#: ... and a top wider than this (V) between two such readings is a plateau.
+FLAT_WIDTH_V = 12.0
+#: A measurement this close (V) on both axes to the final position was taken there.
+SAME_POINT_V = 0.05
+#: A position this close (V) to a travel limit lies on the stroke edge.
+EDGE_TOLERANCE_V = 0.5
+#: Drive voltage per micrometre (the coarse move is in um).
+_VOLTS_PER_UM = 8.0
+
+
+def measured_positions_v(
+    moves_v: list[tuple[float, float]], measured_at: list[int], start_v: tuple[float, float]
+) -> np.ndarray:
+    """Where each measurement was taken, as an ``(n, 2)`` array of volts."""
+    if not measured_at:
+        return np.empty((0, 2))
+    table = np.asarray([start_v, *moves_v], dtype=float).reshape(-1, 2)
+    return table[np.asarray(measured_at, dtype=int) + 1]
+
+
+def stroke_edge(
+    final_v: tuple[float, float], bounds_v: tuple[float, float],
+    edge_tolerance_v: float = EDGE_TOLERANCE_V,
+) -> tuple[bool, float, float]:
+    """Whether ``final_v`` lies on a travel limit, and the coarse move (um) that recentres it.
+
+    The suggested coarse-stage move along an axis whose limit was reached is the
+    displacement that puts the found position at the centre of the stroke
+    (``(final - centre) / 8 V/um``): an optimum up to half a stroke beyond the
+    edge then lies inside the stroke. An axis off its limits gets 0.
+
+    Returns:
+        ``(at_stroke_edge, coarse_move_x_um, coarse_move_y_um)``.
+    """
+    low, high = bounds_v
+    centre = 0.5 * (low + high)
+    moves_um = []
+    for value in final_v:
+        on_edge = value <= low + edge_tolerance_v or value >= high - edge_tolerance_v
+        moves_um.append((value - centre) / _VOLTS_PER_UM if on_edge else 0.0)
+    return moves_um[0] != 0.0 or moves_um[1] != 0.0, moves_um[0], moves_um[1]
+
+
+def _light_seen(powers_w: np.ndarray, light_ratio: float) -> bool:
+    """Whether the brightest reading stands clear of the floor the run measured."""
+    peak_w = float(powers_w.max())
+    floor_w = float(np.percentile(powers_w, FLOOR_PERCENTILE))
+    return peak_w > 0.0 and peak_w > light_ratio * floor_w
+
+
+def _suspect_reason(
+    positions_v: np.ndarray, powers_w: np.ndarray, final_v: tuple[float, float],
+) -> str:
+    """Why the final position looks wrong from the readings, or ``""``.
+
+    The reading at the final position (when one was taken there) is compared
+    with the brightest reading: a brighter one near it means the run stopped
+    off the top of its hill (``not_local_max``), far from it a brighter lobe was
+    left behind (``brighter_reading_elsewhere``). Readings within
+    :data:`FLAT_TOLERANCE` of the brightest spread over more than
+    :data:`FLAT_WIDTH_V` mean a plateau, where the optimum is undetermined
+    (``flat_top``).
+    """
+    best = int(np.argmax(powers_w))
+    best_w = float(powers_w[best])
+    offsets = np.abs(positions_v - np.asarray(final_v, dtype=float))
+    at_final = (offsets[:, 0] < SAME_POINT_V) & (offsets[:, 1] < SAME_POINT_V)
+    if at_final.any():
+        final_w = float(powers_w[at_final].max())
+        if final_w < (1.0 - BRIGHTER_TOLERANCE) * best_w:
+            distance_v = float(np.hypot(*(positions_v[best] - np.asarray(final_v))))
+            return "not_local_max" if distance_v <= LOCAL_RADIUS_V else "brighter_reading_elsewhere"
+    top = positions_v[powers_w >= (1.0 - FLAT_TOLERANCE) * best_w]
+    if len(top) >= 2 and float(np.ptp(top, axis=0).max()) > FLAT_WIDTH_V:
+        return "flat_top"
+    return ""
+
+
+def assess(
+    trace: Any, bounds_v: tuple[float, float], light_ratio: float = LIGHT_RATIO,
+    reason: str = "",
+) -> Verdict:
+    """Judge a finished run from its own measurements (never a ground truth).
+
+    ``no_light`` when the brightest reading is not :data:`LIGHT_RATIO` times the
+    floor the run measured (its :data:`FLOOR_PERCENTILE` percentile) or no
+    reading was taken; ``suspect`` when the readings contradict the final
+    position (see :func:`_suspect_reason`) or the caller names a ``reason``
+    (such as ``budget_exhausted``); ``ok`` otherwise. ``at_stroke_edge`` and the
+    coarse move come from :func:`stroke_edge`. Cost: a few array passes over
+    the readings.
+
+    Args:
+        trace: the run's :class:`~algorithms.stage.Trace`.
+        bounds_v: the stage's ``(low, high)`` travel limits in volts.
+        light_ratio: brightest reading over floor needed to call it light.
+        reason: a reason the aligner already knows the run is suspect.
+    """
+    final_v = trace.final_v
+    edge, move_x_um, move_y_um = stroke_edge(final_v, bounds_v)
+    powers_w = np.asarray(trace.powers_w, dtype=float)
+    if powers_w.size == 0 or not _light_seen(powers_w, light_ratio):
+        return Verdict("no_light", "nothing_above_floor", edge, move_x_um, move_y_um)
+    positions_v = measured_positions_v(trace.moves_v, trace.measured_at, trace.start_v)
+    reason = reason or _suspect_reason(positions_v, powers_w, final_v)
+    return Verdict("suspect" if reason else "ok", reason, edge, move_x_um, move_y_um)
