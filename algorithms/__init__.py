@@ -52,6 +52,7 @@ from algorithms import bayesian, cross, gradient, raster  # noqa: E402,F401
 
 # Beyond the paper, registered after the paper's seven.
 from algorithms import cost_aware_bo, peak_fit  # noqa: E402,F401
+from algorithms import robust_fit  # noqa: E402,F401
 
 # The fiber-array aligners (stage_kind = "array"), after the paper's seven.
 from algorithms import array_aligners, array_bo  # noqa: E402,F401

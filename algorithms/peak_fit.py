@@ -152,6 +152,13 @@ class PeakFitParams(CrossSeedParams):
     max_fit_steps: int = Field(
         40, ge=1, le=1000, description="Cap on measurements after first light."
     )
+    polish_residual: float = Field(
+        0.1, gt=0.0,
+        description=(
+            "Polish with the compass when the converged fit misses a reading above "
+            "half the best by more than this fraction (ripple, fringes)."
+        ),
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> PeakFitParams:
@@ -251,6 +258,22 @@ def fit_log_quadratic(
         g = np.array([coef[1], coef[2]])
         return QuadraticFit((float(centre[0]), float(centre[1])), scale_v, coef[0], g, h)
     return None
+
+
+def fit_disagreement(
+    fit: QuadraticFit, observations: list[Observation], near_fraction: float = 0.5
+) -> float:
+    """Largest relative miss of the fit on the readings above ``near_fraction`` of the best.
+
+    A log-quadratic fitted through tail and fringe points can be trusted by
+    its own curvature yet miss the readings near the top: this is the test.
+    """
+    data = np.asarray(observations, dtype=float)
+    best_w = float(data[:, 2].max())
+    near = data[data[:, 2] >= near_fraction * best_w]
+    d = (near[:, :2] - np.asarray(fit.centre_v)) / fit.scale_v
+    model = fit.c + d @ fit.g + 0.5 * np.einsum("ij,jk,ik->i", d, fit.h, d)
+    return float(np.max(np.abs(np.exp(model) * best_w / near[:, 2] - 1.0)))
 
 
 def fit_is_trusted(fit: QuadraticFit, max_cond: float, max_sigma_per_mode: float) -> bool:
@@ -404,6 +427,20 @@ class PeakFit(Aligner):
     def _search(
         self, stage: Stage, rng: np.random.Generator, hint: SearchHint | None = None
     ) -> None:
+        observations, _ = self._align(stage, hint)
+        x_best, y_best, _ = best_of(observations)
+        stage.move_to(x_best, y_best)
+
+    def _align(
+        self, stage: Stage, hint: SearchHint | None = None
+    ) -> tuple[list[Observation], str]:
+        """Steps 1-6 of the module docstring, the final move not made.
+
+        Returns:
+            Every observation, and how the search ended: ``"fit"`` (a trusted fit
+            converged, no polish), ``"compass"`` (compass steps reached their
+            smallest size), ``"budget"`` (``max_fit_steps`` spent).
+        """
         p = self.params
         bounds = stage.bounds_v
         observations, mode_v, floor_w = self._first_light(stage, hint)
@@ -437,7 +474,8 @@ class PeakFit(Aligner):
                 small_gain = gain < p.gain_tol if p.stop_on_gain_alone else (
                     gain < p.gain_tol and step_v < p.step_tol_v)
                 if small_gain or seen_v < 0.5 * p.step_tol_v:
-                    polish = mismatch > p.polish_mismatch or failures >= p.polish_failures
+                    polish = (mismatch > p.polish_mismatch or failures >= p.polish_failures
+                              or fit_disagreement(fit, observations) > p.polish_residual)
                     break
                 new = sample(stage, float(target[0]), float(target[1]))
                 observations.append(new)
@@ -466,8 +504,8 @@ class PeakFit(Aligner):
                 budget -= self._compass(stage, observations, compass_v, budget)
                 if best_of(observations) is best:
                     compass_v *= 0.5
-        x_best, y_best, _ = best_of(observations)
-        stage.move_to(x_best, y_best)
+        ended = "budget" if budget <= 0 else "compass" if polish else "fit"
+        return observations, ended
 
     def max_steps(self) -> int:
         p = self.params

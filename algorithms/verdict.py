@@ -146,19 +146,64 @@ def _suspect_reason(
     return ""
 
 
+def judge_readings(
+    positions_v: np.ndarray, powers_w: np.ndarray, final_v: tuple[float, float],
+    light_ratio: float = LIGHT_RATIO, reason: str = "",
+) -> tuple[str, str]:
+    """The verdict label and reason of readings taken at ``positions_v``, ending at ``final_v``.
+
+    ``no_light`` (reason ``nothing_above_floor``) when no reading was taken or the
+    brightest is not ``light_ratio`` times the floor the run measured (its
+    :data:`FLOOR_PERCENTILE` percentile); ``suspect`` when the caller names a
+    ``reason`` (such as ``budget_exhausted``) or the readings contradict the
+    final position (:func:`_suspect_reason`); ``ok`` otherwise.
+
+    Args:
+        positions_v: ``(n, 2)`` positions (V) of the readings.
+        powers_w: the ``n`` readings (W).
+        final_v: the position the run ended at (V).
+        light_ratio: brightest reading over floor needed to call it light.
+        reason: a reason the caller already knows the run is suspect.
+    """
+    if powers_w.size == 0 or not _light_seen(powers_w, light_ratio):
+        return "no_light", "nothing_above_floor"
+    reason = reason or _suspect_reason(positions_v, powers_w, final_v)
+    return ("suspect" if reason else "ok"), reason
+
+
+def bracketed(
+    positions_v: np.ndarray, centre_v: tuple[float, float], radius_v: float,
+    bounds_v: tuple[float, float], edge_tolerance_v: float = EDGE_TOLERANCE_V,
+) -> bool:
+    """Whether readings within ``radius_v`` surround ``centre_v`` on all four sides.
+
+    A side counts as covered when a reading lies within ``radius_v`` along it
+    (inside the 45-degree cone around that axis direction), or when
+    ``centre_v`` lies on the travel limit on that side (nothing to measure there).
+    """
+    low, high = bounds_v
+    offsets = positions_v - np.asarray(centre_v, dtype=float)
+    distance = np.hypot(offsets[:, 0], offsets[:, 1])
+    near = (distance > 1e-9) & (distance <= radius_v)
+    for axis in (0, 1):
+        along, across = offsets[:, axis], np.abs(offsets[:, 1 - axis])
+        for sign, limit in ((1.0, high), (-1.0, low)):
+            if abs(centre_v[axis] - limit) <= edge_tolerance_v:
+                continue
+            if not np.any(near & (sign * along > 0.0) & (across <= sign * along)):
+                return False
+    return True
+
+
 def assess(
     trace: Any, bounds_v: tuple[float, float], light_ratio: float = LIGHT_RATIO,
     reason: str = "",
 ) -> Verdict:
     """Judge a finished run from its own measurements (never a ground truth).
 
-    ``no_light`` when the brightest reading is not :data:`LIGHT_RATIO` times the
-    floor the run measured (its :data:`FLOOR_PERCENTILE` percentile) or no
-    reading was taken; ``suspect`` when the readings contradict the final
-    position (see :func:`_suspect_reason`) or the caller names a ``reason``
-    (such as ``budget_exhausted``); ``ok`` otherwise. ``at_stroke_edge`` and the
-    coarse move come from :func:`stroke_edge`. Cost: a few array passes over
-    the readings.
+    The label and reason are :func:`judge_readings` of every reading and the
+    final position; ``at_stroke_edge`` and the coarse move come from
+    :func:`stroke_edge`. Cost: a few array passes over the readings.
 
     Args:
         trace: the run's :class:`~algorithms.stage.Trace`.
@@ -169,8 +214,6 @@ def assess(
     final_v = trace.final_v
     edge, move_x_um, move_y_um = stroke_edge(final_v, bounds_v)
     powers_w = np.asarray(trace.powers_w, dtype=float)
-    if powers_w.size == 0 or not _light_seen(powers_w, light_ratio):
-        return Verdict("no_light", "nothing_above_floor", edge, move_x_um, move_y_um)
     positions_v = measured_positions_v(trace.moves_v, trace.measured_at, trace.start_v)
-    reason = reason or _suspect_reason(positions_v, powers_w, final_v)
-    return Verdict("suspect" if reason else "ok", reason, edge, move_x_um, move_y_um)
+    label, reason = judge_readings(positions_v, powers_w, final_v, light_ratio, reason)
+    return Verdict(label, reason, edge, move_x_um, move_y_um)

@@ -25,7 +25,9 @@ from algorithms.errors import ConfigError
 from algorithms.gradient import FixGrad, VarGrad
 from algorithms.peak_fit import PeakFit
 from algorithms.raster import RefCoarse, RefCoarseFine
+from algorithms.robust_fit import RobustFit
 from search_spaces import arrays, bayesian, cost_aware_bo, cross, gradient, peak_fit, raster
+from search_spaces import robust_fit
 from search_spaces.cross import DERIVED_PARAMS, DerivedParam
 
 SearchSpace = Callable[[optuna.trial.BaseTrial], AlignerParams]
@@ -41,6 +43,7 @@ SEARCH_SPACES: dict[str, SearchSpace] = {
     FixGrad.name: gradient.suggest_fix_grad,
     PeakFit.name: peak_fit.suggest_peak_fit,  # beyond the paper
     CostAwareBO.name: cost_aware_bo.suggest_cost_aware_bo,  # beyond the paper
+    RobustFit.name: robust_fit.suggest_robust_fit,  # beyond the paper
     "array_peak_fit": arrays.suggest_array_peak_fit,
     "array_bo": arrays.suggest_array_bo,
     "array_fix_grad": arrays.suggest_array_fix_grad,

@@ -38,6 +38,8 @@ def suggest_peak_fit(trial: optuna.trial.BaseTrial) -> PeakFit.Params:
       ``polish_step_v`` 1-8 V (log; 3).
     - ``compass_min_step_v`` 0.25-4 V (log; 2); ``compass_grow`` 1-2 (1).
     - ``max_fit_steps`` 10-80 (40): the worst case after first light.
+    - ``polish_residual`` 0.02-0.5 (log; 0.1): how far a converged fit may miss
+      the readings near the top before the compass polishes.
     """
     values: dict[str, Any] = suggest_seed(trial)
     values["mode_diameter_v"] = trial.suggest_float("mode_diameter_v", 16.0, 120.0, log=True)
@@ -61,6 +63,7 @@ def suggest_peak_fit(trial: optuna.trial.BaseTrial) -> PeakFit.Params:
     values["compass_min_step_v"] = trial.suggest_float("compass_min_step_v", 0.25, 4.0, log=True)
     values["compass_grow"] = trial.suggest_float("compass_grow", 1.0, 2.0)
     values["max_fit_steps"] = trial.suggest_int("max_fit_steps", 10, 80)
+    values["polish_residual"] = trial.suggest_float("polish_residual", 0.02, 0.5, log=True)
     return PeakFit.Params(**values)
 
 

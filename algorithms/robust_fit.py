@@ -1,0 +1,240 @@
+"""Robust-Fit: Peak-Fit's search, its own verdict, and a recovery ladder.
+
+Beyond the paper: the production aligner, built from what wins where it wins.
+
+1. **First light** as Peak-Fit (:mod:`algorithms.peak_fit`): the cross-scan
+   seed for wide modes, the centre-out grid when it sees nothing.
+2. **Local phase** (``local_phase``): ``"fit"``, Peak-Fit's log-quadratic fit
+   in a trust region with its compass polish; or ``"cobyqa"``, scipy's COBYQA
+   (a model-based derivative-free trust-region solver) on minus log power from
+   the brightest first-light reading, at most ``max_fit_steps`` measurements.
+3. **Verdict** from the readings only (:func:`algorithms.verdict.judge_readings`):
+   ``no_light`` when nothing stood ``light_ratio`` times above the floor it
+   measured; ``suspect`` when a brighter reading lies elsewhere, the top is
+   flat, the budget ran out, or (``confirm_first``, and always after a rung)
+   the best reading is not bracketed by readings within ``confirm_radius_v``
+   on all four sides (``unconfirmed_max``).
+4. **Recovery ladder** while the verdict is ``suspect``: ``solver`` (COBYQA from
+   the best reading with a trust radius of ``solver_radius_v``, at most
+   ``rung_solver_steps`` measurements), then ``wide`` (the same with
+   ``wide_radius_v`` and ``rung_wide_steps``: a neighbouring fringe or lobe),
+   then ``raster`` (a square grid of ``raster_spacing_v`` around the best
+   reading, at most ``rung_raster_steps`` points). A rung with 0 steps is off.
+   Each rung is judged again; the first ``ok`` ends the ladder, and the
+   verdict's ``rung`` names the rung that ended the run.
+
+The run ends with a move to the best measured point.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+from scipy.optimize import Bounds, minimize
+
+from algorithms.base import register
+from algorithms.hints import SearchHint
+from algorithms.peak_fit import PeakFit, PeakFitParams
+from algorithms.stage import Observation, Stage, best_of, clip_v, sample
+from algorithms.verdict import LIGHT_RATIO, Verdict, bracketed, judge_readings, stroke_edge
+
+#: COBYQA's first model needs 2n + 1 = 5 points, the start (already measured) included.
+MIN_SOLVER_STEPS = 4
+#: The ladder's rungs, in the order they run.
+RUNGS: tuple[str, ...] = ("solver", "wide", "raster")
+#: Smallest power (W) taken for log power (a noiseless dark stage reads 0 W).
+_MIN_POWER_W = 1e-15
+
+
+class RobustFitParams(PeakFitParams):
+    """Robust-Fit hyperparameters (beyond the paper): Peak-Fit's, the verdict's, the ladder's."""
+
+    local_phase: Literal["fit", "cobyqa"] = Field(
+        "fit",
+        description="Local phase after first light: Peak-Fit's fit, or scipy's COBYQA solver.",
+    )
+    light_ratio: float = Field(
+        LIGHT_RATIO, gt=1.0,
+        description="The run saw light when its brightest reading is this many times its floor.",
+    )
+    confirm_first: bool = Field(
+        True,
+        description="Judge the local phase's end bracketed within confirm_radius_v too.",
+    )
+    confirm_radius_v: float = Field(
+        8.0, gt=0.0, le=60.0,
+        description="After a rung, the best reading needs readings this close (V) on all sides.",
+    )
+    solver_radius_v: float = Field(
+        4.0, gt=0.0, le=60.0, description="Initial trust radius (V) of the solver rung."
+    )
+    solver_final_radius_v: float = Field(
+        0.5, gt=0.0, le=10.0, description="Final trust radius (V) of the solver (local phase, rungs)."
+    )
+    rung_solver_steps: int = Field(
+        12, ge=0, le=200, description="Measurements of the solver rung (0: off; else >= 4)."
+    )
+    wide_radius_v: float = Field(
+        15.0, gt=0.0, le=60.0, description="Initial trust radius (V) of the wide rung."
+    )
+    rung_wide_steps: int = Field(
+        16, ge=0, le=200, description="Measurements of the wide rung (0: off; else >= 4)."
+    )
+    raster_spacing_v: float = Field(
+        6.0, gt=0.0, le=60.0, description="Grid spacing (V) of the raster rung."
+    )
+    rung_raster_steps: int = Field(
+        25, ge=0, le=400, description="Points of the raster rung (a square grid; 0: off)."
+    )
+
+    @model_validator(mode="after")
+    def _solver_rungs(self) -> RobustFitParams:
+        for name in ("rung_solver_steps", "rung_wide_steps"):
+            steps = getattr(self, name)
+            if 0 < steps < MIN_SOLVER_STEPS:
+                raise ValueError(
+                    f"`{name} == 0 or {name} >= {MIN_SOLVER_STEPS}` must hold, got {name}={steps}"
+                )
+        if self.local_phase == "cobyqa" and self.max_fit_steps < MIN_SOLVER_STEPS:
+            raise ValueError(
+                f"`max_fit_steps >= {MIN_SOLVER_STEPS}` must hold with local_phase='cobyqa', "
+                f"got max_fit_steps={self.max_fit_steps}"
+            )
+        return self
+
+    def rung_steps(self) -> dict[str, int]:
+        """Each rung's measurement bound, by rung name."""
+        side = math.isqrt(self.rung_raster_steps)
+        return {"solver": self.rung_solver_steps, "wide": self.rung_wide_steps,
+                "raster": side * side}
+
+
+def solver_search(
+    stage: Stage, observations: list[Observation], radius_v: float, final_radius_v: float,
+    steps: int,
+) -> int:
+    """COBYQA on minus log power from the best observation; at most ``steps`` measurements.
+
+    The start is the best observation (not measured again); every point the
+    solver asks for is measured (clipped into bounds) and appended to
+    ``observations``. Returns the number of measurements taken.
+    """
+    if steps < MIN_SOLVER_STEPS:
+        return 0
+    low, high = stage.bounds_v
+    start = best_of(observations)
+    taken = 0
+
+    def minus_log_power(point: np.ndarray) -> float:
+        nonlocal taken
+        if abs(point[0] - start[0]) < 1e-9 and abs(point[1] - start[1]) < 1e-9:
+            return -math.log(max(start[2], _MIN_POWER_W))
+        new = sample(stage, float(point[0]), float(point[1]))
+        observations.append(new)
+        taken += 1
+        return -math.log(max(new[2], _MIN_POWER_W))
+
+    radius_v = min(radius_v, 0.45 * (high - low))
+    minimize(
+        minus_log_power, np.array(start[:2], dtype=float), method="COBYQA",
+        bounds=Bounds([low, low], [high, high]),
+        options={"maxfev": steps + 1, "initial_tr_radius": radius_v,
+                 "final_tr_radius": min(final_radius_v, radius_v)},
+    )
+    return taken
+
+
+def raster_search(
+    stage: Stage, observations: list[Observation], spacing_v: float, side: int
+) -> int:
+    """A ``side`` x ``side`` grid of ``spacing_v`` (V) centred on the best observation.
+
+    Points are clipped into bounds; points already measured are skipped.
+    Returns the number of measurements taken.
+    """
+    bounds = stage.bounds_v
+    x0, y0, _ = best_of(observations)
+    offsets = (np.arange(side) - 0.5 * (side - 1)) * spacing_v
+    taken = 0
+    for dy in offsets:  # rows in y, x increasing: one reset per row under hysteresis
+        for dx in offsets:
+            x, y = clip_v(x0 + dx, bounds), clip_v(y0 + dy, bounds)
+            if any(abs(x - o[0]) < 0.05 and abs(y - o[1]) < 0.05 for o in observations):
+                continue
+            observations.append(sample(stage, x, y))
+            taken += 1
+    return taken
+
+
+@register
+class RobustFit(PeakFit):
+    """Robust-Fit (beyond the paper): Peak-Fit, its own verdict, a recovery ladder.
+
+    See the module docstring. Regime aware like Peak-Fit.
+    """
+
+    name = "robust_fit"
+    display_name = "Robust-Fit"
+    Params = RobustFitParams
+
+    def _search(
+        self, stage: Stage, rng: np.random.Generator, hint: SearchHint | None = None
+    ) -> None:
+        p = self.params
+        if p.local_phase == "fit":
+            observations, ended = self._align(stage, hint)
+        else:
+            observations, mode_v, _ = self._first_light(stage, hint)
+            taken = solver_search(stage, observations, p.trust_radius_per_mode * mode_v,
+                                  p.solver_final_radius_v, p.max_fit_steps)
+            ended = "budget" if taken >= p.max_fit_steps else "solver"
+        label, reason = self._judge(stage, observations, ended, confirm=p.confirm_first)
+        rung = ""
+        if label == "suspect":
+            label, reason, rung = self._recover(stage, observations)
+        x_best, y_best, _ = best_of(observations)
+        stage.move_to(x_best, y_best)
+        edge, move_x_um, move_y_um = stroke_edge((x_best, y_best), stage.bounds_v)
+        trace = getattr(stage, "trace", None)
+        if trace is not None:  # a TracingStage (Aligner.run): the run's verdict
+            trace.verdict = Verdict(label, reason, edge, move_x_um, move_y_um, rung)
+
+    def _judge(
+        self, stage: Stage, observations: list[Observation], ended: str, confirm: bool
+    ) -> tuple[str, str]:
+        """The verdict label and reason of the search so far (readings only)."""
+        p = self.params
+        data = np.asarray(observations, dtype=float)
+        best = data[int(np.argmax(data[:, 2]))]
+        known = "budget_exhausted" if ended == "budget" else ""
+        if not known and confirm and not bracketed(
+                data[:, :2], (best[0], best[1]), p.confirm_radius_v, stage.bounds_v):
+            known = "unconfirmed_max"
+        return judge_readings(data[:, :2], data[:, 2], (best[0], best[1]),
+                              p.light_ratio, known)
+
+    def _recover(
+        self, stage: Stage, observations: list[Observation]
+    ) -> tuple[str, str, str]:
+        """Climb the ladder until a rung's verdict is ``ok``; label, reason and last rung."""
+        p = self.params
+        label, reason, last = "suspect", "", ""
+        for rung, steps in self.params.rung_steps().items():
+            if steps == 0:
+                continue
+            last = rung
+            if rung == "raster":
+                raster_search(stage, observations, p.raster_spacing_v, math.isqrt(steps))
+            else:
+                radius_v = p.solver_radius_v if rung == "solver" else p.wide_radius_v
+                solver_search(stage, observations, radius_v, p.solver_final_radius_v, steps)
+            label, reason = self._judge(stage, observations, rung, confirm=True)
+            if label != "suspect":
+                break
+        return label, reason, last
+
+    def max_steps(self) -> int:
+        return super().max_steps() + sum(self.params.rung_steps().values())

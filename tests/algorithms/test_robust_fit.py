@@ -1,0 +1,110 @@
+"""Robust-Fit: its own verdict, the recovery ladder's step bounds, the solver, the config."""
+
+from __future__ import annotations
+
+import pytest
+
+from algorithms.base import make_aligner
+from algorithms.config import dump_config, parse_config
+from algorithms.errors import ConfigError
+from algorithms.robust_fit import RobustFit, raster_search, solver_search
+from algorithms.stage import Observation, TracingStage, sample
+from tests.algorithms.conftest import GaussianStage, Lobe
+from tests.algorithms.test_verdict import PlateauStage, dark_stage
+
+#: Every rung off: Robust-Fit then walks Peak-Fit's path, measurement for measurement.
+NO_LADDER = {"rung_solver_steps": 0, "rung_wide_steps": 0, "rung_raster_steps": 0}
+
+
+def test_a_clean_gaussian_is_ok_on_the_optimum(gaussian_stage_factory) -> None:
+    stage = gaussian_stage_factory(55.0, 70.0)
+    trace = make_aligner("robust_fit").run(stage, seed=0)
+    assert trace.verdict.verdict == "ok"
+    assert stage.accuracy() >= 0.99
+
+
+def test_a_dark_card_is_no_light_without_climbing_the_ladder() -> None:
+    trace = make_aligner("robust_fit").run(dark_stage(), seed=0)
+    assert (trace.verdict.verdict, trace.verdict.rung) == ("no_light", "")
+
+
+def test_without_rungs_the_path_is_peak_fits() -> None:
+    stage_a, stage_b = PlateauStage(), PlateauStage()
+    robust = make_aligner("robust_fit", {**NO_LADDER, "confirm_first": False}).run(stage_a)
+    peak = make_aligner("peak_fit").run(stage_b)
+    assert robust.moves_v == peak.moves_v
+    assert robust.powers_w == peak.powers_w
+
+
+@pytest.mark.parametrize("rungs", [
+    {"rung_solver_steps": 6, "rung_wide_steps": 0, "rung_raster_steps": 0},
+    {"rung_solver_steps": 0, "rung_wide_steps": 9, "rung_raster_steps": 0},
+    {"rung_solver_steps": 0, "rung_wide_steps": 0, "rung_raster_steps": 10},
+    {"rung_solver_steps": 5, "rung_wide_steps": 7, "rung_raster_steps": 16},
+])
+def test_the_ladder_takes_at_most_its_rungs_steps_on_a_plateau(rungs: dict) -> None:
+    base = make_aligner("peak_fit").run(PlateauStage())
+    aligner = make_aligner("robust_fit", rungs)
+    trace = aligner.run(PlateauStage())
+    bound = sum(aligner.params.rung_steps().values())
+    assert 0 < trace.steps - base.steps <= bound
+    assert trace.steps <= aligner.max_steps()
+    assert trace.verdict.verdict == "suspect"  # a plateau stays undetermined
+    last = [name for name, steps in aligner.params.rung_steps().items() if steps][-1]
+    assert trace.verdict.rung == last
+
+
+def test_the_raster_rung_is_a_square_grid_bounded_by_its_steps() -> None:
+    assert RobustFit.Params(rung_raster_steps=10).rung_steps()["raster"] == 9
+    stage = TracingStage(GaussianStage([Lobe(60.0, 60.0)]))
+    seen = [sample(stage, 60.0, 60.0)]
+    assert raster_search(stage, seen, 5.0, 3) == 8  # the centre is already measured
+    assert {(round(o[0]), round(o[1])) for o in seen} == {
+        (x, y) for x in (55, 60, 65) for y in (55, 60, 65)}
+
+
+@pytest.mark.parametrize("steps", [4, 9, 20])
+def test_the_solver_measures_at_most_its_steps_inside_bounds(steps: int) -> None:
+    stage = TracingStage(GaussianStage([Lobe(118.0, 3.0, sigma_v=15.0)]))
+    seen = [sample(stage, 110.0, 10.0)]
+    taken = solver_search(stage, seen, 6.0, 0.5, steps)
+    assert 0 < taken <= steps == steps and len(seen) == taken + 1
+    assert all(0.0 <= o[0] <= 120.0 and 0.0 <= o[1] <= 120.0 for o in seen)
+    assert max(o[2] for o in seen) > seen[0][2]  # it climbed
+
+
+def test_the_solver_rung_recovers_a_stop_off_the_top() -> None:
+    stage = TracingStage(GaussianStage([Lobe(64.0, 57.0, sigma_v=20.0)]))
+    seen: list[Observation] = [sample(stage, 60.0, 60.0)]
+    solver_search(stage, seen, 4.0, 0.25, 20)
+    best = max(seen, key=lambda o: o[2])
+    assert abs(best[0] - 64.0) < 1.0 and abs(best[1] - 57.0) < 1.0
+
+
+def test_a_brighter_second_lobe_is_found_or_reported(gaussian_stage_factory) -> None:
+    stage = gaussian_stage_factory(30.0, 60.0, sigma_v=12.0, peak_w=1e-5,
+                                   lobes=(Lobe(95.0, 60.0, sigma_v=12.0, peak_w=5e-5),))
+    trace = make_aligner("robust_fit").run(stage, seed=0)
+    assert stage.accuracy() >= 0.95 or trace.verdict.verdict == "suspect"
+
+
+def test_the_ladder_is_configurable_in_the_exported_yaml() -> None:
+    params = {"rung_solver_steps": 8, "wide_radius_v": 20.0, "rung_raster_steps": 0}
+    config = parse_config(dump_config("robust_fit", params))
+    aligner = config.make_aligner()
+    assert aligner.params == RobustFit.Params(**params)
+    assert "rung_solver_steps: 8" in dump_config("robust_fit", params)
+
+
+@pytest.mark.parametrize("bad", [{"rung_solver_steps": 2}, {"rung_wide_steps": 3},
+                                 {"local_phase": "cobyqa", "max_fit_steps": 3}])
+def test_solver_rungs_too_small_for_a_first_model_are_refused(bad: dict) -> None:
+    with pytest.raises(ConfigError, match="must hold"):
+        make_aligner("robust_fit", bad)
+
+
+def test_the_cobyqa_local_phase_aligns_a_gaussian(gaussian_stage_factory) -> None:
+    stage = gaussian_stage_factory(47.0, 71.0)
+    trace = make_aligner("robust_fit", {"local_phase": "cobyqa"}).run(stage, seed=0)
+    assert stage.accuracy() >= 0.99
+    assert trace.verdict.verdict == "ok"
