@@ -39,7 +39,14 @@ from algorithms.base import register
 from algorithms.hints import SearchHint
 from algorithms.peak_fit import PeakFit, PeakFitParams
 from algorithms.stage import Observation, Stage, best_of, clip_v, sample
-from algorithms.verdict import LIGHT_RATIO, Verdict, bracketed, judge_readings, stroke_edge
+from algorithms.verdict import (
+    LIGHT_RATIO,
+    Verdict,
+    bracketed,
+    judge_readings,
+    second_peaks,
+    stroke_edge,
+)
 
 #: COBYQA's first model needs 2n + 1 = 5 points, the start (already measured) included.
 MIN_SOLVER_STEPS = 4
@@ -114,18 +121,18 @@ class RobustFitParams(PeakFitParams):
 
 def solver_search(
     stage: Stage, observations: list[Observation], radius_v: float, final_radius_v: float,
-    steps: int,
+    steps: int, start: Observation | None = None,
 ) -> int:
-    """COBYQA on minus log power from the best observation; at most ``steps`` measurements.
+    """COBYQA on minus log power from ``start``; at most ``steps`` measurements.
 
-    The start is the best observation (not measured again); every point the
+    The start (default: the best observation) is not measured again; every point the
     solver asks for is measured (clipped into bounds) and appended to
     ``observations``. Returns the number of measurements taken.
     """
     if steps < MIN_SOLVER_STEPS:
         return 0
     low, high = stage.bounds_v
-    start = best_of(observations)
+    start = start if start is not None else best_of(observations)
     taken = 0
 
     def minus_log_power(point: np.ndarray) -> float:
@@ -203,7 +210,8 @@ class RobustFit(PeakFit):
             trace.verdict = Verdict(label, reason, edge, move_x_um, move_y_um, rung)
 
     def _judge(
-        self, stage: Stage, observations: list[Observation], ended: str, confirm: bool
+        self, stage: Stage, observations: list[Observation], ended: str, confirm: bool,
+        second_peak: bool = True,
     ) -> tuple[str, str]:
         """The verdict label and reason of the search so far (readings only)."""
         p = self.params
@@ -214,24 +222,38 @@ class RobustFit(PeakFit):
                 data[:, :2], (best[0], best[1]), p.confirm_radius_v, stage.bounds_v):
             known = "unconfirmed_max"
         return judge_readings(data[:, :2], data[:, 2], (best[0], best[1]),
-                              p.light_ratio, known)
+                              p.light_ratio, known, second_peak)
 
     def _recover(
         self, stage: Stage, observations: list[Observation]
     ) -> tuple[str, str, str]:
-        """Climb the ladder until a rung's verdict is ``ok``; label, reason and last rung."""
+        """Climb the ladder until a rung's verdict is ``ok``; label, reason and last rung.
+
+        With a second peak among the readings (:func:`~algorithms.verdict.second_peaks`)
+        the local solver rung is skipped (when the wide rung is on) and the wide
+        rung starts on that peak.
+        """
         p = self.params
-        label, reason, last = "suspect", "", ""
-        for rung, steps in self.params.rung_steps().items():
-            if steps == 0:
+        data = np.asarray(observations, dtype=float)
+        best = data[int(np.argmax(data[:, 2]))]
+        peaks = second_peaks(data[:, :2], data[:, 2], (best[0], best[1]))
+        label, reason, last, climbed = "suspect", "", "", False
+        for rung, steps in p.rung_steps().items():
+            if steps == 0 or (rung == "solver" and peaks.size and p.rung_wide_steps):
                 continue
             last = rung
             if rung == "raster":
                 raster_search(stage, observations, p.raster_spacing_v, math.isqrt(steps))
+            elif rung == "wide":
+                start = observations[int(peaks[0])] if peaks.size else None
+                solver_search(stage, observations, p.wide_radius_v, p.solver_final_radius_v,
+                              steps, start)
+                climbed = True
             else:
-                radius_v = p.solver_radius_v if rung == "solver" else p.wide_radius_v
-                solver_search(stage, observations, radius_v, p.solver_final_radius_v, steps)
-            label, reason = self._judge(stage, observations, rung, confirm=True)
+                solver_search(stage, observations, p.solver_radius_v, p.solver_final_radius_v,
+                              steps)
+            label, reason = self._judge(stage, observations, rung, confirm=True,
+                                        second_peak=not climbed)
             if label != "suspect":
                 break
         return label, reason, last

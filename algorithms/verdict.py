@@ -70,6 +70,12 @@ LOCAL_RADIUS_V = 12.0
 FLAT_TOLERANCE = 0.005
 #: ... and a top wider than this (V) between two such readings is a plateau.
 FLAT_WIDTH_V = 12.0
+#: A second local maximum of the readings at least this fraction of the brightest ...
+SECOND_PEAK_FRACTION = 0.5
+#: ... farther than this (V) from the final position, with no brighter reading
+#: within :data:`SECOND_PEAK_RADIUS_V` of it, may sit on the flank of a brighter lobe.
+SECOND_PEAK_DISTANCE_V = 20.0
+SECOND_PEAK_RADIUS_V = 25.0
 #: A measurement this close (V) on both axes to the final position was taken there.
 SAME_POINT_V = 0.05
 #: A position this close (V) to a travel limit lies on the stroke edge.
@@ -118,8 +124,32 @@ def _light_seen(powers_w: np.ndarray, light_ratio: float) -> bool:
     return peak_w > 0.0 and peak_w > light_ratio * floor_w
 
 
+def second_peaks(
+    positions_v: np.ndarray, powers_w: np.ndarray, final_v: tuple[float, float],
+    fraction: float = SECOND_PEAK_FRACTION, distance_v: float = SECOND_PEAK_DISTANCE_V,
+    radius_v: float = SECOND_PEAK_RADIUS_V,
+) -> np.ndarray:
+    """Indices of readings that are local maxima of their own, away from the final position.
+
+    A reading qualifies when it is at least ``fraction`` of the brightest, lies
+    more than ``distance_v`` from ``final_v`` and no other reading within
+    ``radius_v`` of it is brighter: a second hill the run left unclimbed, whose
+    top may be brighter than the one it ended on. Brightest first.
+    """
+    best_w = float(powers_w.max())
+    far = np.hypot(*(positions_v - np.asarray(final_v, dtype=float)).T) > distance_v
+    candidates = np.flatnonzero(far & (powers_w >= fraction * best_w))
+    peaks = []
+    for index in candidates:
+        near = np.hypot(*(positions_v - positions_v[index]).T) <= radius_v
+        if not np.any(near & (powers_w > powers_w[index])):
+            peaks.append(int(index))
+    return np.asarray(sorted(peaks, key=lambda i: -powers_w[i]), dtype=int)
+
+
 def _suspect_reason(
     positions_v: np.ndarray, powers_w: np.ndarray, final_v: tuple[float, float],
+    second_peak: bool = True,
 ) -> str:
     """Why the final position looks wrong from the readings, or ``""``.
 
@@ -129,7 +159,8 @@ def _suspect_reason(
     left behind (``brighter_reading_elsewhere``). Readings within
     :data:`FLAT_TOLERANCE` of the brightest spread over more than
     :data:`FLAT_WIDTH_V` mean a plateau, where the optimum is undetermined
-    (``flat_top``).
+    (``flat_top``); a second local maximum of the readings (:func:`second_peaks`)
+    may be the flank of a brighter lobe (``second_peak``).
     """
     best = int(np.argmax(powers_w))
     best_w = float(powers_w[best])
@@ -143,12 +174,14 @@ def _suspect_reason(
     top = positions_v[powers_w >= (1.0 - FLAT_TOLERANCE) * best_w]
     if len(top) >= 2 and float(np.ptp(top, axis=0).max()) > FLAT_WIDTH_V:
         return "flat_top"
+    if second_peak and second_peaks(positions_v, powers_w, final_v).size:
+        return "second_peak"
     return ""
 
 
 def judge_readings(
     positions_v: np.ndarray, powers_w: np.ndarray, final_v: tuple[float, float],
-    light_ratio: float = LIGHT_RATIO, reason: str = "",
+    light_ratio: float = LIGHT_RATIO, reason: str = "", second_peak: bool = True,
 ) -> tuple[str, str]:
     """The verdict label and reason of readings taken at ``positions_v``, ending at ``final_v``.
 
@@ -164,10 +197,12 @@ def judge_readings(
         final_v: the position the run ended at (V).
         light_ratio: brightest reading over floor needed to call it light.
         reason: a reason the caller already knows the run is suspect.
+        second_peak: whether a second local maximum makes the run suspect
+            (off once the caller has climbed it).
     """
     if powers_w.size == 0 or not _light_seen(powers_w, light_ratio):
         return "no_light", "nothing_above_floor"
-    reason = reason or _suspect_reason(positions_v, powers_w, final_v)
+    reason = reason or _suspect_reason(positions_v, powers_w, final_v, second_peak)
     return ("suspect" if reason else "ok"), reason
 
 
