@@ -37,7 +37,7 @@ from scipy.optimize import Bounds, minimize
 
 from algorithms.base import register
 from algorithms.hints import SearchHint
-from algorithms.peak_fit import PeakFit, PeakFitParams
+from algorithms.peak_fit import PeakFit, PeakFitParams, fit_is_trusted, fit_log_quadratic
 from algorithms.stage import Observation, Stage, best_of, clip_v, sample
 from algorithms.verdict import (
     LIGHT_RATIO,
@@ -66,6 +66,17 @@ class RobustFitParams(PeakFitParams):
     light_ratio: float = Field(
         LIGHT_RATIO, gt=1.0,
         description="The run saw light when its brightest reading is this many times its floor.",
+    )
+    flank_fraction: float = Field(
+        0.7, gt=0.0, lt=1.0,
+        description="The envelope fit uses the readings below this fraction of the best.",
+    )
+    envelope_tol_v: float = Field(
+        6.0, gt=0.0, le=120.0,
+        description=(
+            "Suspect (fit_disagrees) when the envelope fit's peak lies farther (V) "
+            "from the best reading; the solver rung then starts there."
+        ),
     )
     confirm_first: bool = Field(
         True,
@@ -121,11 +132,12 @@ class RobustFitParams(PeakFitParams):
 
 def solver_search(
     stage: Stage, observations: list[Observation], radius_v: float, final_radius_v: float,
-    steps: int, start: Observation | None = None,
+    steps: int, start: Observation | tuple[float, float] | None = None,
 ) -> int:
     """COBYQA on minus log power from ``start``; at most ``steps`` measurements.
 
-    The start (default: the best observation) is not measured again; every point the
+    The start (default: the best observation) is not measured again when it is an
+    observation (a bare ``(x, y)`` in volts is measured first); every point the
     solver asks for is measured (clipped into bounds) and appended to
     ``observations``. Returns the number of measurements taken.
     """
@@ -137,7 +149,7 @@ def solver_search(
 
     def minus_log_power(point: np.ndarray) -> float:
         nonlocal taken
-        if abs(point[0] - start[0]) < 1e-9 and abs(point[1] - start[1]) < 1e-9:
+        if len(start) == 3 and abs(point[0] - start[0]) < 1e-9 and abs(point[1] - start[1]) < 1e-9:
             return -math.log(max(start[2], _MIN_POWER_W))
         new = sample(stage, float(point[0]), float(point[1]))
         observations.append(new)
@@ -146,7 +158,9 @@ def solver_search(
 
     radius_v = min(radius_v, 0.45 * (high - low))
     minimize(
-        minus_log_power, np.array(start[:2], dtype=float), method="COBYQA",
+        minus_log_power,
+        np.array([clip_v(start[0], (low, high)), clip_v(start[1], (low, high))]),
+        method="COBYQA",
         bounds=Bounds([low, low], [high, high]),
         options={"maxfev": steps + 1, "initial_tr_radius": radius_v,
                  "final_tr_radius": min(final_radius_v, radius_v)},
@@ -218,6 +232,9 @@ class RobustFit(PeakFit):
         data = np.asarray(observations, dtype=float)
         best = data[int(np.argmax(data[:, 2]))]
         known = "budget_exhausted" if ended == "budget" else ""
+        if not known and ended in ("fit", "compass", "solver") and self._envelope_off(
+                stage, observations) is not None:
+            known = "fit_disagrees"
         if not known and confirm and not bracketed(
                 data[:, :2], (best[0], best[1]), p.confirm_radius_v, stage.bounds_v):
             known = "unconfirmed_max"
@@ -250,13 +267,41 @@ class RobustFit(PeakFit):
                               steps, start)
                 climbed = True
             else:
+                envelope_v = self._envelope_off(stage, observations)
+                start = None if envelope_v is None else (envelope_v[0], envelope_v[1])
                 solver_search(stage, observations, p.solver_radius_v, p.solver_final_radius_v,
-                              steps)
+                              steps, start)
             label, reason = self._judge(stage, observations, rung, confirm=True,
                                         second_peak=not climbed)
             if label != "suspect":
                 break
         return label, reason, last
+
+    def _envelope_off(
+        self, stage: Stage, observations: list[Observation]
+    ) -> np.ndarray | None:
+        """The envelope's peak (V) when it lies off the best reading by over ``envelope_tol_v``.
+
+        The envelope is the log-quadratic fit (:func:`~algorithms.peak_fit.fit_log_quadratic`)
+        of the flank readings (between ``keep_fraction`` and ``flank_fraction`` of
+        the best): ripple or fringes on the top trap a local search on one fringe,
+        while the flanks still point at the envelope's maximum. ``None`` when the
+        flanks give no trusted fit or agree with the best reading.
+        """
+        p = self.params
+        best_w = best_of(observations)[2]
+        flanks = [o for o in observations if o[2] < p.flank_fraction * best_w]
+        if len(flanks) < 7:
+            return None
+        fit = fit_log_quadratic(flanks, p.keep_fraction / p.flank_fraction, p.mode_diameter_v)
+        if fit is None or not fit_is_trusted(fit, p.max_hessian_cond, p.max_sigma_per_mode):
+            return None
+        low, high = stage.bounds_v
+        peak_v = np.clip(fit.peak_v(), low, high)
+        x_best, y_best, _ = best_of(observations)
+        if math.hypot(peak_v[0] - x_best, peak_v[1] - y_best) <= p.envelope_tol_v:
+            return None
+        return peak_v
 
     def max_steps(self) -> int:
         return super().max_steps() + sum(self.params.rung_steps().values())

@@ -9,8 +9,8 @@ Prints, per aligner x regime:
 
 - per family (the scan name before ``_s<seed>``; ``bundled`` for the paper's eight):
   lit windows, success on them (%), undetected failures (failed and verdict ``ok``,
-  % of lit), dark windows and the share reported ``no_light`` (%), mean time (a.u.)
-  over every window and over lit windows;
+  % of lit), dark windows and the share reported ``no_light`` (%), the same for
+  ambiguous windows, mean time (a.u.) over every window and over lit windows;
 - the verdict confusion matrix on lit windows (success x verdict) and the
   suspect reasons.
 
@@ -91,11 +91,12 @@ def run_rows(
 
 
 def family_table(rows: pd.DataFrame) -> pd.DataFrame:
-    """Per family (and ``all``): lit, success %, undetected %, dark, no_light %, a.u."""
+    """Per family (and ``all``): lit, success %, undetected %, dark / ambiguous, no_light %, a.u."""
     out = []
     for family, group in [("all", rows), *rows.groupby("family")]:
         lit = group[group.window_class == "lit"]
         dark = group[group.window_class == "dark"]
+        ambiguous = group[group.window_class == "ambiguous"]
         undetected = lit[~lit.success & (lit.verdict == "ok")]
         out.append({
             "family": family, "windows": len(group), "lit": len(lit),
@@ -104,6 +105,9 @@ def family_table(rows: pd.DataFrame) -> pd.DataFrame:
             "dark": len(dark),
             "no_light_pct_dark": 100.0 * (dark.verdict == "no_light").mean()
             if len(dark) else float("nan"),
+            "ambiguous": len(ambiguous),
+            "no_light_pct_amb": 100.0 * (ambiguous.verdict == "no_light").mean()
+            if len(ambiguous) else float("nan"),
             "mean_au": group.time_au.mean(), "mean_au_lit": lit.time_au.mean(),
         })
     return pd.DataFrame(out)
