@@ -162,7 +162,8 @@ def solver_search(
         np.array([clip_v(start[0], (low, high)), clip_v(start[1], (low, high))]),
         method="COBYQA",
         bounds=Bounds([low, low], [high, high]),
-        options={"maxfev": steps + 1, "initial_tr_radius": radius_v,
+        options={"maxfev": steps + 1 if len(start) == 3 else steps,
+                 "initial_tr_radius": radius_v,
                  "final_tr_radius": min(final_radius_v, radius_v)},
     )
     return taken

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from algorithms.base import make_aligner
@@ -108,3 +110,23 @@ def test_the_cobyqa_local_phase_aligns_a_gaussian(gaussian_stage_factory) -> Non
     trace = make_aligner("robust_fit", {"local_phase": "cobyqa"}).run(stage, seed=0)
     assert stage.accuracy() >= 0.99
     assert trace.verdict.verdict == "ok"
+
+
+@pytest.mark.parametrize("steps", [4, 9])
+def test_a_solver_started_off_the_readings_counts_its_start(steps: int) -> None:
+    stage = TracingStage(GaussianStage([Lobe(70.0, 50.0, sigma_v=15.0)]))
+    seen = [sample(stage, 60.0, 60.0)]
+    taken = solver_search(stage, seen, 4.0, 0.5, steps, start=(72.0, 48.0))
+    assert taken <= steps and len(seen) == taken + 1
+    assert (round(seen[1][0]), round(seen[1][1])) == (72, 48)  # the start is measured first
+
+
+def test_a_rippled_top_sends_the_solver_to_the_envelope_peak() -> None:
+    class Rippled(GaussianStage):
+        def true_power_w(self, x_v: float, y_v: float) -> float:
+            ripple = 1.0 + 0.25 * math.cos(2.0 * math.pi * (x_v - 60.0) / 12.0)
+            return super().true_power_w(x_v, y_v) * ripple
+
+    stage = Rippled([Lobe(60.0, 60.0, sigma_v=25.0)])
+    trace = make_aligner("robust_fit").run(stage, seed=0)
+    assert stage.true_power_w(*trace.final_v) >= 0.95 * stage.true_power_w(60.0, 60.0)
