@@ -37,7 +37,12 @@ from scipy.optimize import Bounds, minimize
 
 from algorithms.base import register
 from algorithms.hints import SearchHint
-from algorithms.peak_fit import PeakFit, PeakFitParams, fit_is_trusted, fit_log_quadratic
+from algorithms.peak_fit import (
+    PeakFit,
+    PeakFitParams,
+    fit_is_trusted,
+    fit_log_quadratic,
+)
 from algorithms.stage import Observation, Stage, best_of, clip_v, sample
 from algorithms.verdict import (
     LIGHT_RATIO,

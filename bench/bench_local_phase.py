@@ -22,9 +22,9 @@ from pathlib import Path
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_verdicts import run_rows  # noqa: E402
+from bench_verdicts import run_rows
 
-from tuner.sim.scans import bundled_scans_dir  # noqa: E402
+from tuner.sim.scans import bundled_scans_dir
 
 #: The local phase alone: no ladder, no confirmation of its end.
 LOCAL_ONLY = {"confirm_first": False, "rung_solver_steps": 0, "rung_wide_steps": 0,

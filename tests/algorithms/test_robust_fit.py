@@ -70,7 +70,7 @@ def test_the_solver_measures_at_most_its_steps_inside_bounds(steps: int) -> None
     stage = TracingStage(GaussianStage([Lobe(118.0, 3.0, sigma_v=15.0)]))
     seen = [sample(stage, 110.0, 10.0)]
     taken = solver_search(stage, seen, 6.0, 0.5, steps)
-    assert 0 < taken <= steps == steps and len(seen) == taken + 1
+    assert 0 < taken <= steps and len(seen) == taken + 1
     assert all(0.0 <= o[0] <= 120.0 and 0.0 <= o[1] <= 120.0 for o in seen)
     assert max(o[2] for o in seen) > seen[0][2]  # it climbed
 
