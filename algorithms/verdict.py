@@ -58,8 +58,9 @@ class Verdict:
         return asdict(self)
 
 
-#: A run saw light when its brightest reading exceeds this many times its floor.
-LIGHT_RATIO = 5.0
+#: A run saw light when its brightest reading exceeds this many times its floor
+#: (the factor below which the ground truth calls a window dark, tuner.eval.windows).
+LIGHT_RATIO = 3.0
 #: Percentile of a run's readings taken as the floor it measured.
 FLOOR_PERCENTILE = 5.0
 #: A reading brighter than the final one by more than this fraction is "brighter".

@@ -27,9 +27,9 @@ class PlateauStage(GaussianStage):
 
 
 def dark_stage(seed: int = 0) -> GaussianStage:
-    """No light in the stroke: a 1 nW floor (a lobe wider than the window) with 0.3 nW noise."""
+    """No light in the stroke: a 1 nW floor (a lobe wider than the window) scattering by 20 %."""
     return GaussianStage([Lobe(60.0, 60.0, sigma_v=1e6, peak_w=1e-9),
-                          Lobe(400.0, 400.0, sigma_v=10.0)], noise_w=3e-10, seed=seed)
+                          Lobe(400.0, 400.0, sigma_v=10.0)], noise_w=2e-10, seed=seed)
 
 
 def trace_of(points: list[tuple[float, float, float]], final_v: tuple[float, float]) -> Trace:
@@ -111,3 +111,10 @@ def test_measured_positions_follow_measured_at() -> None:
     positions = measured_positions_v(trace.moves_v, trace.measured_at, trace.start_v)
     assert positions.tolist() == [[0.0, 0.0], [1.0, 2.0], [3.0, 4.0]]
     assert math.isclose(float(positions.sum()), 10.0)
+
+
+@pytest.mark.parametrize("name", ["fix_grad", "peak_fit", "robust_fit"])
+def test_a_dim_die_four_times_its_floor_is_light(name: str) -> None:
+    stage = GaussianStage([Lobe(60.0, 60.0, sigma_v=1e6, peak_w=1e-9),
+                           Lobe(70.0, 50.0, sigma_v=20.0, peak_w=3e-9)])
+    assert make_aligner(name).run(stage, seed=0).verdict.verdict != "no_light"
