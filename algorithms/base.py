@@ -9,6 +9,7 @@ the model, so nothing else can drift from them. :meth:`Aligner.run` drives any
 from __future__ import annotations
 
 import importlib
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping
 from typing import Any, ClassVar
@@ -20,6 +21,7 @@ from algorithms.errors import ConfigError
 from algorithms.hints import SearchHint
 from algorithms.motion import MotionModel
 from algorithms.stage import Stage, Trace, TracingStage
+from algorithms.verdict import assess
 
 
 class AlignerParams(BaseModel):
@@ -112,8 +114,9 @@ class Aligner(ABC):
                 without :attr:`uses_hint` ignore it.
 
         Returns:
-            The trace: every move (the final one included), every measurement
-            and the CPU time spent deciding.
+            The trace: every move (the final one included), every measurement,
+            the CPU time spent deciding and the verdict (the aligner's own, else
+            :func:`algorithms.verdict.assess` of its readings).
         """
         tracing = TracingStage(stage)
         try:
@@ -126,7 +129,12 @@ class Aligner(ABC):
             # Keep what was done so far: the harness reports partial steps.
             exc.partial_trace = tracing.finish()  # type: ignore[attr-defined]
             raise
-        return tracing.finish()
+        trace = tracing.finish()
+        if trace.verdict is None:  # the aligner gave none: judge its readings
+            started_s = time.process_time()
+            trace.verdict = assess(trace, tracing.bounds_v)
+            trace.tail_compute_s += time.process_time() - started_s
+        return trace
 
     @abstractmethod
     def _search(self, stage: Stage, rng: np.random.Generator) -> None:
@@ -158,6 +166,7 @@ ALIGNER_MODULES: dict[str, str] = {
     "fix_grad": "algorithms.gradient",
     "cost_aware_bo": "algorithms.cost_aware_bo",
     "peak_fit": "algorithms.peak_fit",
+    "robust_fit": "algorithms.robust_fit",
     "array_peak_fit": "algorithms.array_aligners",
     "array_fix_grad": "algorithms.array_aligners",
     "array_bo": "algorithms.array_bo",
