@@ -159,6 +159,12 @@ class BayesianLoopParams(AlignerParams):
 class LocalBOParams(CrossSeedParams, BayesianLoopParams):
     """Local BO (Algorithm 4): seed cross-scan, then BO in a box around its best point."""
 
+    seed_x_order: Literal["listed", "set_display"] = Field(
+        "set_display",
+        description="Visiting order of the seed's X sweep (the paper's: as Python iterates "
+        "the set of Algorithm 4 line 2).",
+    )
+
     box_half_width_v: float = Field(
         20.0, gt=0.0, description="Half width (V) of the search box around the seed's best."
     )

@@ -7,6 +7,13 @@ The seed sweeps X along a line at ``y = line_v`` over a coarse grid, then Y at
 the best X over the same grid less the point already measured, and returns the
 best of the 13 observations (paper Algorithm 4 lines 1-9).
 
+The order of the X sweep (``seed_x_order``): the listings write its values as a
+set, ``V_x in {0, 20, ..., 120}``; ``"set_display"`` visits them in the order
+Python iterates such a set (for the paper's grid 0, 80, 100, 20, 40, 120, 60 V),
+``"listed"`` in the order of ``seed_grid_v`` (ascending by default). The paper's times for the three seeded aligners
+match the set order (docs/benchmark/fidelity.md), so their defaults use it; the
+Y sweep is ascending either way.
+
 With a :class:`~algorithms.hints.SearchHint` both scans start as the same
 cross centred on the prediction and sized by its uncertainty; when it sees no
 light the unhinted scan follows (:mod:`algorithms.hints`).
@@ -15,6 +22,8 @@ light the unhinted scan follows (:mod:`algorithms.hints`).
 from __future__ import annotations
 
 import numpy as np
+from typing import Literal
+
 from pydantic import Field, field_validator
 
 from algorithms.base import Aligner, AlignerParams, register
@@ -36,6 +45,11 @@ class CrossSeedParams(AlignerParams):
     seed_line_y_v: float = Field(
         60.0, ge=0.0, le=120.0, description="Y (V) of the first, X-axis sweep."
     )
+    seed_x_order: Literal["listed", "set_display"] = Field(
+        "listed",
+        description="Visiting order of the X sweep: as listed in seed_grid_v, or as Python "
+        "iterates the grid written as a set display (the paper's seeded aligners).",
+    )
 
     @field_validator("seed_grid_v")
     @classmethod
@@ -51,6 +65,22 @@ class CrossSeedParams(AlignerParams):
         """Measurements taken by the seed (13 with the paper's grid)."""
         n = len(self.seed_grid_v)
         return n + n - (1 if self.seed_line_y_v in self.seed_grid_v else 0)
+
+    def seed_x_sweep_v(self) -> tuple[float, ...]:
+        """The X values of the first sweep, in visiting order."""
+        if self.seed_x_order == "set_display":
+            return set_display_order(tuple(self.seed_grid_v))
+        return tuple(self.seed_grid_v)
+
+
+def set_display_order(values: tuple[float, ...]) -> tuple[float, ...]:
+    """``values`` in the order Python iterates the set display ``{v0, v1, ...}``.
+
+    A set display of constants is compiled to a frozenset that the new set is
+    filled from, so its iteration order is that of ``set(frozenset(values))``
+    (for 0, 20, ..., 120 V: 0, 80, 100, 20, 40, 120, 60).
+    """
+    return tuple(set(frozenset(values)))
 
 
 def hinted_cross(stage: Stage, hint: SearchHint, x_axis_v: list[float],
@@ -79,7 +109,7 @@ def seed_cross_scan(
             return hinted
         return hinted + seed_cross_scan(stage, params)
     line_y = params.seed_line_y_v
-    observations = [sample(stage, x, line_y) for x in params.seed_grid_v]
+    observations = [sample(stage, x, line_y) for x in params.seed_x_sweep_v()]
     x_best = best_of(observations).x_v
     observations += [
         sample(stage, x_best, y) for y in params.seed_grid_v if y != line_y

@@ -36,6 +36,12 @@ _STEP_TOL_V = 1e-9
 class GradientParams(CrossSeedParams):
     """What both gradient methods share besides the seed."""
 
+    seed_x_order: Literal["listed", "set_display"] = Field(
+        "set_display",
+        description="Visiting order of the seed's X sweep (the paper's: as Python iterates "
+        "the set of Algorithms 6-7 line 2).",
+    )
+
     remeasure_start: bool = Field(
         True,
         description="Measure the seed's best point again before climbing (paper line 10).",

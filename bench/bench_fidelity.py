@@ -61,14 +61,53 @@ def _seed_y_descending(moves_v: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Python's iteration order of the seed's axis values as sets (``set(grid)``, and
+#: ``set(grid) - {60}`` for the Y arm), as indices into the sorted values.
+_SET_ORDER_X = [0, 4, 5, 1, 2, 6, 3]  # {0, 20, ..., 120} built item by item: 0, 80, 100, 20, 40, 120, 60
+_FROZENSET_ORDER_X = [0, 5, 2, 4, 1, 6, 3]  # for v in {0, 20, ..., 120}: 0, 100, 40, 80, 20, 120, 60
+_SET_ORDER_Y = [0, 4, 2, 3, 1, 5]  # {0, 20, 40, 80, 100, 120}: 0, 100, 40, 80, 20, 120
+
+
+def _seed_y_set_order(moves_v: np.ndarray) -> np.ndarray:
+    """The seed's Y arm visited in the iteration order of ``set(grid) - {60}``."""
+    out = moves_v.copy()
+    out[7:13] = moves_v[7:13][_SET_ORDER_Y]
+    return out
+
+
+def _seed_x_set_order(moves_v: np.ndarray) -> np.ndarray:
+    """The seed's X arm visited in the iteration order of ``set(grid)``."""
+    out = moves_v.copy()
+    out[0:7] = moves_v[0:7][_SET_ORDER_X]
+    return out
+
+
+def _seed_x_frozenset_order(moves_v: np.ndarray) -> np.ndarray:
+    """The seed's X arm in the order ``for v in {0, 20, ..., 120}`` iterates (a frozenset)."""
+    out = moves_v.copy()
+    out[0:7] = moves_v[0:7][_FROZENSET_ORDER_X]
+    return out
+
+
+def _seed_both_set_order(moves_v: np.ndarray) -> np.ndarray:
+    """Both arms of the seed visited in set iteration order."""
+    return _seed_y_set_order(_seed_x_set_order(moves_v))
+
+
 HYPOTHESES: dict[str, PathTransform] = {
+    "seed_y_set_order": _seed_y_set_order,
+    "seed_x_set_order": _seed_x_set_order,
+    "seed_both_set_order": _seed_both_set_order,
+    "seed_x_frozenset_order": _seed_x_frozenset_order,
     "return_to_origin": _return_to_origin,
     "no_final_move": _no_final_move,
     "seed_y_descending": _seed_y_descending,
 }
 SEEDED = ("local_bo", "var_grad", "fix_grad")
 #: Transforms that only make sense for some aligners (others keep their path).
-APPLIES_TO: dict[str, tuple[str, ...]] = {"seed_y_descending": SEEDED}
+APPLIES_TO: dict[str, tuple[str, ...]] = {
+    name: SEEDED for name in ("seed_y_descending", "seed_y_set_order", "seed_x_set_order",
+                              "seed_both_set_order", "seed_x_frozenset_order")}
 
 
 def _unit_regime(hysteresis: str, distance: bool) -> Regime:

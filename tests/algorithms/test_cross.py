@@ -6,9 +6,14 @@ import numpy as np
 import pytest
 
 from algorithms.base import make_aligner
-from algorithms.cross import PAPER_SEED_GRID_V, CrossSeedParams, seed_cross_scan
+from algorithms.cross import (
+    PAPER_SEED_GRID_V,
+    CrossSeedParams,
+    seed_cross_scan,
+    set_display_order,
+)
 from algorithms.errors import ConfigError
-from algorithms.stage import RESOLUTION_V
+from algorithms.stage import RESOLUTION_V, best_of
 
 GRID_4V = [4.0 * i for i in range(31)]
 
@@ -79,3 +84,30 @@ def test_seed_cross_scan_is_13_points(gaussian_stage_factory) -> None:
     assert [o[:2] for o in observations[7:]] == [
         (80.0, y) for y in PAPER_SEED_GRID_V if y != 60.0
     ]
+
+
+def test_set_display_order_is_pythons_order_of_the_paper_set() -> None:
+    assert set_display_order(PAPER_SEED_GRID_V) == (0.0, 80.0, 100.0, 20.0, 40.0, 120.0, 60.0)
+    assert set_display_order(PAPER_SEED_GRID_V) == tuple({0.0, 20.0, 40.0, 60.0, 80.0, 100.0,
+                                                           120.0})
+
+
+def test_seed_x_sweep_in_set_display_order_keeps_the_y_sweep_ascending(
+        gaussian_stage_factory) -> None:
+    stage = gaussian_stage_factory(x0_v=80.0, y0_v=100.0)
+    params = CrossSeedParams(seed_x_order="set_display")
+    observations = seed_cross_scan(stage, params)
+    assert [o[:2] for o in observations[:7]] == [
+        (x, 60.0) for x in (0.0, 80.0, 100.0, 20.0, 40.0, 120.0, 60.0)]
+    assert [o[:2] for o in observations[7:]] == [
+        (80.0, y) for y in PAPER_SEED_GRID_V if y != 60.0
+    ]
+    assert best_of(observations)[:2] == (80.0, 100.0)
+
+
+@pytest.mark.parametrize(("name", "order"), [
+    ("local_bo", "set_display"), ("var_grad", "set_display"), ("fix_grad", "set_display"),
+    ("cost_aware_bo", "listed"), ("peak_fit", "listed"),
+])
+def test_the_paper_seeded_aligners_default_to_the_set_display_order(name, order) -> None:
+    assert make_aligner(name).params.seed_x_order == order

@@ -12,7 +12,9 @@ from algorithms.cross import PAPER_SEED_GRID_V
 from algorithms.errors import ConfigError
 from algorithms.stage import RESOLUTION_V
 
-SEED_MOVES = [(x, 60.0) for x in PAPER_SEED_GRID_V] + [
+#: The paper's X sweep order: Python's iteration order of the set {0, 20, ..., 120}.
+PAPER_X_SWEEP_V = (0.0, 80.0, 100.0, 20.0, 40.0, 120.0, 60.0)
+SEED_MOVES = [(x, 60.0) for x in PAPER_X_SWEEP_V] + [
     (60.0, y) for y in PAPER_SEED_GRID_V if y != 60.0
 ]
 
