@@ -203,7 +203,10 @@ def decompose(cells: pd.DataFrame) -> pd.DataFrame:
 
 def _print(frame: pd.DataFrame, markdown: bool, floatfmt: str) -> None:
     if markdown:
-        print(frame.to_markdown(index=False, floatfmt=floatfmt))
+        cells = [[format(v, floatfmt) if isinstance(v, float) else str(v) for v in row]
+                 for row in frame.itertuples(index=False)]
+        lines = [list(map(str, frame.columns)), ["---"] * len(frame.columns), *cells]
+        print("".join("| " + " | ".join(row) + " |\n" for row in lines), end="")
     else:
         print(frame.to_string(index=False, float_format=lambda v: format(v, floatfmt)))
 
