@@ -164,6 +164,11 @@ class LocalBOParams(CrossSeedParams, BayesianLoopParams):
         description="Visiting order of the seed's X sweep (the paper's: as Python iterates "
         "the set of Algorithm 4 line 2).",
     )
+    seed_y_order: Literal["listed", "set_difference"] = Field(
+        "set_difference",
+        description="Visiting order of the seed's Y sweep (the paper's: as Python iterates "
+        "the set difference of Algorithm 4 line 6).",
+    )
 
     box_half_width_v: float = Field(
         20.0, gt=0.0, description="Half width (V) of the search box around the seed's best."

@@ -11,8 +11,11 @@ The order of the X sweep (``seed_x_order``): the listings write its values as a
 set, ``V_x in {0, 20, ..., 120}``; ``"set_display"`` visits them in the order
 Python iterates such a set (for the paper's grid 0, 80, 100, 20, 40, 120, 60 V),
 ``"listed"`` in the order of ``seed_grid_v`` (ascending by default). The paper's times for the three seeded aligners
-match the set order (docs/benchmark/fidelity.md), so their defaults use it; the
-Y sweep is ascending either way.
+match the set order (docs/benchmark/fidelity.md), so their defaults use it.
+The Y sweep (``seed_y_order``) is the grid less the crossing point: ``"listed"``
+in grid order (the gradient methods' paper timing), or ``"set_difference"`` in
+the order Python iterates ``{0, 20, ..., 120} - {60}`` (0, 100, 40, 80, 20,
+120 V; Local BO's paper timing).
 
 With a :class:`~algorithms.hints.SearchHint` both scans start as the same
 cross centred on the prediction and sized by its uncertainty; when it sees no
@@ -50,6 +53,11 @@ class CrossSeedParams(AlignerParams):
         description="Visiting order of the X sweep: as listed in seed_grid_v, or as Python "
         "iterates the grid written as a set display (the paper's seeded aligners).",
     )
+    seed_y_order: Literal["listed", "set_difference"] = Field(
+        "listed",
+        description="Visiting order of the Y sweep: as listed in seed_grid_v, or as Python "
+        "iterates the set difference grid - {seed_line_y_v} (the paper's Local BO).",
+    )
 
     @field_validator("seed_grid_v")
     @classmethod
@@ -71,6 +79,13 @@ class CrossSeedParams(AlignerParams):
         if self.seed_x_order == "set_display":
             return set_display_order(tuple(self.seed_grid_v))
         return tuple(self.seed_grid_v)
+
+    def seed_y_sweep_v(self) -> tuple[float, ...]:
+        """The Y values of the second sweep (the crossing point left out), in visiting order."""
+        line_y = self.seed_line_y_v
+        if self.seed_y_order == "set_difference":
+            return tuple(set(frozenset(self.seed_grid_v)) - {line_y})
+        return tuple(y for y in self.seed_grid_v if y != line_y)
 
 
 def set_display_order(values: tuple[float, ...]) -> tuple[float, ...]:
@@ -111,9 +126,7 @@ def seed_cross_scan(
     line_y = params.seed_line_y_v
     observations = [sample(stage, x, line_y) for x in params.seed_x_sweep_v()]
     x_best = best_of(observations).x_v
-    observations += [
-        sample(stage, x_best, y) for y in params.seed_grid_v if y != line_y
-    ]
+    observations += [sample(stage, x_best, y) for y in params.seed_y_sweep_v()]
     return observations
 
 

@@ -111,3 +111,19 @@ def test_seed_x_sweep_in_set_display_order_keeps_the_y_sweep_ascending(
 ])
 def test_the_paper_seeded_aligners_default_to_the_set_display_order(name, order) -> None:
     assert make_aligner(name).params.seed_x_order == order
+
+
+def test_seed_y_sweep_in_set_difference_order(gaussian_stage_factory) -> None:
+    stage = gaussian_stage_factory(x0_v=80.0, y0_v=100.0)
+    params = CrossSeedParams(seed_y_order="set_difference")
+    observations = seed_cross_scan(stage, params)
+    assert [o[:2] for o in observations[:7]] == [(x, 60.0) for x in PAPER_SEED_GRID_V]
+    assert [o[:2] for o in observations[7:]] == [
+        (80.0, y) for y in (0.0, 100.0, 40.0, 80.0, 20.0, 120.0)]
+    assert len(observations) == params.seed_steps()
+
+
+def test_local_bo_defaults_to_the_set_difference_y_sweep_the_gradients_do_not() -> None:
+    assert make_aligner("local_bo").params.seed_y_order == "set_difference"
+    for name in ("var_grad", "fix_grad", "cost_aware_bo", "peak_fit"):
+        assert make_aligner(name).params.seed_y_order == "listed"
