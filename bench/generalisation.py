@@ -63,10 +63,10 @@ FINISHED = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
 
 
 def run_one(algorithm: str, regime: str, trials: int, seed: int, world: list, folder: Path,
-            extra: list[str]) -> list[dict]:
+            extra: list[str], truth: str = "generator") -> list[dict]:
     argv = ["tune", "--algorithm", algorithm, "--regime", regime, "--trials", str(max(trials, 1)),
             "--storage", f"sqlite:///{folder / 'optuna.db'}", "--seed", str(seed),
-            "--no-tracking", "--quiet", *extra]
+            "--no-tracking", "--quiet", "--truth", truth, *extra]
     args = build_parser().parse_args(argv)
     config = _config(args, algorithm, regime, None)
     started = time.perf_counter()
@@ -77,7 +77,7 @@ def run_one(algorithm: str, regime: str, trials: int, seed: int, world: list, fo
     wall_s = time.perf_counter() - started
     best = best_trial(study)
     params = best.user_attrs["aligner_params"]
-    suite = build_suite(config.scans_dir)
+    suite = build_suite(config.scans_dir, truth=truth)
     families = set(study.user_attrs.get("holdout_families") or [])
     family_of = {str(r["dataset"]): str(r["family"]) for r in read_manifest(config.scans_dir)}
     train = set(study.user_attrs["train_datasets"])
@@ -118,6 +118,8 @@ def main() -> int:
                         help="study seeds, comma-separated (tune --seed: sampler and hold-out)")
     parser.add_argument("--world-seed", type=int, default=7, help="fresh world (not 2026)")
     parser.add_argument("--world-n", type=int, default=54, help="fresh world's scans")
+    parser.add_argument("--truth", choices=("generator", "scan"), default="generator",
+                        help="ground truth of the generated scans (tune --truth)")
     parser.add_argument("--csv", type=Path)
     parser.add_argument("--storage-dir", type=Path,
                         help="keep the studies here (resumed by the next invocation; "
@@ -132,7 +134,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         write_world(folder / "world", args.world_n, args.world_seed)
-        world = build_suite(folder / "world")
+        world = build_suite(folder / "world", truth=args.truth)
         studies = args.storage_dir or folder
         for algorithm in args.algorithms.split(","):
             for regime in args.regimes.split(","):
@@ -140,7 +142,7 @@ def main() -> int:
                     study_dir = studies / f"{algorithm}-{regime}-s{seed}"
                     study_dir.mkdir(parents=True, exist_ok=True)
                     new = run_one(algorithm, regime, args.trials, seed, world, study_dir,
-                                  args.tune_args)
+                                  args.tune_args, args.truth)
                     rows += [{**row, "study_seed": seed} for row in new]
                     print(f"study seed {seed}:\n{markdown(pd.DataFrame(new))}", flush=True)
                     if args.csv:  # after every study: an interrupted run keeps what it measured

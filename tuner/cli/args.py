@@ -71,6 +71,14 @@ def comma_list(text: str) -> list[str]:
     return [item.strip() for item in text.split(",") if item.strip()]
 
 
+def add_truth_option(p: argparse.ArgumentParser) -> None:
+    """``--truth generator|scan``: where a generated world's ground truth comes from."""
+    p.add_argument("--truth", choices=("generator", "scan"), default="generator",
+                   help="ground truth of a generated world (a folder with manifest.yaml): "
+                        "generator (default: the die's noise-free light) or scan (the RBF "
+                        "rebuild of its noisy CSV, as for real scans, which always use it)")
+
+
 def number_pair(text: str, convert: Callable[[str], T], expected: str) -> tuple[T, T]:
     """Two comma-separated numbers, ``convert`` ed; else an argparse error ending in ``expected``."""
     try:

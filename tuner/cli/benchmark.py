@@ -11,6 +11,7 @@ from typing import Any
 from tuner.cli.args import (
     add_compute_option,
     add_tracking_options,
+    add_truth_option,
     comma_list,
     noise_pair,
     non_negative_float,
@@ -179,7 +180,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                            "ideal physics only; expected --physics ideal")
         scenarios = array_problems(args.dies, array_spec(args))
     else:
-        scenarios = build_suite(args.scans)
+        scenarios = build_suite(args.scans, truth=args.truth)
     executor = open_executor(args.jobs or default_jobs(), args.scheduler)  # fails fast
     settings = EvaluationSettings(
         regimes=tuple(regimes),
@@ -236,6 +237,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``benchmark``."""
     p = sub.add_parser("benchmark", help="run aligners x scenarios x seeds, write tables")
     p.add_argument("--scans", type=Path, help="folder of scan CSVs (default: bundled)")
+    add_truth_option(p)
     p.add_argument("--algorithms", type=comma_list, help="comma-separated (default: all)")
     p.add_argument("--regimes", type=comma_list, help="comma-separated (default: all)")
     p.add_argument("--seeds", type=positive_int, default=1, help="seeds per scenario")

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from tuner.cli.args import add_truth_option
+
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
     """Print the scenario suite built from the scans (table or CSV)."""
@@ -13,7 +15,7 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
     from tuner.sim.scenarios import build_suite
 
-    scenarios = build_suite(args.scans)
+    scenarios = build_suite(args.scans, truth=args.truth)
     table = pd.DataFrame(
         [
             {
@@ -58,6 +60,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scenarios", help="list the scenario suite built from scans")
     p.add_argument("--scans", type=Path, help="folder of scan CSVs (default: bundled)")
     p.add_argument("--format", choices=["table", "csv"], default="table")
+    add_truth_option(p)
     p.set_defaults(func=cmd_scenarios)
 
     p = sub.add_parser("regimes", help="print the hardware timing constants")

@@ -12,6 +12,7 @@ from tuner.cli.args import (
     DEFAULT_STORAGE,
     add_compute_option,
     add_tracking_options,
+    add_truth_option,
     comma_list,
     noise_pair,
     non_negative_float,
@@ -54,6 +55,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scans", type=Path,
                    help="folder of scan CSVs (default: the tuning suite, the bundled eight "
                         "plus 36 generated scans, written once under $ALIGNTUNE_CACHE_DIR)")
+    add_truth_option(p)
     p.add_argument("--holdout", type=_holdout, default=2,
                    help="number of whole scans to hold out, or their names (default 2)")
     p.add_argument("--seeds", type=positive_int, default=DEFAULT_TUNE_SEEDS,
@@ -177,7 +179,7 @@ def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | N
         seeds=args.seeds, pruner=args.pruner, **fields,
         compute=args.compute, failure_cost_s=args.failure_cost_s,
         min_success=args.min_success, noise=tuple(args.noise),
-        holdout_families=args.holdout_families,
+        holdout_families=args.holdout_families, truth=args.truth,
         **_array_fields(args),
         **({"heartbeat_s": args.heartbeat_s} if args.heartbeat_s is not None else {}),
         **extra,

@@ -87,6 +87,8 @@ class StudyConfig:
         holdout_families: on a suite with a manifest, families held out whole:
             a count (chosen with ``seed`` among the generated families) or names.
             Ignored (count) or refused (names) on a folder without a manifest.
+        truth: ground truth of a generated world, ``generator`` or ``scan``
+            (:func:`tuner.sim.scenarios.build_suite`).
         wafer: tune for wafer runs (issue 14): the problems are simulated wafers
             (:func:`tuner.wafer.campaign.run_wafer`, campaign seed ``seed``),
             training wafers ``0..train_wafers-1``, held-out wafers
@@ -138,6 +140,7 @@ class StudyConfig:
     min_success: float | None = None
     noise: tuple[float, float] = (0.0, 0.0)
     holdout_families: int | tuple[str, ...] = 0
+    truth: str = "generator"
     wafer: bool = False
     wafer_dies: int = 50
     train_wafers: int = 2
@@ -404,7 +407,7 @@ def load_scenarios(config: StudyConfig) -> list[Scenario]:
         seeds = [seed for first, last in (config.train_dies, config.heldout_dies)
                  for seed in range(first, last + 1)]
         return array_problems(seeds, config.array_spec())  # type: ignore[return-value]
-    scenarios = build_suite(config.scans_dir)
+    scenarios = build_suite(config.scans_dir, truth=config.truth)
     if not scenarios:
         raise ConfigError(f"no scenarios in {config.scans_dir}")
     return scenarios

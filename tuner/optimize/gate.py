@@ -147,7 +147,8 @@ def gate_scenarios(
     scans_dir = attrs.get("scans_dir")
     if scans_dir and Path(scans_dir) == default_suite_dir():
         ensure_tuning_suite()
-    scenarios = [s for s in build_suite(scans_dir) if s.dataset in heldout]
+    scenarios = [s for s in build_suite(scans_dir, truth=attrs.get("truth") or "generator")
+                 if s.dataset in heldout]
     missing = sorted(heldout - {s.dataset for s in scenarios})
     if missing:
         raise ExportError(f"the study's held-out scans {missing} are not in "

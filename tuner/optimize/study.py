@@ -64,6 +64,7 @@ def study_attrs(config: StudyConfig, split: Split, tracking_uri: str | None) -> 
         "holdout_datasets": split.heldout_datasets,
         "train_datasets": split.train_datasets,
         "scans_dir": str(config.scans_dir) if config.scans_dir else None,
+        "truth": config.truth,
         "seeds": config.seeds,
         "compute": config.compute,
         "regime_constants": {**asdict(regime), "seconds_per_au": SECONDS_PER_AU},

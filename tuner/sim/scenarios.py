@@ -18,11 +18,14 @@ from tuner.errors import ScanFormatError, UnknownScenarioError
 from tuner.sim.scans import bundled_scans_dir, list_scan_files, read_scan
 from tuner.sim.surfaces import (
     DOMAIN_V,
+    TRUTH_SOURCES,
     ReconstructionParams,
     Surface,
+    TruthSource,
     cached_surface,
     default_cache_dir,
 )
+from tuner.sim.world import MANIFEST_NAME
 
 #: Window size and sliding step, in volts (paper 3.3.2).
 WINDOW_V = 120
@@ -114,32 +117,66 @@ def windows(
 _SUITE_MEMO: dict[tuple, tuple[Scenario, ...]] = {}
 
 
-def _suite_memo_key(files: list[Path], params: ReconstructionParams, cache_dir: Path) -> tuple:
+def _suite_memo_key(files: list[Path], params: ReconstructionParams, cache_dir: Path,
+                    truth: str = "scan") -> tuple:
     stats = tuple((str(f.resolve()), f.stat().st_mtime_ns, f.stat().st_size) for f in files)
-    return (stats, params, str(cache_dir.resolve()))
+    return (stats, params, str(cache_dir.resolve()), truth)
+
+
+def _truth_specs(directory: Path, truth: str, names: list[str]) -> tuple[dict, str]:
+    """The generator specs by scan name (empty for real scans or ``truth="scan"``), and
+    the truth source that applies (``"generator"`` only with a manifest).
+
+    Raises:
+        ValueError: ``truth`` is not one of :data:`TRUTH_SOURCES`.
+        ScanFormatError: a scan of a generated world is missing from its manifest.
+    """
+    if truth not in TRUTH_SOURCES:
+        raise ValueError(f"truth {truth!r} is not one of {', '.join(TRUTH_SOURCES)}")
+    from tuner.sim.world_files import manifest_specs
+
+    specs = manifest_specs(directory) if truth == "generator" else None
+    if specs is None:
+        return {}, "scan"
+    unlisted = [n for n in names if n not in specs]
+    if unlisted:
+        raise ScanFormatError(
+            f"{directory / MANIFEST_NAME} does not list {', '.join(unlisted[:3])}"
+            f"{', ...' if len(unlisted) > 3 else ''}; expected every scan CSV of a generated "
+            "world in its manifest (or --truth scan to rebuild every truth from its scan)"
+        )
+    return specs, "generator"
 
 
 def build_suite(
     scans_dir: Path | str | None = None,
     cache_dir: Path | str | None = None,
     params: ReconstructionParams | None = None,
+    truth: TruthSource = "generator",
 ) -> list[Scenario]:
-    """Read every scan CSV, reconstruct it and cut its 9 windows.
+    """Read every scan CSV, build its ground-truth surface and cut its 9 windows.
 
+    A generated world (a folder with ``manifest.yaml``) takes its truth from the
+    generator's noise-free landscape (:func:`tuner.sim.surfaces.render_truth`)
+    unless ``truth="scan"``; real scans (no manifest) and ``truth="scan"`` are
+    rebuilt from the measured raster (:func:`tuner.sim.surfaces.reconstruct`).
     Surfaces are cached on disk (see :func:`cached_surface`) and the suite is
     memoised in-process, keyed by the files' paths, sizes and mtimes, the
-    parameters and the cache folder.
+    parameters, the cache folder and the truth source.
 
     Args:
         scans_dir: folder of scan CSVs; ``None`` for the bundled scans (72 scenarios).
         cache_dir: cache folder; ``None`` for :func:`default_cache_dir`.
         params: reconstruction parameters; ``None`` for the defaults.
+        truth: ``"generator"`` (the default; applies only with a manifest) or ``"scan"``.
 
     Returns:
         9 scenarios per scan, scans in file order, windows as :func:`windows`.
 
     Raises:
-        ScanFormatError: the folder holds no scan, or two scans share a name.
+        ScanFormatError: the folder holds no scan, two scans share a name, or a
+            generated world's manifest misses one of its scans.
+        ValueError: ``truth`` is not one of :data:`~tuner.sim.surfaces.TRUTH_SOURCES`.
     """
     directory = Path(scans_dir) if scans_dir is not None else bundled_scans_dir()
     params = params or ReconstructionParams()
@@ -147,7 +184,9 @@ def build_suite(
     files = list_scan_files(directory)
     if not files:
         raise ScanFormatError(f"no scan CSV files in {str(directory)!r}; expected at least one")
-    key = _suite_memo_key(files, params, cache_path)
+    specs, source = _truth_specs(directory, truth, [f.stem for f in files])
+    manifest = [directory / MANIFEST_NAME] if source == "generator" else []
+    key = _suite_memo_key(files + manifest, params, cache_path, source)
     if key not in _SUITE_MEMO:
         scans = [read_scan(f) for f in files]
         names = [s.name for s in scans]
@@ -156,7 +195,7 @@ def build_suite(
             raise ScanFormatError(f"scan names {duplicates} repeat in {str(directory)!r}")
         suite: list[Scenario] = []
         for scan in scans:
-            suite.extend(windows(cached_surface(scan, params, cache_path)))
+            suite.extend(windows(cached_surface(scan, params, cache_path, specs.get(scan.name))))
         _SUITE_MEMO[key] = tuple(suite)
     return list(_SUITE_MEMO[key])
 
@@ -167,14 +206,15 @@ def clear_suite_memo() -> None:
 
 
 def get_scenario(
-    scenario_id: str, scans_dir: Path | str | None = None, cache_dir: Path | str | None = None
+    scenario_id: str, scans_dir: Path | str | None = None, cache_dir: Path | str | None = None,
+    truth: TruthSource = "generator",
 ) -> Scenario:
-    """The scenario called ``scenario_id`` in the suite of ``scans_dir``.
+    """The scenario called ``scenario_id`` in the suite of ``scans_dir`` (truth as :func:`build_suite`).
 
     Raises:
         UnknownScenarioError: no such id; the message lists a few valid ones.
     """
-    suite = build_suite(scans_dir, cache_dir)
+    suite = build_suite(scans_dir, cache_dir, truth=truth)
     for scenario in suite:
         if scenario.scenario_id == scenario_id:
             return scenario

@@ -33,6 +33,8 @@ from scipy.interpolate import RBFInterpolator
 
 from algorithms.files import atomic_write
 from tuner.sim.scans import Scan
+from tuner.sim.synthetic import ScanSpec
+from tuner.sim.world import world_power_w
 
 #: Size of the global simulation domain per axis, in volts (paper 3.3.1).
 DOMAIN_V = 240
@@ -43,6 +45,10 @@ CACHE_VERSION = "surfaces-v1"
 CACHE_ENV_VAR = "ALIGNTUNE_CACHE_DIR"
 
 Extrapolation = Literal["taper", "rbf"]
+#: Where a surface's ground truth comes from: the generator's noise-free landscape
+#: (a generated world's ``manifest.yaml``) or the RBF rebuild of the measured scan.
+TruthSource = Literal["generator", "scan"]
+TRUTH_SOURCES: tuple[str, ...] = ("generator", "scan")
 
 
 @dataclass(frozen=True)
@@ -198,6 +204,35 @@ def reconstruct(
     return Surface(scan.name, grid_w, box_v, peak_w)
 
 
+def render_truth(scan: Scan, spec: ScanSpec) -> Surface:
+    """The generator's noise-free landscape of ``spec`` on the global 241 x 241 grid at 1 V.
+
+    The scan is placed as :func:`reconstruct` places it (bounding-box centre at
+    (120, 120) V), and every grid point, inside the measured box and beyond it,
+    takes the closed-form power of the die (:func:`tuner.sim.world.world_power_w`)
+    plus the mean dark floor ``spec.noise_floor_w``: what the meter reads there on
+    average, without its noise. Nothing is extrapolated and nothing is clipped to
+    the measured peak.
+
+    Args:
+        scan: the written (noisy) raster, in the die's coordinates (V).
+        spec: the knobs it was drawn from (its manifest row's ``params``).
+
+    Returns:
+        The surface, indexed ``grid_w[ix, iy]``; ``measured_box_v`` and
+        ``measured_peak_w`` describe the scan as for :func:`reconstruct`.
+    """
+    shift_x_v, shift_y_v = centre_shift_v(scan)
+    x_v = np.asarray(scan.x_v, dtype=float) + shift_x_v
+    y_v = np.asarray(scan.y_v, dtype=float) + shift_y_v
+    box_v = (float(x_v.min()), float(x_v.max()), float(y_v.min()), float(y_v.max()))
+    gx_v, gy_v = np.meshgrid(_global_axis_v(), _global_axis_v(), indexing="ij")
+    grid_w = world_power_w(spec, gx_v - shift_x_v, gy_v - shift_y_v) + spec.noise_floor_w
+    grid_w = np.maximum(grid_w, 0.0)
+    grid_w.flags.writeable = False
+    return Surface(scan.name, grid_w, box_v, float(np.max(scan.power_w)))
+
+
 def _evaluate(rbf: RBFInterpolator, x_v: np.ndarray, y_v: np.ndarray) -> np.ndarray:
     """Evaluate a normalised-coordinate RBF on volt arrays of any matching shape."""
     points = np.column_stack([x_v.ravel(), y_v.ravel()]) / DOMAIN_V
@@ -216,10 +251,14 @@ def default_cache_dir() -> Path:
     return Path(os.environ.get(CACHE_ENV_VAR) or Path("runs") / "cache")
 
 
-def cache_key(scan: Scan, params: ReconstructionParams) -> str:
-    """sha256 over the scan's arrays, the reconstruction parameters and the version."""
+def cache_key(scan: Scan, params: ReconstructionParams, spec: ScanSpec | None = None) -> str:
+    """sha256 over the scan's arrays, the reconstruction parameters, the version and
+    the truth source (``scan``, or ``generator`` with the spec's knobs)."""
     digest = hashlib.sha256(CACHE_VERSION.encode())
     digest.update(json.dumps(asdict(params), sort_keys=True).encode())
+    truth = {"truth": "scan"} if spec is None else {
+        "truth": "generator", "spec": spec.model_dump(mode="json")}
+    digest.update(json.dumps(truth, sort_keys=True).encode())
     digest.update(scan.name.encode())
     for array in (scan.x_v, scan.y_v, scan.power_w):
         digest.update(np.ascontiguousarray(array, dtype="<f8").tobytes())
@@ -252,14 +291,16 @@ def _store(path: Path, surface: Surface) -> None:
 
 
 def cached_surface(
-    scan: Scan, params: ReconstructionParams | None = None, cache_dir: Path | str | None = None
+    scan: Scan, params: ReconstructionParams | None = None, cache_dir: Path | str | None = None,
+    spec: ScanSpec | None = None,
 ) -> Surface:
-    """:func:`reconstruct` through the on-disk cache (a corrupt file is rebuilt)."""
+    """:func:`reconstruct` (or, given the generator's ``spec``, :func:`render_truth`)
+    through the on-disk cache (a corrupt file is rebuilt)."""
     params = params or ReconstructionParams()
     directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    path = directory / f"surface_{cache_key(scan, params)}.npz"
+    path = directory / f"surface_{cache_key(scan, params, spec)}.npz"
     surface = _load_cached(path, scan.name)
     if surface is None:
-        surface = reconstruct(scan, **asdict(params))
+        surface = reconstruct(scan, **asdict(params)) if spec is None else render_truth(scan, spec)
         _store(path, surface)
     return surface

@@ -85,6 +85,41 @@ def read_manifest(path: str | Path) -> list[dict[str, Any]]:
     return data["scans"]
 
 
+def manifest_specs(directory: str | Path) -> dict[str, Any] | None:
+    """Each listed scan's :class:`~tuner.sim.world.WorldSpec`, by dataset (the CSV's stem).
+
+    Args:
+        directory: a scan folder.
+
+    Returns:
+        ``None`` when the folder has no ``manifest.yaml`` (real scans), else the
+        specs rebuilt from each row's ``params``.
+
+    Raises:
+        WorldError: the manifest is unreadable, or a row lacks ``file`` or valid ``params``.
+    """
+    from pydantic import ValidationError
+
+    from tuner.sim.world import WorldSpec
+
+    path = Path(directory) / MANIFEST_NAME
+    if not path.is_file():
+        return None
+    specs: dict[str, Any] = {}
+    for number, row in enumerate(read_manifest(path), start=1):
+        if not isinstance(row, dict) or "file" not in row or not isinstance(row.get("params"), dict):
+            raise WorldError(f"{path}: scan {number} needs 'file' and a 'params' mapping")
+        try:
+            specs[Path(str(row["file"])).stem] = WorldSpec.model_validate(row["params"])
+        except ValidationError as error:
+            first = error.errors()[0]
+            raise WorldError(
+                f"{path}: scan {number} ({row['file']}): params.{'.'.join(map(str, first['loc']))}"
+                f" {first['msg']}"
+            ) from None
+    return specs
+
+
 def manifest_frame(path: str | Path) -> Any:
     """The manifest as a pandas frame, nested knobs flattened with a dot
     (``params.mfd_um``, ``params.secondary_lobe.amplitude_rel``)."""
