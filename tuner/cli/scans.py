@@ -4,6 +4,9 @@
 (31 x 31 at 4 V, watts) and ``DIR/manifest.yaml`` (see :mod:`tuner.sim.world`);
 ``--tuning-suite`` adds the bundled eight (family ``bundled``). ``plot --scans
 DIR --out PNG`` draws the first ``--per-family`` scans of every family.
+``convert IN --out OUT.csv`` writes any accepted scan file (um, mW, dBm, a
+matrix: :func:`tuner.sim.scans.read_scan_layout`) as the canonical ``x, y,
+power`` CSV; ``show FILE`` prints how it was read.
 """
 
 from __future__ import annotations
@@ -29,8 +32,8 @@ def _families(text: str) -> list[str]:
 
 
 def add_parser(subparsers: Any) -> None:
-    """Register ``scans generate`` and ``scans plot`` on an ``add_subparsers()`` object."""
-    scans = subparsers.add_parser("scans", help="generate or picture a seeded scan world")
+    """Register ``scans generate|plot|convert|show`` on an ``add_subparsers()`` object."""
+    scans = subparsers.add_parser("scans", help="generate, picture, convert or show scans")
     sub = scans.add_subparsers(dest="scans_command", required=True,
                                parser_class=type(scans))
     p = sub.add_parser("generate", help="write N seeded scan CSVs and manifest.yaml")
@@ -47,6 +50,13 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--per-family", type=int_at_least(1), default=3, help="scans per family")
     p.add_argument("--out", type=Path, required=True, help="PNG to write")
     p.set_defaults(func=run_scans_plot)
+    p = sub.add_parser("convert", help="write a scan file (um, mW, dBm, matrix) as x,y,power CSV")
+    p.add_argument("input", type=Path, metavar="IN", help="scan file in any accepted form")
+    p.add_argument("--out", type=Path, required=True, help="canonical CSV to write (V, V, W)")
+    p.set_defaults(func=run_scans_convert)
+    p = sub.add_parser("show", help="print how a scan file is read: grid, ranges, floor, peak")
+    p.add_argument("file", type=Path, metavar="FILE", help="scan file in any accepted form")
+    p.set_defaults(func=run_scans_show)
 
 
 def run_scans_generate(args: argparse.Namespace) -> int:
@@ -60,6 +70,74 @@ def run_scans_generate(args: argparse.Namespace) -> int:
     families = ",".join(args.families) if args.families else "all families"
     print(f"wrote {args.n} scans (seed {args.seed}, {families}) and {manifest}",
           file=sys.stdout)
+    return 0
+
+
+def run_scans_convert(args: argparse.Namespace) -> int:
+    """Read ``IN`` in any accepted form and write it as ``x, y, power`` (V, V, W), atomically."""
+    from tuner.errors import CliError
+    from tuner.sim.scans import read_scan_layout, write_scan
+
+    if args.out.resolve() == args.input.resolve():
+        raise CliError(f"--out {str(args.out)!r} is the input file; expected another path")
+    scan, layout = read_scan_layout(args.input)
+    write_scan(scan, args.out)
+    read = ", ".join(f"{layout.columns[q]} ({layout.units[q]})" for q in ("x", "y", "power"))
+    print(f"wrote {args.out}: {scan.x_v.size} points read as {layout.layout} {read}")
+    return 0
+
+
+def _dbm(power_w: float) -> str:
+    """``power_w`` in dBm, ``-inf dBm`` for zero."""
+    import math
+
+    return f"{10.0 * math.log10(power_w / 1e-3):.2f} dBm" if power_w > 0 else "-inf dBm"
+
+
+def _grid_line(x_v: Any, y_v: Any) -> str:
+    """``31 x 31 rectangular grid, step 4 V (0.5 um)``, or the count of scattered points."""
+    import numpy as np
+
+    from algorithms.stage import VOLTS_PER_UM
+
+    xs_v, ys_v = np.unique(x_v), np.unique(y_v)
+    if xs_v.size * ys_v.size != x_v.size:
+        return f"{x_v.size} scattered points ({xs_v.size} distinct x, {ys_v.size} distinct y)"
+    steps = np.concatenate([np.diff(xs_v), np.diff(ys_v)])
+    pitch = (f", step {steps[0]:g} V ({steps[0] / VOLTS_PER_UM:g} um)"
+             if np.allclose(steps, steps[0], rtol=1e-9, atol=1e-12) else ", uneven steps")
+    return f"{xs_v.size} x {ys_v.size} rectangular grid{pitch}"
+
+
+def run_scans_show(args: argparse.Namespace) -> int:
+    """Print what ``FILE`` was read as: layout, grid, ranges in V and um, power in W and dBm."""
+    import numpy as np
+
+    from algorithms.stage import VOLTS_PER_UM
+    from tuner.eval.windows import FLOOR_PERCENTILE, scan_floor_w
+    from tuner.sim.scans import read_scan_layout
+
+    scan, layout = read_scan_layout(args.file)
+    columns = ", ".join(f"{layout.columns[q]} ({layout.units[q]})" for q in ("x", "y", "power"))
+    lines = [f"file: {args.file}", f"layout: {layout.layout}: {columns}",
+             f"points: {_grid_line(scan.x_v, scan.y_v)}"]
+    for axis, values in (("x", scan.x_v), ("y", scan.y_v)):
+        low, high = float(values.min()), float(values.max())
+        lines.append(f"{axis}: {low:g} - {high:g} V ({low / VOLTS_PER_UM:g} - "
+                     f"{high / VOLTS_PER_UM:g} um)")
+    power = scan.power_w
+    low, high = float(power.min()), float(power.max())
+    lines.append(f"power: {low:.4g} - {high:.4g} W ({_dbm(low)} to {_dbm(high)})")
+    floor_w = scan_floor_w(power)
+    lines.append(f"floor: {floor_w:.4g} W ({_dbm(floor_w)}), the {FLOOR_PERCENTILE:g}th "
+                 "percentile of the readings")
+    best = int(np.argmax(power))
+    x_v, y_v = float(scan.x_v[best]), float(scan.y_v[best])
+    lines.append(f"peak: {high:.4g} W ({_dbm(high)}) at x {x_v:g} V ({x_v / VOLTS_PER_UM:g} um),"
+                 f" y {y_v:g} V ({y_v / VOLTS_PER_UM:g} um); {high / floor_w:.3g} x the floor"
+                 if floor_w > 0 else f"peak: {high:.4g} W ({_dbm(high)}) at x {x_v:g} V, "
+                 f"y {y_v:g} V")
+    print("\n".join(lines))
     return 0
 
 

@@ -209,7 +209,7 @@ def get_scenario(
     scenario_id: str, scans_dir: Path | str | None = None, cache_dir: Path | str | None = None,
     truth: TruthSource = "generator",
 ) -> Scenario:
-    """The scenario called ``scenario_id`` in the suite of ``scans_dir`` (truth as :func:`build_suite`).
+    """The scenario called ``scenario_id`` in the suite of ``scans_dir`` (see :func:`build_suite`).
 
     Raises:
         UnknownScenarioError: no such id; the message lists a few valid ones.

@@ -107,7 +107,7 @@ def manifest_specs(directory: str | Path) -> dict[str, Any] | None:
         return None
     specs: dict[str, Any] = {}
     for number, row in enumerate(read_manifest(path), start=1):
-        if not isinstance(row, dict) or "file" not in row or not isinstance(row.get("params"), dict):
+        if not (isinstance(row, dict) and "file" in row and isinstance(row.get("params"), dict)):
             raise WorldError(f"{path}: scan {number} needs 'file' and a 'params' mapping")
         try:
             specs[Path(str(row["file"])).stem] = WorldSpec.model_validate(row["params"])
