@@ -164,3 +164,23 @@ def test_cli_scenarios_take_truth_from_the_generator_or_the_scan(
     with pytest.raises(SystemExit) as exit_info:
         main(["scenarios", "--scans", str(folder), "--truth", "noise"])
     assert exit_info.value.code == 2 and "noise" in capsys.readouterr().err
+
+
+def test_tune_carries_the_truth_source_to_its_suite(tmp_path: Path) -> None:
+    from tuner.cli.main import build_parser
+    from tuner.cli.tune import _config
+    from tuner.optimize.config import load_scenarios
+
+    folder = write_folder(tmp_path / "w", [DIM, CLEAN])
+    suites = {}
+    for truth in ("generator", "scan"):
+        args = build_parser().parse_args(
+            ["tune", "--algorithm", "fix_grad", "--regime", "HS-H", "--trials", "1",
+             "--scans", str(folder), "--storage", f"sqlite:///{tmp_path / 'o.db'}",
+             "--truth", truth])
+        config = _config(args, "fix_grad", "HS-H", None)
+        assert config.truth == truth
+        suites[truth] = by_id(load_scenarios(config))
+    assert suites["generator"]["dim_corner_x000_y000"].max_power_w == pytest.approx(
+        DIM.noise_floor_w, rel=1e-9)
+    assert suites["scan"]["dim_corner_x000_y000"].max_power_w > 1.5 * DIM.noise_floor_w
