@@ -35,6 +35,10 @@ class ExportError(TunerError, ValueError):
     """A study, trial or output file that cannot be exported as asked."""
 
 
+class MissingStorageError(ExportError, StudyError):
+    """A storage file asked to be opened (not created) that does not exist."""
+
+
 class CliError(TunerError, ValueError):
     """A bad command-line value (or combination of values)."""
 

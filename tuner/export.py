@@ -15,7 +15,6 @@ its table goes into the provenance (``gate``) and the trial's MLflow run.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -30,9 +29,10 @@ from algorithms.files import atomic_write_text
 from tuner.errors import ExportError
 from tuner.optimize.gate import gate_trial
 from tuner.optimize.study import best_trial
+from tuner.optimize.trial_record import TrialRecord
 from tuner.tracking import tags as T
 from tuner.tracking.provenance import provenance
-from tuner.tracking.uris import first_line, mask_uri, resolve_tracking_uri, sqlite_file
+from tuner.tracking.uris import first_line, mask_uri, resolve_tracking_uri
 
 DEFAULT_EXPORT_DIR = Path("runs/exports")
 INDEX_FILE = "index.yaml"
@@ -119,13 +119,6 @@ class ExportIndex:
 
 
 
-def _local_file(storage_url: str) -> Path | None:
-    """The file behind a ``sqlite:///`` or ``journal:`` URL (None for servers)."""
-    if storage_url.startswith("journal:"):
-        return Path(storage_url[len("journal:"):])
-    return sqlite_file(storage_url)
-
-
 def open_storage(storage_url: str) -> optuna.storages.BaseStorage:
     """The existing storage behind ``storage_url`` (never creates an empty one).
 
@@ -134,13 +127,7 @@ def open_storage(storage_url: str) -> optuna.storages.BaseStorage:
     """
     from tuner.optimize.storage import open_storage as open_any
 
-    path = _local_file(storage_url)
-    if path is not None and not path.is_file():
-        raise ExportError(
-            f"storage {mask_uri(storage_url)!r}: no such file {str(path)!r}; expected the "
-            "storage of an 'aligntune tune' run (see --storage)"
-        )
-    return open_any(storage_url)
+    return open_any(storage_url, must_exist=True)
 
 
 def load_study(storage: optuna.storages.BaseStorage, study_name: str, url: str) -> optuna.Study:
@@ -203,8 +190,8 @@ def _algorithm_and_regime(study: optuna.Study) -> tuple[str, str | None]:
 
 def trial_params(algorithm: str, trial: optuna.trial.FrozenTrial) -> dict[str, Any]:
     """The trial's full aligner params (``aligner_params``, else suggested over defaults)."""
-    params = trial.user_attrs.get("aligner_params")
-    if not isinstance(params, Mapping):
+    params = TrialRecord.from_trial(trial).aligner_params
+    if params is None:
         params = trial.params
     return make_aligner(algorithm, params).params.model_dump(mode="json")
 
@@ -229,15 +216,17 @@ def build_provenance(
     """Where the params come from: study, trial, scores, timing constants, versions."""
     here = provenance()
     attrs = study.user_attrs
+    trial_record = TrialRecord.from_trial(trial)
     record: dict[str, Any] = {
         "study": study.study_name,
         "trial": trial.number,
         "storage": mask_uri(storage_url),
-        "mlflow_run_id": trial.user_attrs.get("mlflow_run_id"),
-        "paper_default": bool(trial.user_attrs.get("paper_default", False)),
+        "mlflow_run_id": trial_record.mlflow_run_id,
+        "paper_default": trial_record.is_paper_default,
         "objective": objective_values(study, trial),
     }
-    record.update({k: trial.user_attrs[k] for k in _TRIAL_METRICS if k in trial.user_attrs})
+    record.update({k: trial_record.metrics[k] for k in _TRIAL_METRICS
+                   if k in trial_record.metrics})
     record.update({k: attrs[k] for k in _STUDY_ATTRS if k in attrs})
     if "aligntune_version" in record:
         record["tuned_with_aligntune_version"] = record.pop("aligntune_version")
@@ -331,7 +320,7 @@ def _export_study(
         algorithm=algorithm,
         regime=regime,
         objective=objective_values(study, trial),
-        mlflow_run_id=trial.user_attrs.get("mlflow_run_id") or None,
+        mlflow_run_id=TrialRecord.from_trial(trial).mlflow_run_id,
         notes=notes,
         gate=gate,
     )

@@ -18,7 +18,7 @@ from tuner.cli.args import (
     positive_int,
 )
 from tuner.errors import StudyError
-from tuner.tracking.uris import mask_uri, sqlite_file
+from tuner.optimize.trial_record import TrialRecord
 
 
 #: ``tune``'s meter noise: 1 % relative plus a 1 nW floor (the bundled scans' dark
@@ -193,42 +193,6 @@ def _array_fields(args: argparse.Namespace) -> dict[str, Any]:
             "heldout_dies": (args.heldout_dies[0], args.heldout_dies[-1])}
 
 
-def _check_storage(url: str) -> None:
-    """Fail on a storage URL that cannot be opened, creating nothing.
-
-    A local file that does not exist yet (``sqlite:///PATH``, ``journal:PATH``) is
-    only parsed: opening it would create it. Anything else is opened, so an
-    unreachable server fails here, before any study or run exists.
-    """
-    from tuner.optimize.storage import open_storage
-
-    if url.startswith("journal:"):
-        if not url[len("journal:"):].strip():
-            raise StudyError(f"storage {url!r} names no file; expected journal:PATH")
-        return
-    path = sqlite_file(url)
-    if path is not None and not path.is_file():
-        import sqlalchemy
-
-        try:
-            sqlalchemy.engine.make_url(url)
-        except Exception as exc:  # noqa: BLE001 - one line for the user
-            raise StudyError(f"cannot parse storage {mask_uri(url)!r}: {exc}") from None
-        if path.exists():
-            raise StudyError(
-                f"storage {mask_uri(url)!r} points at {str(path)!r}, which is not a file; "
-                "expected sqlite:///PATH of a database file"
-            )
-        folder = next(p for p in path.absolute().parents if p.exists())
-        if not folder.is_dir():
-            raise StudyError(
-                f"storage {mask_uri(url)!r}: {str(folder)!r} is a file, so the database "
-                "cannot be created under it; expected sqlite:///PATH in a folder"
-            )
-        return
-    open_storage(url)
-
-
 def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
     """Check every value :func:`tuner.optimize.run.run_study` will use, writing nothing.
 
@@ -241,6 +205,7 @@ def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
         AligntuneError: the first bad value, named in one line.
     """
     from tuner.optimize.config import load_scenarios, split_scenarios
+    from tuner.optimize.storage import check_storage
     from tuner.optimize.samplers import make_pruner, make_sampler
     from tuner.tracking.uris import check_tracking_uri, resolve_tracking_uri
 
@@ -250,7 +215,7 @@ def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
     make_pruner("none" if multi else config.pruner)
     if tracking:
         check_tracking_uri(resolve_tracking_uri(tracking_uri))
-    _check_storage(config.storage)
+    check_storage(config.storage)
     if getattr(config, "wafer", False):  # the problems are wafers: no scans to split
         return
     split_scenarios(load_scenarios(config), config.holdout, config.seed,
@@ -350,7 +315,7 @@ def _wafer_report(attrs: dict[str, Any], rows: list[tuple[str, Any]],
         if trial is None:
             lines.append(f"| {label} | - | - | - | - | - | - | - |")
             continue
-        a = trial.user_attrs
+        a = TrialRecord.from_trial(trial).metrics
         lines.append(
             f"| {label} | {trial.number} | {_fmt(a.get('expected_s_per_wafer'), '.2f')} | "
             f"{_fmt(a.get('heldout_expected_s_per_wafer'), '.2f')} | "
@@ -402,7 +367,7 @@ def report(outcome: Any) -> str:
         if trial is None:
             lines.append(f"| {label} | - | - | - | - | - | - | - | - |")
             continue
-        a = trial.user_attrs
+        a = TrialRecord.from_trial(trial).metrics
         expected = (f"{_fmt(a.get('expected_s_per_die'), '.2f')} "
                     f"[{_fmt(a.get('expected_s_per_die_ci95_low'), '.2f')}, "
                     f"{_fmt(a.get('expected_s_per_die_ci95_high'), '.2f')}]")

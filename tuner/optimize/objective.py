@@ -37,6 +37,7 @@ from tuner.eval.evaluate import EvaluationSettings, run_one
 from tuner.eval.profiles import score_runs, solved
 from tuner.eval.regimes import get_regime
 from tuner.optimize.config import OBJECTIVES, Split, StudyConfig, training_order
+from tuner.optimize.trial_record import TrialRecord
 from tuner.tracking import tags as T
 from tuner.tracking.names import attr_name, intermediate_metric_name, objective_metric_names
 from tuner.sim.physics import load_physics
@@ -116,17 +117,17 @@ class Objective:
 
         params = suggest(self.config.algorithm, trial)
         aligner = make_aligner(self.config.algorithm, params.model_dump())
-        trial.set_user_attr("aligner_params", params.model_dump(mode="json"))
-        if "paper_default" not in trial.user_attrs:  # trial 0 is enqueued with it set
-            trial.set_user_attr("paper_default", False)
+        enqueued = TrialRecord.from_trial(trial)  # trial 0 is enqueued as the paper default
+        TrialRecord(aligner_params=params.model_dump(mode="json"),
+                    paper_default=enqueued.is_paper_default).write(trial)
         state = "FAIL"
         done: list[dict[str, Any]] = []  # filled as scenarios finish: a pruned trial keeps them
         try:
             rows = self._run_training(trial, aligner, done)
             metrics = trial_metrics(rows, self.config.bounds_au, self.config.failure_cost_s)
             metrics.update(self._heldout_metrics(aligner))
-            for key, value in metrics.items():
-                trial.set_user_attr(attr_name(key), plain(value, finite=True))
+            TrialRecord(metrics={attr_name(key): plain(value, finite=True)
+                                 for key, value in metrics.items()}).write(trial)
             self._constrain(trial, rows)
             state = "COMPLETE"
             return self._objective_values(metrics)
@@ -165,7 +166,7 @@ class Objective:
         if self.config.min_success is None or not len(rows):
             return
         value = min_success_constraint(rows, self.config.min_success)
-        trial.set_user_attr("min_success_violation", float(value))
+        TrialRecord(min_success_violation=float(value)).write(trial)
         trial.set_constraint("min_success", value)
 
     def _heldout_metrics(self, aligner: Any) -> dict[str, float]:
@@ -211,10 +212,7 @@ class Objective:
             return
         from tuner.tracking.tracker import epoch_ms
 
-        metrics = {
-            key: value for key, value in trial.user_attrs.items()
-            if isinstance(value, (int, float)) and not isinstance(value, bool)
-        }
+        metrics = TrialRecord.from_trial(trial).numeric_metrics()
         reports = _intermediate_values(trial)
         steps = {intermediate_metric_name(self.config.objectives): reports} if reports else None
         run_id = self.tracker.log_trial_run(
@@ -223,7 +221,7 @@ class Objective:
             start_ms=epoch_ms(trial.datetime_start, round_up=True),
             end_ms=epoch_ms(datetime.now()), step_metrics=steps,
         )
-        trial.set_user_attr("mlflow_run_id", run_id)
+        TrialRecord(mlflow_run_id=run_id).write(trial)
 
     def log_stale(self, study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
         """Record a trial whose worker died (failed by the heartbeat) as a failed MLflow run.
@@ -238,7 +236,7 @@ class Objective:
         from tuner.tracking.tracker import epoch_ms
 
         tags = {**self._tags(trial, "FAIL"), T.FAILURE: STALE_FAILURE}
-        params = _run_params(trial, trial.user_attrs.get("aligner_params", trial.params))
+        params = _run_params(trial, TrialRecord.from_trial(trial).aligner_params or trial.params)
         reports = dict(trial.intermediate_values)
         steps = {intermediate_metric_name(self.config.objectives): reports} if reports else None
         try:  # it ran from its start until the heartbeat failed it
@@ -254,7 +252,7 @@ class Objective:
         return {
             T.KIND: "trial",
             T.TRIAL: str(trial.number),
-            T.PAPER_DEFAULT: str(bool(trial.user_attrs.get("paper_default"))).lower(),
+            T.PAPER_DEFAULT: str(TrialRecord.from_trial(trial).is_paper_default).lower(),
             T.ALGORITHM: self.config.algorithm,
             T.REGIME: self.config.regime,
             T.STUDY: self.config.name,

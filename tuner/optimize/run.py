@@ -29,12 +29,12 @@ from tuner.optimize.config import Split, StudyConfig, load_scenarios, split_scen
 from tuner.optimize.objective import Objective
 from tuner.optimize.optuna_rdb import rdb_backend
 from tuner.optimize.samplers import make_pruner, make_sampler, process_seed
-from tuner.optimize.storage import open_storage
+from tuner.optimize.storage import check_storage, open_storage, parse_storage_url
 from tuner.optimize.wafer_objective import make_objective
 from tuner.optimize.study import best_trial, create_or_load, paper_default_trial, resumed_split
 from tuner.tracking import tags as T
 from tuner.tracking.names import objective_metric_names
-from tuner.tracking.uris import absolute_url, check_tracking_uri, mask_uri, resolve_tracking_uri
+from tuner.tracking.uris import check_tracking_uri, resolve_tracking_uri
 
 
 @dataclass
@@ -85,7 +85,7 @@ def run_study(
     if tracking:
         tracking_uri = resolve_tracking_uri(tracking_uri)
         check_tracking_uri(tracking_uri)
-    open_storage(config.storage, config.heartbeat_s)
+    check_storage(config.storage)
     tracker = Tracker(tracking_uri, config.name) if tracking else None
     study = create_or_load(config, fresh_split, tracking_uri)
     name_metrics(study, config.objectives)
@@ -101,7 +101,7 @@ def run_study(
                 T.REGIME: config.regime,
                 T.STUDY: config.name,
                 T.SAMPLER: config.sampler,
-                T.STORAGE: mask_uri(absolute_url(config.storage)),
+                T.STORAGE: parse_storage_url(parse_storage_url(config.storage).absolute()).masked,
             },
             params={
                 "n_trials": n_trials, "n_workers": n_workers, "sampler": config.sampler,

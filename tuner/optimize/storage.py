@@ -1,26 +1,34 @@
 """Optuna storages by URL, with a heartbeat no RUNNING trial can escape.
 
-:func:`open_storage` turns a URL into a storage: SQLite, PostgreSQL and MySQL
-become a :class:`HeartbeatRDBStorage` (a trial whose worker died is marked
-failed when the study is next run), ``journal:PATH`` a journal file. Errors are
-one line with the URL masked. Optuna's private RDB pieces are reached only
-through :mod:`tuner.optimize.optuna_rdb`.
+The one module that reads a storage URL. :func:`parse_storage_url` parses it
+(SQLAlchemy's ``make_url``; the ``journal:PATH`` prefix) into a
+:class:`StorageUrl`; :func:`check_storage` checks one without creating
+anything; :func:`open_storage` turns it into a storage, creating a new local
+file or (``must_exist=True``) only opening an existing one. SQLite, PostgreSQL
+and MySQL become a :class:`HeartbeatRDBStorage` (a trial whose worker died is
+marked failed when the study is next run), ``journal:PATH`` a journal file.
+A missing folder is created only for the default ``runs/`` folder of the
+working folder, as for the tracking store. Errors are one line with the URL
+masked. Optuna's private RDB pieces are reached only through
+:mod:`tuner.optimize.optuna_rdb`.
 """
 
 from __future__ import annotations
 
 import os
 import time
+import urllib.parse
 import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import optuna
 
-from tuner.errors import StudyError
+from tuner.errors import MissingStorageError, StudyError
 from tuner.optimize.optuna_rdb import HookedRDBStorage, trial_id
-from tuner.tracking.uris import driver_uri, first_line, mask_uri, sqlite_file
+from tuner.tracking.uris import driver_uri, first_line, mask_uri, remember_secrets
 
 HEARTBEAT_ENV = "ALIGNTUNE_HEARTBEAT_S"
 DEFAULT_HEARTBEAT_S = 30
@@ -44,7 +52,128 @@ def default_heartbeat_s() -> int:
     return value
 
 
-def open_storage(url: str, heartbeat_s: int | None = None) -> optuna.storages.BaseStorage:
+#: The prefix of a journal-file storage URL (``journal:PATH``).
+JOURNAL_PREFIX = "journal:"
+#: The storage ``aligntune tune`` and ``export`` use when given none.
+DEFAULT_STORAGE = "sqlite:///runs/optuna.db"
+#: The folder a missing parent may be created for: ``runs/`` of the working folder.
+DEFAULT_FOLDER = Path("runs")
+_RDB_BACKENDS = ("sqlite", "postgresql", "mysql")
+_SUPPORTED = "expected sqlite:///PATH, postgresql://..., mysql://... or journal:PATH"
+
+
+@dataclass(frozen=True)
+class StorageUrl:
+    """A parsed storage URL.
+
+    Attributes:
+        text: the URL as given (it may hold a password: show :attr:`masked`).
+        backend: ``journal``, ``sqlite``, ``postgresql`` or ``mysql``.
+        path: the local file (journal or SQLite database), relative paths kept;
+            None for a database server or an in-memory SQLite database.
+    """
+
+    text: str
+    backend: str
+    path: Path | None
+
+    @property
+    def masked(self) -> str:
+        """The URL with its password hidden (what may be printed or stored)."""
+        return mask_uri(self.text)
+
+    @property
+    def in_memory(self) -> bool:
+        """An in-memory SQLite database (``sqlite://``): gone when the process exits."""
+        return self.backend == "sqlite" and self.path is None
+
+    def absolute(self) -> str:
+        """The URL with a relative SQLite or journal path made absolute (query kept)."""
+        if self.path is None or self.path.is_absolute():
+            return self.text
+        if self.backend == "journal":
+            return JOURNAL_PREFIX + str(self.path.resolve())
+        query = urllib.parse.urlsplit(self.text).query
+        return f"sqlite:///{self.path.resolve()}" + (f"?{query}" if query else "")
+
+
+def parse_storage_url(url: str) -> StorageUrl:
+    """Parse an Optuna storage URL (SQLAlchemy's ``make_url``) or ``journal:PATH``.
+
+    Raises:
+        StudyError: an unsupported scheme, an unparsable URL or an empty journal path.
+    """
+    if url.startswith(JOURNAL_PREFIX):
+        name = url[len(JOURNAL_PREFIX):]
+        if not name.strip():
+            raise StudyError(f"storage {url!r} names no file; expected journal:PATH")
+        return StorageUrl(url, "journal", Path(name))
+    remember_secrets(url)
+    scheme = url.split(":", 1)[0].split("+", 1)[0].lower()
+    if scheme not in _RDB_BACKENDS:
+        raise StudyError(f"storage URL {mask_uri(url)!r} is not supported; {_SUPPORTED}")
+    from sqlalchemy.engine import make_url
+
+    try:
+        parsed = make_url(url)
+    except Exception as exc:  # noqa: BLE001 - sqlalchemy raises several kinds; one line
+        raise StudyError(f"cannot open storage {mask_uri(url)!r}: {first_line(exc)}") from None
+    backend = parsed.get_backend_name()
+    path = None
+    if backend == "sqlite" and parsed.database not in (None, "", ":memory:"):
+        path = Path(parsed.database)
+    return StorageUrl(url, backend, path)
+
+
+def check_storage(url: str) -> StorageUrl:
+    """Fail on a storage URL that cannot be opened, creating nothing.
+
+    A local file that does not exist yet (``sqlite:///PATH``, ``journal:PATH``) is
+    only parsed and its folder checked: opening it would create it. An in-memory
+    SQLite database is refused (the study would vanish at exit). Anything else
+    is opened, so an unreachable server fails here, before any study or run exists.
+
+    Raises:
+        StudyError: the first problem, in one line with the URL masked.
+    """
+    parsed = parse_storage_url(url)
+    if parsed.in_memory:
+        raise StudyError(f"storage {parsed.masked!r} is an in-memory database, gone when the "
+                         "process exits; expected sqlite:///PATH of a file")
+    if parsed.path is None:
+        open_storage(url)
+        return parsed
+    if not parsed.path.is_file():
+        _check_new_file(parsed)
+        return parsed
+    if parsed.backend == "sqlite":
+        open_storage(url)
+    return parsed
+
+
+def _check_new_file(parsed: StorageUrl) -> None:
+    """A storage file to be created: its path must be free and its folder exist (or be runs/)."""
+    path = parsed.path
+    if path.exists():
+        raise StudyError(f"storage {parsed.masked!r} points at {str(path)!r}, which is not a "
+                         "file; expected sqlite:///PATH of a database file"
+                         if parsed.backend == "sqlite" else
+                         f"storage {parsed.masked!r} points at {str(path)!r}, which is not a "
+                         "file; expected journal:PATH of a journal file")
+    folder = next(p for p in path.absolute().parents if p.exists())
+    if not folder.is_dir():
+        raise StudyError(
+            f"storage {parsed.masked!r}: {str(folder)!r} is a file, so the database "
+            "cannot be created under it; expected sqlite:///PATH in a folder"
+        )
+    parent = path.absolute().parent
+    if not parent.is_dir() and parent != DEFAULT_FOLDER.absolute():
+        raise StudyError(f"storage {parsed.masked!r} points into missing folder "
+                         f"{str(parent)!r}; expected an existing folder")
+
+
+def open_storage(url: str, heartbeat_s: int | None = None,
+                 must_exist: bool = False) -> optuna.storages.BaseStorage:
     """The Optuna storage behind ``url`` (RDB URL or ``journal:PATH``).
 
     Args:
@@ -53,30 +182,33 @@ def open_storage(url: str, heartbeat_s: int | None = None) -> optuna.storages.Ba
             SQLAlchemy 2.1), or the other one when only that is installed
             (:func:`tuner.tracking.uris.driver_uri`).
         heartbeat_s: RDB heartbeat interval (s); None: :func:`default_heartbeat_s`.
+        must_exist: open an existing local file only, never create one (export).
 
     Raises:
-        StudyError: a malformed or unreachable storage (the URL is masked).
+        MissingStorageError: ``must_exist`` and the local file is not there.
+        StudyError: a malformed or unreachable storage, or a new file in a missing
+            folder (the URL is masked).
     """
-    if url.startswith("journal:"):
+    parsed = parse_storage_url(url)
+    if parsed.path is not None and not parsed.path.is_file():
+        if must_exist:
+            raise MissingStorageError(
+                f"storage {parsed.masked!r}: no such file {str(parsed.path)!r}; expected the "
+                "storage of an 'aligntune tune' run (see --storage)")
+        _check_new_file(parsed)
+        parsed.path.parent.mkdir(parents=True, exist_ok=True)  # only runs/ can be missing
+    if parsed.backend == "journal":
         from optuna.storages.journal import JournalFileBackend
 
-        path = Path(url[len("journal:"):])
-        path.parent.mkdir(parents=True, exist_ok=True)
-        return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
-    scheme = url.split(":", 1)[0].split("+", 1)[0]
-    if scheme not in ("sqlite", "postgresql", "mysql"):
-        raise StudyError(
-            f"storage URL {mask_uri(url)!r} is not supported; expected sqlite:///PATH, "
-            "postgresql://..., mysql://... or journal:PATH"
-        )
-    database = sqlite_file(url)
-    if database is not None:
-        database.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            return optuna.storages.JournalStorage(JournalFileBackend(str(parsed.path)))
+        except OSError as exc:
+            raise StudyError(f"cannot open storage {parsed.masked!r}: {first_line(exc)}") from None
     heartbeat_s = default_heartbeat_s() if heartbeat_s is None else heartbeat_s
     try:
-        return _rdb_storage(driver_uri(url), heartbeat_s, pre_ping=scheme != "sqlite")
+        return _rdb_storage(driver_uri(url), heartbeat_s, pre_ping=parsed.backend != "sqlite")
     except Exception as exc:  # sqlalchemy raises many kinds; one line for the user
-        raise StudyError(f"cannot open storage {mask_uri(url)!r}: {first_line(exc)}") from None
+        raise StudyError(f"cannot open storage {parsed.masked!r}: {first_line(exc)}") from None
 
 
 def _rdb_storage(url: str, heartbeat_s: int, pre_ping: bool,

@@ -36,6 +36,7 @@ from tuner.sim.scenarios import Scenario
 from tuner.tracking import tags as T
 from tuner.tracking.uris import mask_uri
 from tuner.sim.physics import load_physics
+from tuner.optimize.trial_record import TrialRecord
 
 STUDY_ATTRS = (
     "algorithm", "regime", "objectives", "holdout_datasets", "train_datasets", "scans_dir",
@@ -125,7 +126,7 @@ def _initialise(study: optuna.Study, config: StudyConfig, split: Split,
     from search_spaces import paper_default_params
 
     study.enqueue_trial(paper_default_params(config.algorithm),
-                        user_attrs={"paper_default": True})
+                        user_attrs=TrialRecord(paper_default=True).to_user_attrs())
     attrs = study_attrs(config, split, tracking_uri)
     for key, value in sorted(attrs.items(), key=lambda item: item[0] == INIT_MARKER):
         study.set_user_attr(key, value)
@@ -192,7 +193,7 @@ def resumed_split(study: optuna.Study, scenarios: Sequence[Scenario]) -> Split:
 def paper_default_trial(study: optuna.Study) -> optuna.trial.FrozenTrial | None:
     """The enqueued paper-default trial, if it completed."""
     for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
-        if trial.user_attrs.get("paper_default"):
+        if TrialRecord.from_trial(trial).is_paper_default:
             return trial
     return None
 

@@ -26,6 +26,7 @@ from algorithms.config import plain
 from tuner.optimize.config import StudyConfig
 from tuner.optimize.objective import Objective
 from tuner.wafer.campaign import WaferRun, expected_seconds_per_wafer, run_wafer
+from tuner.optimize.trial_record import TrialRecord
 
 #: First wafer number of the held-out wafers (training wafers count from 0).
 HELDOUT_WAFER_BASE = 1000
@@ -77,9 +78,9 @@ class WaferObjective(Objective):
 
         params = suggest(self.config.algorithm, trial)
         aligner_params = make_aligner(self.config.algorithm, params.model_dump()).params
-        trial.set_user_attr("aligner_params", aligner_params.model_dump(mode="json"))
-        if "paper_default" not in trial.user_attrs:  # trial 0 is enqueued with it set
-            trial.set_user_attr("paper_default", False)
+        enqueued = TrialRecord.from_trial(trial)  # trial 0 is enqueued as the paper default
+        TrialRecord(aligner_params=aligner_params.model_dump(mode="json"),
+                    paper_default=enqueued.is_paper_default).write(trial)
         state = "FAIL"
         done: list[dict[str, Any]] = []  # die rows as wafers finish: a pruned trial keeps them
         try:
@@ -93,8 +94,8 @@ class WaferObjective(Objective):
                         raise optuna.TrialPruned(f"pruned after {index} wafers")
             metrics: dict[str, Any] = wafer_metrics(done, self.config.failure_cost_s)
             metrics.update(self._heldout_wafer_metrics(aligner_params.model_dump()))
-            for key, value in metrics.items():
-                trial.set_user_attr(key, plain(value, finite=True))
+            TrialRecord(metrics={key: plain(value, finite=True)
+                                 for key, value in metrics.items()}).write(trial)
             state = "COMPLETE"
             return float(metrics["expected_s_per_wafer"])
         except optuna.TrialPruned:

@@ -18,13 +18,20 @@ from tuner.errors import TrackingError
 HEALTH_TIMEOUT_S = 2.0
 _SCHEMES = ("http", "https", "sqlite", "postgresql", "mysql", "mssql", "file", "databricks")
 
-#: ``scheme://userinfo@`` anywhere in a text (userinfo up to the authority's last ``@``).
-_USERINFO = re.compile(r"(?i)\b([a-z][a-z0-9+.\-]*://)([^\s/?#'\"]*@)")
+#: A URL in a text: ``scheme://`` up to the next blank or quote.
+_URL = re.compile(r"(?i)\b[a-z][a-z0-9+.\-]*://[^\s'\"]*")
+#: ``scheme://user:password@``: the password runs to the URL's *last* ``@``, so one
+#: holding ``/``, ``?``, ``#`` or a stray ``@`` is masked whole.
+_USERINFO = re.compile(r"(?i)^([a-z][a-z0-9+.\-]*://[^:/@]*:)(.*)@")
 #: ``password=...``-like pairs of a query string, a DSN or a message.
 _SECRET_PAIR = re.compile(
     r"(?i)((?:^|[?&;\s])[^=&;\s'\"]*(?:password|passwd|pwd|secret|token)[^=&;\s'\"]*=)"
-    r"([^&;#\s'\"]*)"
+    r"([^&;\s'\"]*)"
 )
+#: Passwords seen in URLs this process masked, raw and %-decoded; hidden in any later text.
+_KNOWN_SECRETS: set[str] = set()
+#: Shorter remembered passwords are not searched for in free text (they would mask digits).
+_MIN_SECRET_CHARS = 4
 #: Database URI schemes whose server :func:`check_tracking_uri` connects to.
 _DATABASES = ("postgresql", "mysql", "mssql")
 #: SQLAlchemy drivers known to accept a ``connect_timeout`` (s) argument.
@@ -48,18 +55,53 @@ def resolve_tracking_uri(uri: str | None) -> str:
 def mask_uri(uri: str) -> str:
     """Hide passwords in a URL (``user:***@host``, ``?password=***``); others unchanged.
 
-    Works on any text, so a whole error message can be passed: every
-    ``scheme://user:password@`` and every ``password=``/``token=``/``secret=`` pair
-    in it is masked. The rest of the text is kept byte for byte.
+    Works on any text, so a whole error message can be passed. Each URL in it is
+    parsed with SQLAlchemy's ``make_url``; its password (raw and %-decoded) is
+    remembered and hidden wherever it appears in this or a later text (a driver's
+    message may quote it decoded). The userinfo is masked up to the URL's last
+    ``@``, and every ``password=``/``token=``/``secret=`` pair is masked. The rest of
+    the text is kept byte for byte.
     """
+    for url in _URL.findall(uri):
+        remember_secrets(url)
+    text = _URL.sub(lambda match: _mask_one_url(match.group(0)), uri)
+    text = _SECRET_PAIR.sub(r"\1***", text)
+    for secret in sorted(_KNOWN_SECRETS, key=len, reverse=True):
+        text = text.replace(secret, "***")
+    return text
 
-    def userinfo(match: re.Match[str]) -> str:
-        info = match.group(2)[:-1]
-        if ":" not in info:
-            return match.group(0)
-        return f"{match.group(1)}{info.split(':', 1)[0]}:***@"
 
-    return _SECRET_PAIR.sub(r"\1***", _USERINFO.sub(userinfo, uri))
+def remember_secrets(url: str) -> None:
+    """Remember the password and the secret query values of ``url`` (raw and %-decoded).
+
+    :func:`mask_uri` hides them in every text it is given afterwards.
+    """
+    from sqlalchemy.engine import make_url
+
+    found: list[str] = []
+    match = _USERINFO.match(url)
+    if match:
+        found.append(match.group(2))
+    try:
+        parsed = make_url(url)
+    except Exception:  # noqa: BLE001 - not a SQLAlchemy URL: the patterns above suffice
+        parsed = None
+    if parsed is not None:
+        found.append(parsed.password or "")
+        found += [str(v) for k, v in parsed.query.items()
+                  if _SECRET_PAIR.match(f"{k}=") or _SECRET_PAIR.match(f"?{k}=")]
+    found += [value for _, value in _SECRET_PAIR.findall(url)]
+    for secret in found:
+        for form in (secret, urllib.parse.unquote(secret), urllib.parse.quote(secret, safe="")):
+            if len(form) >= _MIN_SECRET_CHARS and form != "***":
+                _KNOWN_SECRETS.add(form)
+
+
+def _mask_one_url(url: str) -> str:
+    match = _USERINFO.match(url)
+    if not match:
+        return url
+    return f"{match.group(1)}***@{url[match.end():]}"
 
 
 def sqlite_file(url: str) -> Path | None:
@@ -173,21 +215,6 @@ def _default_postgresql_driver() -> str:
     import sqlalchemy
 
     return sqlalchemy.engine.make_url("postgresql://").get_dialect().driver
-
-
-def absolute_url(url: str) -> str:
-    """A storage or tracking URL with a relative SQLite or journal path made absolute.
-
-    ``sqlite:///runs/optuna.db`` -> ``sqlite:////<cwd>/runs/optuna.db`` (query kept),
-    ``journal:runs/j.log`` -> ``journal:/<cwd>/runs/j.log``; others unchanged.
-    """
-    if url.startswith("journal:"):
-        return "journal:" + str(Path(url[len("journal:"):]).resolve())
-    path = sqlite_file(url)
-    if path is None or path.is_absolute():
-        return url
-    query = urllib.parse.urlsplit(url).query
-    return f"sqlite:///{path.resolve()}" + (f"?{query}" if query else "")
 
 
 def _probe_database(uri: str) -> None:
