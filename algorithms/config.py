@@ -353,6 +353,40 @@ def yaml_problem(exc: yaml.YAMLError) -> str:
     return f"{where}: {problem}"
 
 
+class _NoAliasLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` refusing aliases: an alias bomb (``*a`` nested) cannot expand."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, f"YAML alias *{event.anchor} is not allowed in aligntune files "
+                "(write the value out)", event.start_mark)
+        return super().compose_node(parent, index)
+
+
+def safe_load_yaml(text: str) -> Any:
+    """``yaml.safe_load`` without aliases (see :class:`_NoAliasLoader`).
+
+    Raises:
+        yaml.YAMLError: invalid YAML, or an alias.
+    """
+    return yaml.load(text, Loader=_NoAliasLoader)  # noqa: S506 - a SafeLoader subclass
+
+
+def check_overrides(algorithm: str, overrides: Mapping[str, Any], where: str) -> AlignerParams:
+    """Strictly validate parameter overrides of ``algorithm`` over its defaults.
+
+    The same rules as an exported config (:func:`config_from_mapping`): no string
+    for a number, no unknown name.
+
+    Raises:
+        ConfigError: an unknown aligner or parameter, or a bad value (named).
+    """
+    defaults = REGISTRY[algorithm].Params().model_dump()
+    return _validate_params(algorithm, {**defaults, **dict(overrides)}, where)
+
+
 def parse_config(text: str, source: str = "<string>") -> ConfigFile:
     """Parse config YAML text (``yaml.safe_load``) into a :class:`ConfigFile`.
 
@@ -360,7 +394,7 @@ def parse_config(text: str, source: str = "<string>") -> ConfigFile:
         ConfigError: invalid YAML or an invalid config (see :func:`config_from_mapping`).
     """
     try:
-        data = yaml.safe_load(text)
+        data = safe_load_yaml(text)
     except yaml.YAMLError as exc:
         raise ConfigError(f"{source}: not valid YAML{yaml_problem(exc)}") from None
     return config_from_mapping(data, source)

@@ -7,6 +7,7 @@ and what was expected, and exits with status :data:`EXIT_USAGE` (no traceback).
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable
 from typing import NoReturn, TypeVar
 
@@ -66,9 +67,28 @@ def non_negative_float(text: str) -> float:
     return value
 
 
+def finite_non_negative_float(text: str) -> float:
+    """An argparse type: a finite number >= 0 (``inf`` and ``nan`` refused)."""
+    value = non_negative_float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"got {value}; expected a finite number >= 0")
+    return value
+
+
 def comma_list(text: str) -> list[str]:
-    """An argparse type: ``a, b,c`` -> ``["a", "b", "c"]`` (empty items dropped)."""
-    return [item.strip() for item in text.split(",") if item.strip()]
+    """An argparse type: ``a, b,c`` -> ``["a", "b", "c"]`` (empty items dropped, none at all refused)."""
+    items = [item.strip() for item in text.split(",") if item.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError(f"{text!r} names nothing; expected comma-separated names")
+    return items
+
+
+def port_number(text: str) -> int:
+    """An argparse type: a TCP port, 0 (any free port) to 65535."""
+    value = int_at_least(0)(text)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"got {value}; expected a TCP port 0-65535")
+    return value
 
 
 def number_pair(text: str, convert: Callable[[str], T], expected: str) -> tuple[T, T]:

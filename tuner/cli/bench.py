@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from algorithms.errors import AligntuneError
-from tuner.cli.args import int_at_least, non_negative_float
+from tuner.cli.args import int_at_least, non_negative_float, port_number
 from tuner.errors import CliError
 
 #: Moves ``--dry-run`` and the pre-flight check plan: the seed cross-scan's first sweep
@@ -177,7 +177,7 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", required=True, help="scenario id, e.g. scan_01_x060_y060")
     p.add_argument("--scans", type=Path, help="scan CSV folder (default bundled)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    p.add_argument("--port", type=int_at_least(0), default=5025,
+    p.add_argument("--port", type=port_number, default=5025,
                    help="TCP port (default 5025; 0 picks a free one)")
     p.add_argument("--fault", action="append", metavar="KIND:VALUE[:PREFIX]",
                    help="inject delay:S, drop:N, garble:N or close:N (repeatable)")

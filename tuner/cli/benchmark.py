@@ -13,6 +13,7 @@ from tuner.cli.args import (
     add_tracking_options,
     comma_list,
     noise_pair,
+    finite_non_negative_float,
     non_negative_float,
     positive_int,
 )
@@ -114,14 +115,17 @@ def read_config_file(path: Path | None, algorithms: list[str]) -> dict[str, dict
         return configs
     import yaml
 
-    from algorithms.config import yaml_problem
+    from algorithms.config import check_overrides, safe_load_yaml, yaml_problem
 
     try:
-        data = yaml.safe_load(path.read_text())
+        data = safe_load_yaml(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise CliError(
             f"cannot read --config {str(path)!r}: {exc.strerror}; expected a YAML file"
         ) from None
+    except UnicodeDecodeError as exc:
+        raise CliError(f"cannot read --config {str(path)!r}: not UTF-8 text ({exc.reason}); "
+                       "expected a YAML file") from None
     except yaml.YAMLError as exc:
         raise CliError(f"--config {str(path)!r} is not valid YAML{yaml_problem(exc)}") from None
     if isinstance(data, dict) and "algorithm" in data and "params" in data:
@@ -135,6 +139,7 @@ def read_config_file(path: Path | None, algorithms: list[str]) -> dict[str, dict
 
     for name, params in data.items():
         make_aligner(name, params)  # validates: ConfigError names field and value
+        check_overrides(name, params, f"--config {str(path)!r}: {name}")  # strictly, as exports
         if name in configs:
             configs[name] = dict(params)
     return configs
@@ -255,7 +260,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--noise", type=noise_pair, default=(0.0, 0.0),
                    help="meter noise REL,ABS_W on measurements (default 0,0: the paper's card; "
                         "under noise every aligner runs every seed)")
-    p.add_argument("--failure-cost-s", type=non_negative_float, default=60.0,
+    p.add_argument("--failure-cost-s", type=finite_non_negative_float, default=60.0,
                    help="seconds per failed die in the expected-seconds table (default 60)")
     add_tracking_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")

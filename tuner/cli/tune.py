@@ -13,7 +13,9 @@ from tuner.cli.args import (
     add_compute_option,
     add_tracking_options,
     comma_list,
+    finite_non_negative_float,
     noise_pair,
+    non_negative_int,
     non_negative_float,
     positive_int,
 )
@@ -50,7 +52,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                    help=f"Optuna storage URL or journal:PATH (default {DEFAULT_STORAGE})")
     p.add_argument("--sampler", default="tpe", help="tpe, gp, cmaes, random or nsga2")
     p.add_argument("--pruner", default="median", help="median, halving or none")
-    p.add_argument("--seed", type=int, default=0, help="sampler and hold-out seed")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="sampler and hold-out seed")
     p.add_argument("--scans", type=Path,
                    help="folder of scan CSVs (default: the tuning suite, the bundled eight "
                         "plus 36 generated scans, written once under $ALIGNTUNE_CACHE_DIR)")
@@ -66,7 +68,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                         "(the paper's data-profile score)")
     p.add_argument("--objectives", type=comma_list, default=None,
                    help="'success,time' for a Pareto front (overrides --objective)")
-    p.add_argument("--failure-cost-s", type=non_negative_float, default=60.0,
+    p.add_argument("--failure-cost-s", type=finite_non_negative_float, default=60.0,
                    help="seconds charged per failed alignment (default 60: one operator rescue)")
     p.add_argument("--min-success", type=_fraction, default=None,
                    help="configs whose 95 %% success lower bound is below P are infeasible "

@@ -6,7 +6,7 @@ import argparse
 from datetime import datetime
 from pathlib import Path
 
-from tuner.cli.args import add_compute_option, add_tracking_options, positive_int
+from tuner.cli.args import add_compute_option, add_tracking_options, non_negative_int, positive_int
 from tuner.errors import CliError
 
 
@@ -76,19 +76,20 @@ def cmd_wafer(args: argparse.Namespace) -> int:
     print(f"wrote {out_dir}/: dies.csv, summary.csv, " + ", ".join(p.name for p in maps))
     if tracking_uri is not None:
         from tuner.tracking import tags as T
-        from tuner.tracking.tracker import log_benchmark_run
+        from tuner.tracking.benchmark_run import BenchmarkRun, table_metrics
         from tuner.tracking.uris import mask_uri
 
         numeric = summary.drop(columns=["prior", "wafer"]).groupby(
-            ["algorithm", "regime"], as_index=False).mean()
-        run_id = log_benchmark_run(
-            tracking_uri, out_dir, numeric,
-            tags={T.OUT_DIR: str(out_dir), "aligntune.wafer": "true"},
+            ["algorithm", "regime"], as_index=False).mean(numeric_only=True)
+        with BenchmarkRun(
+            tracking_uri, out_dir.name,
+            tags={T.OUT_DIR: str(out_dir.resolve()), "aligntune.wafer": "true"},
             params={"algorithm": args.algorithm, "regime": args.regime, "prior": args.prior,
                     "wafers": args.wafers, "dies": args.dies, "seed": args.seed,
                     "compute": args.compute, "config": str(args.config or "defaults")},
-        )
-        print(f"MLflow run {run_id} in experiment 'benchmark' at {mask_uri(tracking_uri)}")
+        ) as run:
+            run.log_files(out_dir, table_metrics(numeric, ["algorithm", "regime"]))
+        print(f"MLflow run {run.run_id} in experiment 'benchmark' at {mask_uri(tracking_uri)}")
     return 0
 
 
@@ -102,7 +103,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--regime", default="HS-NH", help="regime name (default HS-NH)")
     p.add_argument("--wafers", type=positive_int, default=1, help="wafers (default 1)")
     p.add_argument("--dies", type=positive_int, default=200, help="dies per wafer (default 200)")
-    p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="campaign seed (default 0)")
     p.add_argument("--prior", choices=PRIORS, default="affine", help="spatial prior")
     p.add_argument("--out", type=Path, help="output folder (default runs/wafers/<time>)")
     add_compute_option(p)

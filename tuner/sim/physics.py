@@ -76,7 +76,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, model_validator
 
 from algorithms.errors import ConfigError
 from algorithms.motion import MotionModel
@@ -211,10 +211,10 @@ class PhysicsConfig(BaseModel):
     realistic model.
     """
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     name: str = Field("custom", description="label recorded with results and exports")
-    hysteresis: bool = Field(False, description="P-I hysteresis on (False: linear axis)")
+    hysteresis: StrictBool = Field(False, description="P-I hysteresis on (False: linear axis)")
     thresholds_v: tuple[float, ...] = Field(
         (0.0,), description="play thresholds r_i in V, r_0 = 0, strictly increasing"
     )
@@ -225,7 +225,7 @@ class PhysicsConfig(BaseModel):
     model_error: float = Field(
         0.0, ge=0.0, le=0.5, description="relative error of the controller's P-I weights"
     )
-    forward_calibration: bool = Field(
+    forward_calibration: StrictBool = Field(
         True, description="reset/approach drive through the model's rising-branch inverse"
     )
     creep_gamma: float = Field(0.0, ge=0.0, le=0.1, description="creep per decade of time")
@@ -321,12 +321,26 @@ def load_physics(spec: str | Path | PhysicsConfig | None) -> PhysicsConfig:
         )
     import yaml
 
+    from algorithms.config import safe_load_yaml, yaml_problem
+
     try:
-        data: Any = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise PhysicsConfigError(f"physics file {text!r} could not be read: {exc}") from None
+        data: Any = safe_load_yaml(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise PhysicsConfigError(f"physics file {text!r} could not be read: "
+                                 f"{exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise PhysicsConfigError(f"physics file {text!r} is not UTF-8 text ({exc.reason}); "
+                                 "expected YAML") from None
+    except yaml.YAMLError as exc:
+        raise PhysicsConfigError(f"physics file {text!r} is not valid YAML"
+                                 f"{yaml_problem(exc)}") from None
     if not isinstance(data, dict):
-        raise PhysicsConfigError(f"physics file {text!r} must hold a mapping, got {data!r}")
+        raise PhysicsConfigError(f"physics file {text!r} must hold a mapping, got "
+                                 f"{type(data).__name__}")
+    keys = [k for k in data if not isinstance(k, str)]
+    if keys:
+        raise PhysicsConfigError(f"physics file {text!r}: key {keys[0]!r} is not a field name; "
+                                 f"expected some of {', '.join(PhysicsConfig.model_fields)}")
     data.setdefault("name", path.stem)
     try:
         return PhysicsConfig(**data)

@@ -19,6 +19,7 @@ or KILLED (Ctrl-C). What it holds:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING
@@ -120,6 +121,16 @@ class BenchmarkRun:
                                               artifact_file=f"tables/{name}.json")
         self.tracker.log_artifact(self.run_id, Path(out_dir))
 
+    def log_files(self, out_dir: Path, metrics: dict[str, float]) -> None:
+        """Log ``metrics`` (the finite ones) and every file of ``out_dir`` (a wafer campaign)."""
+        import math
+
+        if self.run_id is None:
+            raise RuntimeError("BenchmarkRun.log_files outside its with block")
+        finite = {k: float(v) for k, v in metrics.items() if math.isfinite(float(v))}
+        self.tracker._log_batch(self.run_id, {}, finite, {})
+        self.tracker.log_artifact(self.run_id, Path(out_dir))
+
     def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> bool:
         if self.run_id is None:
@@ -135,6 +146,17 @@ class BenchmarkRun:
             if exc is None:
                 raise
         return False
+
+
+def table_metrics(table: pd.DataFrame, keys: Sequence[str]) -> dict[str, float]:
+    """``<column>/<key values joined by />`` -> value of every numeric column of ``table``."""
+    out = {}
+    for row in table.to_dict("records"):
+        suffix = "/".join(str(row[k]) for k in keys)
+        out.update({f"{name}/{suffix}": float(value) for name, value in row.items()
+                    if name not in keys and isinstance(value, (int, float))
+                    and not isinstance(value, bool)})
+    return out
 
 
 def log_benchmark_run(tracking_uri: str | None, out_dir: Path, summary: pd.DataFrame,

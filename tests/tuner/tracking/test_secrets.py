@@ -17,7 +17,9 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 import uuid
+from urllib.parse import unquote
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +42,11 @@ from tuner.optimize.run import run_study
 
 SECRET = "hunter2"
 PG_HOST, PG_PORT = "127.0.0.1", 5432
+#: Passwords SQLAlchemy accepts in a URL that a pattern on ``user:password@`` misses:
+#: raw ``/``, ``?``, ``#``, a stray ``@``, and %-escapes (the driver sees them decoded).
+NASTY = ("s3cr/etpw", "s3cr?etpw", "s3cr#etpw", "s3cr%40etpw", "s3cr%2Fet%3Fpw", "s3/cr@et")
+#: One password holding all of them, for the end-to-end study (decoded: s3cr/et?pw#x@y/z).
+NASTY_ALL = "s3cr/et?pw#x%40y%2Fz"
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
@@ -111,6 +118,39 @@ def _study_records(study: optuna.Study) -> str:
 )
 def test_mask_uri_keeps_the_url_and_hides_the_secret(text: str, masked: str) -> None:
     assert mask_uri(text) == masked
+
+
+def _forms(password: str) -> list[str]:
+    """The password as typed, %-decoded, and its pieces longer than 3 characters."""
+    from urllib.parse import unquote
+
+    pieces = [p for p in re.split(r"[/?#@%]", unquote(password)) if len(p) > 3]
+    return [password, unquote(password), *pieces]
+
+
+@pytest.mark.parametrize("password", NASTY)
+def test_mask_uri_hides_passwords_with_url_special_characters(password: str) -> None:
+    for scheme in ("postgresql", "postgresql+psycopg2", "mysql", "http"):
+        url = f"{scheme}://u:{password}@127.0.0.1:5432/db"
+        assert mask_uri(url) == f"{scheme}://u:***@127.0.0.1:5432/db"
+        message = mask_uri(f"cannot open storage '{url}': auth failed for {unquote(password)}")
+        assert not [f for f in _forms(password) if f in message], message
+    query = f"sqlite:////tmp/o.db?password={password}&x=1"
+    assert mask_uri(query) == "sqlite:////tmp/o.db?password=***&x=1"
+
+
+@pytest.mark.parametrize("password", NASTY)
+def test_storage_errors_and_the_cli_hide_passwords_with_special_characters(
+        password: str, capsys: pytest.CaptureFixture[str]) -> None:
+    url = f"postgresql+psycopg2://u:{password}@127.0.0.1:1/x"
+    with pytest.raises(AligntuneError) as info:
+        open_storage(url)
+    assert "u:***@127.0.0.1:1/x" in str(info.value)
+    code = main(["tune", "--algorithm", "fix_grad", "--regime", "HS-H", "--trials", "1",
+                 "--storage", url, "--no-tracking", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert not [f for f in _forms(password) if f in err + str(info.value)], err
 
 
 def test_one_line_joins_lines_and_masks() -> None:
@@ -185,7 +225,7 @@ def _postgres_urls() -> tuple[str, str]:
     ``url`` is the bare ``postgresql://`` a user types (the CLI picks the driver);
     ``driver_url`` names the installed driver, for Optuna calls made directly.
     """
-    url = f"postgresql://postgres:{SECRET}@{PG_HOST}:{PG_PORT}/test"
+    url = f"postgresql://postgres:{NASTY_ALL}@{PG_HOST}:{PG_PORT}/test"
     driver_url = url
     try:
         import psycopg  # noqa: F401  (SQLAlchemy 2.1's default PostgreSQL driver)
@@ -241,9 +281,12 @@ def test_postgres_study_leaks_the_password_nowhere(
     assert records["attrs"]["tracking_uri"] == mask_uri(tracking)
     parent = [r for r in records["mlflow"] if r.startswith("aligntune.storage=")]
     assert parent == [f"aligntune.storage={mask_uri(storage)}"]
-    assert SECRET not in records["study"]
-    assert not [r for r in records["mlflow"] if SECRET in r]
-    assert SECRET not in records["yaml"]
-    assert SECRET not in captured.out and SECRET not in captured.err
-    assert not [r.getMessage() for r in caplog.records if SECRET in r.getMessage()]
-    assert _files_holding(tmp_path, SECRET) == []
+    assert yaml.safe_load(records["yaml"])["provenance"]["storage"].startswith(
+        "postgresql://postgres:***@")
+    for secret in (SECRET, *_forms(NASTY_ALL)):
+        assert secret not in records["study"]
+        assert not [r for r in records["mlflow"] if secret in r]
+        assert secret not in records["yaml"]
+        assert secret not in captured.out and secret not in captured.err
+        assert not [r.getMessage() for r in caplog.records if secret in r.getMessage()]
+        assert _files_holding(tmp_path, secret) == []

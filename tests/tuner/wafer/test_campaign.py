@@ -93,3 +93,24 @@ def test_bad_wafer_input_is_one_line_and_exit_2(
     lines = err.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_wafer_cli_with_tracking_logs_one_finished_run(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    from mlflow import MlflowClient
+
+    out, uri = tmp_path / "w", f"sqlite:///{tmp_path / 'm.db'}"
+    code, stdout, err = _run(capsys, "wafer", "--algorithm", "peak_fit", "--regime", "HS-H",
+                             "--wafers", "1", "--dies", "5", "--out", str(out),
+                             "--tracking-uri", uri, "--compute", "excluded", "--quiet")
+    assert code == 0, err
+    assert "Traceback" not in err and "MLflow run" in stdout
+    client = MlflowClient(uri)
+    experiment = client.get_experiment_by_name("benchmark")
+    [run] = client.search_runs([experiment.experiment_id])
+    assert run.info.status == "FINISHED"
+    assert run.data.tags["aligntune.wafer"] == "true"
+    assert run.data.metrics["total_time_s/peak_fit/HS-H"] > 0
+    logged = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert {"dies.csv", "summary.csv"} <= logged
