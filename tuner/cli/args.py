@@ -7,6 +7,7 @@ and what was expected, and exits with status :data:`EXIT_USAGE` (no traceback).
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 from collections.abc import Callable
 from typing import NoReturn, TypeVar
@@ -28,6 +29,34 @@ def one_line(text: str) -> str:
     """
     lines = [line.strip() for line in str(text).splitlines() if line.strip()]
     return mask_uri("; ".join(lines))
+
+
+#: errno values of a write the machine refused: no space, quota, read-only, permission.
+_DISK_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG)
+#: What SQLite (through SQLAlchemy) says for the same causes.
+_DISK_WORDS = ("database or disk is full", "attempt to write a readonly database",
+               "disk i/o error")
+
+
+def disk_problem(exc: BaseException) -> str | None:
+    """One line for an error caused by a full or refused disk (in ``exc`` or its causes), else None.
+
+    Names the file when the error does; the work already written elsewhere is kept.
+    """
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, OSError) and exc.errno in _DISK_ERRNOS:
+            where = f" writing {str(exc.filename)!r}" if exc.filename else ""
+            return (f"{exc.strerror or exc}{where}; expected a writable folder with free space "
+                    "(nothing incomplete is left under the final name)")
+        text = str(exc).lower()
+        word = next((w for w in _DISK_WORDS if w in text), None)
+        if word is not None:
+            return (f"the database refused a write ({word}); expected a writable folder with "
+                    "free space (committed trials and runs are kept)")
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 class Parser(argparse.ArgumentParser):

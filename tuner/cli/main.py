@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from algorithms.errors import AligntuneError
 from tuner.cli import bench, benchmark, catalog, compare, export, scans, tune, wafer
-from tuner.cli.args import EXIT_USAGE, Parser, one_line
+from tuner.cli.args import EXIT_USAGE, Parser, disk_problem, one_line
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,9 +45,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except AligntuneError as exc:
         print(f"aligntune: error: {one_line(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("aligntune: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # a command may say what was kept
+        print(f"aligntune: {one_line(str(exc)) or 'interrupted'}", file=sys.stderr)
         return 130
+    except Exception as exc:  # noqa: BLE001 - only a full disk or a refused write is caught
+        problem = disk_problem(exc)
+        if problem is None:
+            raise
+        print(f"aligntune: error: {one_line(problem)}", file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":

@@ -229,8 +229,9 @@ def _run(args: argparse.Namespace, config: Any) -> None:
     from tqdm import tqdm
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)  # the bar and the report say it all
+    drop_interrupt_tracebacks()
 
-    from tuner.optimize.run import run_study
+    from tuner.optimize.run import drop_interrupt_tracebacks, run_study
 
     preflight(config, args.tracking_uri, not args.no_tracking)
     with tqdm(total=args.trials, desc=config.name, unit="trial", disable=args.quiet,
@@ -243,9 +244,8 @@ def _run(args: argparse.Namespace, config: Any) -> None:
                                 tracking=not args.no_tracking, progress=progress)
         except KeyboardInterrupt:
             bar.close()
-            print(f"aligntune: interrupted; completed trials of {config.name!r} are kept, "
-                  "rerun the same command to resume", file=sys.stderr)
-            raise
+            raise KeyboardInterrupt(f"interrupted; completed trials of {config.name!r} are "
+                                    "kept, rerun the same command to resume") from None
     print(report(outcome))
 
 

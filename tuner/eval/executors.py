@@ -169,7 +169,10 @@ def unique_by_key(
 _LOCAL_STATE: dict[str, Any] = {}
 
 
-def _init_local(setup: SetupFn, shared: Any) -> None:
+def _init_local(setup: SetupFn, shared: Any, parent_pid: int | None = None) -> None:
+    from tuner.eval.lifeline import die_with_parent
+
+    die_with_parent(parent_pid)
     limit_threads()
     _LOCAL_STATE["state"] = setup(shared)
 
@@ -201,7 +204,8 @@ class LocalExecutor(Executor):
                 yield task, run(state, task)
             return
         spawn = get_context("spawn")
-        with ProcessPoolExecutor(self.jobs, spawn, _init_local, (setup, shared)) as pool:
+        with ProcessPoolExecutor(self.jobs, spawn, _init_local,
+                                 (setup, shared, os.getpid())) as pool:
             futures = {pool.submit(_call_local, run, task): task for task in _ordered(tasks, first)}
             for future in as_completed(futures):
                 yield futures[future], future.result()

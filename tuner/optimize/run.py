@@ -12,6 +12,7 @@ results and Optuna's history and importance plots.
 from __future__ import annotations
 
 import math
+import os
 import time
 import warnings
 from collections.abc import Callable
@@ -165,6 +166,24 @@ def name_metrics(study: optuna.Study, objectives: tuple[str, ...] | list[str]) -
         study.set_metric_names(names)
 
 
+def drop_interrupt_tracebacks() -> None:
+    """Keep Optuna from logging a Ctrl-C'd trial's traceback (the CLI says it in one line).
+
+    Optuna logs a trial that raised ``KeyboardInterrupt`` as failed, with the
+    whole traceback, before re-raising it. The filter sits on Optuna's handlers,
+    which every ``optuna.*`` logger propagates to.
+    """
+    import logging
+
+    def no_interrupt(record: logging.LogRecord) -> bool:
+        return not (record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt))
+
+    for handler in logging.getLogger("optuna").handlers:
+        if no_interrupt not in handler.filters and not any(
+                getattr(f, "__name__", "") == "no_interrupt" for f in handler.filters):
+            handler.addFilter(no_interrupt)
+
+
 def _close_abandoned_parent_runs(tracker: Any) -> None:
     """End the parent runs of this study's dead invocations; a tracking error only warns."""
     try:
@@ -202,7 +221,7 @@ def _counting_callback(done: Any, slot: int, progress: Callable[[int, int], None
 
 def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
                  tracking_uri: str | None, parent_run_id: str | None, done: Any,
-                 verbosity: int = optuna.logging.WARNING) -> None:
+                 verbosity: int = optuna.logging.WARNING, parent_pid: int | None = None) -> None:
     """One worker process: load the study and run its share of trials.
 
     ``done`` is a lock-free shared array; this worker writes only
@@ -211,6 +230,9 @@ def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
     """
     import signal
 
+    from tuner.eval.lifeline import die_with_parent
+
+    die_with_parent(parent_pid)  # a SIGKILLed parent leaves no worker computing
     import torch
 
     from tuner.tracking.tracker import Tracker
@@ -247,7 +269,7 @@ def _run_workers(config: StudyConfig, n_trials: int, n_workers: int, tracking_ur
     workers = [
         context.Process(target=_worker_main, daemon=False, name=f"aligntune-worker-{i}",
                         args=(config, share, i, tracking_uri, parent_run_id, shared,
-                              optuna.logging.get_verbosity()))
+                              optuna.logging.get_verbosity(), os.getpid()))
         for i, share in enumerate(shares) if share
     ]
     for worker in workers:

@@ -1,0 +1,71 @@
+"""Worker processes die with their parent: no orphan keeps computing after a SIGKILL.
+
+:func:`die_with_parent` is called first thing in a worker (a process pool's
+initialiser, a tune worker's entry point). On Linux it asks the kernel for a
+parent-death signal (``prctl(PR_SET_PDEATHSIG, SIGKILL)`` through ctypes); on
+every platform it also starts a daemon thread that polls the parent's pid and
+kills the worker when the parent is gone (the fallback where ``prctl`` is
+missing, and a second guard: the kernel's signal follows the parent *thread*
+that started the worker).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import signal
+import sys
+import threading
+import time
+
+#: ``PR_SET_PDEATHSIG`` of ``<linux/prctl.h>``.
+PR_SET_PDEATHSIG = 1
+#: How often the watchdog thread looks at the parent's pid, s.
+WATCH_INTERVAL_S = 1.0
+
+
+def _set_parent_death_signal() -> bool:
+    """Ask Linux to SIGKILL this process when its parent exits; False where unsupported."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _parent_gone(parent_pid: int) -> bool:
+    """The parent exited: this process was re-parented (to init or a subreaper)."""
+    return os.getppid() != parent_pid
+
+
+def _watch(parent_pid: int, interval_s: float) -> None:
+    while True:
+        time.sleep(interval_s)
+        if _parent_gone(parent_pid):
+            os.kill(os.getpid(), signal.SIGKILL)
+
+
+def die_with_parent(parent_pid: int | None = None,
+                    interval_s: float = WATCH_INTERVAL_S) -> bool:
+    """Make this (worker) process die when ``parent_pid`` exits.
+
+    Args:
+        parent_pid: the process that started this one (None: the current parent);
+            pass the pid the parent read itself, so a parent that died before this
+            call is noticed.
+        interval_s: the watchdog's polling interval, s.
+
+    Returns:
+        True if the kernel's parent-death signal is set (Linux), False when only
+        the watchdog guards the process.
+    """
+    parent_pid = os.getppid() if parent_pid is None else parent_pid
+    kernel = _set_parent_death_signal()
+    if _parent_gone(parent_pid):  # the parent died before the signal was set
+        os._exit(1)
+    threading.Thread(target=_watch, args=(parent_pid, interval_s), daemon=True,
+                     name="aligntune-parent-watch").start()
+    return kernel
