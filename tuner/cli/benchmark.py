@@ -209,19 +209,22 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                     "noise": ",".join(f"{v:g}" for v in args.noise),
                     "failure_cost_s": args.failure_cost_s},
         )
+    from tuner.report.folders import staged_folder
+
     with run as tracked:
         try:
-            output = run_benchmark(
-                configs,
-                scenarios,
-                out_dir,
-                settings,
-                seeds=list(range(args.seeds)),
-                save_paths=args.save_paths,
-                progress=not args.quiet,
-                executor=executor,
-                failure_cost_s=args.failure_cost_s,
-            )
+            with staged_folder(out_dir) as stage:  # out_dir gets all the files or none
+                output = run_benchmark(
+                    configs,
+                    scenarios,
+                    stage,
+                    settings,
+                    seeds=list(range(args.seeds)),
+                    save_paths=args.save_paths,
+                    progress=not args.quiet,
+                    executor=executor,
+                    failure_cost_s=args.failure_cost_s,
+                )
         finally:
             executor.close()
         print((out_dir / "summary.md").read_text())

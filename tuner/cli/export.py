@@ -43,12 +43,18 @@ def cmd_export(args: argparse.Namespace) -> int:
             )
         if args.against is not None:
             raise CliError("--against gates one study; expected it with --study-name, not --all")
+        if args.out is not None and args.out.exists() and not args.out.is_dir():
+            raise CliError(f"--out {str(args.out)!r} is a file; --all writes a folder of "
+                           "configs (expected a folder, new or existing)")
         index = export_all(args.storage, args.out or DEFAULT_EXPORT_DIR, args.force,
                            args.tracking_uri, args.allow_regression)
         print(index.summary())
         return 0
     if not args.study_name:
         raise CliError("expected --study-name NAME (or --all)")
+    if args.out is not None and args.out.is_dir():
+        raise CliError(f"--out {str(args.out)!r} is a folder; expected the config file to "
+                       "write (e.g. runs/exports/NAME.yaml)")
     from tuner.errors import GateError
 
     try:

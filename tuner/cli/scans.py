@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from tuner.cli.args import int_at_least
+from tuner.errors import CliError
 
 
 def _families(text: str) -> list[str]:
@@ -51,21 +52,46 @@ def add_parser(subparsers: Any) -> None:
 
 def run_scans_generate(args: argparse.Namespace) -> int:
     """Write the world; print one line naming the folder, count and families."""
+    from tuner.report.folders import staged_folder
     from tuner.sim.world import write_tuning_suite, write_world
 
-    if args.tuning_suite:
-        manifest = write_tuning_suite(args.out, args.n, args.seed, args.families)
-    else:
-        manifest = write_world(args.out, args.n, args.seed, args.families)
+    if args.out.exists() and not args.out.is_dir():
+        raise CliError(f"--out {str(args.out)!r} is a file; expected a folder (new or existing)")
+    write = write_tuning_suite if args.tuning_suite else write_world
+    with staged_folder(args.out) as stage:  # every scan and the manifest, or nothing
+        manifest = args.out / write(stage, args.n, args.seed, args.families).name
     families = ",".join(args.families) if args.families else "all families"
     print(f"wrote {args.n} scans (seed {args.seed}, {families}) and {manifest}",
           file=sys.stdout)
     return 0
 
 
+#: The manifest knobs each family's panel title reads.
+_KNOBS = {"elliptic": ("ellipticity", "rotation_deg"), "fringes": ("ripple_depth",
+          "ripple_period_v"), "skew": ("asymmetry",), "near_edge": ("peak_x_v", "peak_y_v"),
+          "dim": ("peak_power_w", "noise_floor_w")}
+
+
+def _manifest_scan(folder: Path, row: Any) -> Path:
+    """The scan file a manifest row names, kept inside the manifest's folder.
+
+    Raises:
+        CliError: a row without a ``file`` or ``family``, or a path out of ``folder``.
+    """
+    if not isinstance(row, dict) or not isinstance(row.get("file"), str) or not isinstance(
+            row.get("family"), str):
+        raise CliError(f"{folder / 'manifest.yaml'}: scan entry {row!r}; expected a mapping "
+                       "with 'file' and 'family'")
+    path = (folder / row["file"]).resolve()
+    if not path.is_relative_to(folder.resolve()):
+        raise CliError(f"{folder / 'manifest.yaml'}: file {row['file']!r} is outside the "
+                       "folder; expected a scan file inside it")
+    return path
+
+
 def _knob_label(row: dict[str, Any]) -> str:
     """The family's own knob and the meter noise, for a panel title."""
-    p = row.get("params") or {}
+    p = row.get("params") if isinstance(row.get("params"), dict) else {}
     lobe, mode = p.get("secondary_lobe") or {}, p.get("higher_order") or {}
     own = {
         "elliptic": lambda: f"e {p['ellipticity']:.2f}, rot {p['rotation_deg']:.0f} deg",
@@ -76,6 +102,8 @@ def _knob_label(row: dict[str, Any]) -> str:
         "near_edge": lambda: f"peak ({p['peak_x_v']:.0f}, {p['peak_y_v']:.0f}) V",
         "dim": lambda: f"peak {p['peak_power_w'] / p['noise_floor_w']:.0f} x floor",
     }.get(row["family"], lambda: f"MFD {p.get('mfd_um', float('nan')):.1f} um")
+    if not all(isinstance(p.get(k), (int, float)) for k in _KNOBS.get(row["family"], ())):
+        own = lambda: f"{row['family']} (knobs not recorded)"  # noqa: E731 - hand-written manifest
     return f"{own()}, noise {100 * p.get('meter_noise_rel', float('nan')):.1f} %"
 
 
@@ -93,6 +121,7 @@ def run_scans_plot(args: argparse.Namespace) -> int:
 
     by_family: dict[str, list[dict[str, Any]]] = {}
     for row in read_manifest(args.scans):
+        _manifest_scan(args.scans, row)
         by_family.setdefault(row["family"], []).append(row)
     k = args.per_family
     fig, axes = plt.subplots(k, len(by_family), figsize=(2.5 * len(by_family), 2.55 * k + 0.6),
@@ -107,7 +136,7 @@ def run_scans_plot(args: argparse.Namespace) -> int:
             if r >= len(items):
                 ax.axis("off")
                 continue
-            scan = read_scan(args.scans / items[r]["file"])
+            scan = read_scan(_manifest_scan(args.scans, items[r]))
             order = np.lexsort((scan.x_v, scan.y_v))
             xs_v, ys_v = np.unique(scan.x_v), np.unique(scan.y_v)
             grid = scan.power_w[order].reshape(ys_v.size, xs_v.size)

@@ -32,6 +32,7 @@ import numpy as np
 from scipy.interpolate import RBFInterpolator
 
 from algorithms.files import atomic_write
+from tuner.errors import ScanFormatError
 from tuner.sim.scans import Scan
 
 #: Size of the global simulation domain per axis, in volts (paper 3.3.1).
@@ -131,6 +132,11 @@ def _global_axis_v() -> np.ndarray:
     return np.arange(DOMAIN_V + 1, dtype=float)
 
 
+#: Most scan points :func:`reconstruct` fits: the dense RBF system holds points**2
+#: floats, so memory and time grow with the square of the count (docs/bad_input.md).
+MAX_SCAN_POINTS = 2500
+
+
 def reconstruct(
     scan: Scan,
     epsilon: float = 0.01,
@@ -174,6 +180,11 @@ def reconstruct(
     """
     params = ReconstructionParams(epsilon, smoothing, taper_v, extrapolation, floor_percentile)
     power_w = np.asarray(scan.power_w, dtype=float)
+    if power_w.size > MAX_SCAN_POINTS:
+        raise ScanFormatError(
+            f"{scan.name}: {power_w.size} points; the RBF ground truth serves at most "
+            f"{MAX_SCAN_POINTS} (its memory grows with the square of the count); expected a "
+            "coarser raster, e.g. 31 x 31 at 4 V")
     shift_x_v, shift_y_v = centre_shift_v(scan)
     x_v = np.asarray(scan.x_v, dtype=float) + shift_x_v
     y_v = np.asarray(scan.y_v, dtype=float) + shift_y_v
@@ -237,6 +248,9 @@ def _load_cached(path: Path, dataset: str) -> Surface | None:
         return None
     if grid_w.shape != (DOMAIN_V + 1, DOMAIN_V + 1) or len(box_v) != 4:
         return None
+    if not (np.isfinite(grid_w).all() and np.isfinite(box_v).all() and np.isfinite(peak_w)
+            and grid_w.min() >= 0.0 and 0.0 <= grid_w.max() <= peak_w):
+        return None  # a damaged or planted file: rebuilt, never trusted
     grid_w.flags.writeable = False
     return Surface(dataset, grid_w, box_v, peak_w)  # type: ignore[arg-type]
 

@@ -101,6 +101,7 @@ class BenchmarkRun:
         self.run_id: str | None = None
 
     def __enter__(self) -> BenchmarkRun:
+        self.tracker.close_abandoned_parent_runs("benchmark")  # a SIGKILLed benchmark's run
         self.run_id = self.tracker._create_run(self.run_name, self.tags, self.params, {})
         return self
 

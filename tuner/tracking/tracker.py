@@ -151,7 +151,7 @@ class Tracker:
         all_tags = {T.KIND: "study", **process_tags(), **provenance(), **tags}
         return self._create_run(run_name, all_tags, params, {})
 
-    def close_abandoned_parent_runs(self) -> list[str]:
+    def close_abandoned_parent_runs(self, kind: str = "study") -> list[str]:
         """Mark KILLED the RUNNING parent runs whose invocation is gone; return their ids.
 
         An invocation killed outright (SIGKILL, power loss) cannot close its
@@ -162,12 +162,13 @@ class Tracker:
         KILLED, with an ``aligntune.failure`` tag, when that process no longer
         exists (or its pid now belongs to a later process). Runs from other
         hosts, containers or boots, and runs without these tags, are left alone.
+        ``kind`` is the runs' ``aligntune.kind`` tag (``study``; ``benchmark``).
         """
         here = process_identity()
         if here is None:
             return []
         host, boot, namespace = process_tags()[T.HOST], *here.split(":")[:2]
-        query = f"tags.`{T.KIND}` = 'study' and attributes.status = 'RUNNING'"
+        query = f"tags.`{T.KIND}` = '{kind}' and attributes.status = 'RUNNING'"
         closed = []
         with tracking_errors(self.tracking_uri):
             for run in self.client.search_runs([self.experiment_id], query, max_results=1000):

@@ -155,6 +155,13 @@ def check_tracking_uri(uri: str) -> None:
     if scheme in _DATABASES:
         _probe_database(uri)
         return
+    if scheme == "file":
+        folder = Path(urllib.parse.unquote(urllib.parse.urlsplit(uri).path))
+        if not folder.resolve().parent.is_dir():
+            raise TrackingError(
+                f"file tracking URI {mask_uri(uri)!r} points into missing folder "
+                f"{str(folder.resolve().parent)!r}; expected an existing folder")
+        return
     path = sqlite_path(uri)
     if path is not None and not path.resolve().parent.is_dir() and uri != default_uri():
         raise TrackingError(
