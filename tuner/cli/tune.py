@@ -229,9 +229,10 @@ def _run(args: argparse.Namespace, config: Any) -> None:
     from tqdm import tqdm
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)  # the bar and the report say it all
-    drop_interrupt_tracebacks()
 
     from tuner.optimize.run import drop_interrupt_tracebacks, run_study
+
+    drop_interrupt_tracebacks()
 
     preflight(config, args.tracking_uri, not args.no_tracking)
     with tqdm(total=args.trials, desc=config.name, unit="trial", disable=args.quiet,
