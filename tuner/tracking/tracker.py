@@ -350,10 +350,36 @@ def open_client(uri: str) -> MlflowClient:
     if path is not None and uri == default_uri():
         path.parent.mkdir(parents=True, exist_ok=True)  # the default runs/ folder, on first use
     with tracking_errors(uri), _file_lock(path.with_name(path.name + ".lock") if path else None):
+        if path is not None and not path.exists():
+            _create_sqlite_store(uri, path)
         client = MlflowClient(tracking_uri=driver_uri(uri))
         if path is not None:  # first use creates the tables: two processes must not race
             client.search_experiments(max_results=1)
         return client
+
+
+def _create_sqlite_store(uri: str, path: Path) -> None:
+    """Create a new SQLite tracking store under a temporary name, then rename it into place.
+
+    MLflow creates its tables in many migrations; one that fails half-way (a full
+    disk) would leave a store that says "table ... already exists" for ever.
+    Built aside, the store at ``path`` is either complete or absent.
+    """
+    from mlflow import MlflowClient
+
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".new")
+    os.close(fd)
+    tmp = Path(name)
+    query = uri.partition("?")[2]
+    try:
+        tmp.unlink()  # MLflow makes the file itself
+        client = MlflowClient(
+            tracking_uri=f"sqlite:///{tmp.resolve()}" + (f"?{query}" if query else ""))
+        client.search_experiments(max_results=1)
+        os.replace(tmp, path)  # an open connection follows the file (POSIX)
+    finally:
+        tmp.unlink(missing_ok=True)
+
 
 
 @contextlib.contextmanager

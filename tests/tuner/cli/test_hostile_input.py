@@ -344,3 +344,29 @@ def test_a_nan_cached_surface_is_rebuilt_not_trusted(tmp_path: Path) -> None:
     again = cached_surface(scan, cache_dir=tmp_path)
     assert np.isfinite(again.grid_w).all()
     assert np.array_equal(again.grid_w, good.grid_w)
+
+
+# --- bug 10: a tracking store created on a full disk -------------------------------------
+
+
+def test_a_tracking_store_that_fails_while_created_is_not_left_half_made(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import mlflow
+
+    from tuner.errors import TrackingError
+    from tuner.tracking.tracker import open_client
+
+    uri = f"sqlite:///{tmp_path / 'm.db'}"
+    real = mlflow.MlflowClient.search_experiments
+
+    def full(self: object, *args: object, **kwargs: object) -> object:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(mlflow.MlflowClient, "search_experiments", full)
+    with pytest.raises((TrackingError, OSError)):
+        open_client(uri)
+    assert not (tmp_path / "m.db").exists()
+    assert not list(tmp_path.glob(".m.db.*"))
+    monkeypatch.setattr(mlflow.MlflowClient, "search_experiments", real)
+    client = open_client(uri)  # space freed: the store is made whole
+    assert [e.name for e in client.search_experiments()] == ["Default"]
