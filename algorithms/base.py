@@ -27,13 +27,22 @@ class AlignerParams(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
 
+#: Longest value a validation message quotes (a whole document would bury the reason).
+_MAX_VALUE_CHARS = 60
+
+
 def validation_message(error: ValidationError) -> str:
     """Condense a pydantic error into one line naming each field and value."""
     parts = []
     for item in error.errors():
         field = ".".join(str(p) for p in item["loc"]) or "<root>"
-        value = item.get("input")
-        parts.append(f"{field}={value!r}: {item['msg']}")
+        if item["type"] == "missing":  # the input is the enclosing mapping: not worth a dump
+            parts.append(f"{field}: missing (a required field)")
+            continue
+        value = repr(item.get("input"))
+        if len(value) > _MAX_VALUE_CHARS:
+            value = value[:_MAX_VALUE_CHARS - 3] + "..."
+        parts.append(f"{field}={value}: {item['msg']}")
     return "; ".join(parts)
 
 

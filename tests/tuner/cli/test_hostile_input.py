@@ -370,3 +370,19 @@ def test_a_tracking_store_that_fails_while_created_is_not_left_half_made(
     monkeypatch.setattr(mlflow.MlflowClient, "search_experiments", real)
     client = open_client(uri)  # space freed: the store is made whole
     assert [e.name for e in client.search_experiments()] == ["Default"]
+
+
+# --- weak 9: a bad bench file names the reason, not the whole document -----------------------
+
+
+def test_a_bench_file_missing_its_sections_names_them_without_a_dump(tmp_path: Path) -> None:
+    from algorithms.errors import ConfigError
+    from algorithms.hardware.bench import read_bench
+
+    padding = "x" * 800
+    (tmp_path / "b.yaml").write_text(f"driver: ascii\nresource: {padding}\n")
+    with pytest.raises(ConfigError) as info:
+        read_bench(tmp_path / "b.yaml")
+    message = str(info.value)
+    assert "piezo: missing (a required field)" in message
+    assert padding not in message and len(message) < 400
