@@ -342,6 +342,19 @@ def config_from_mapping(data: Any, source: str = "<config>") -> ConfigFile:
     )
 
 
+def check_overrides(algorithm: str, overrides: Mapping[str, Any], where: str) -> AlignerParams:
+    """Strictly validate parameter overrides of ``algorithm`` over its defaults.
+
+    The same rules as an exported config (:func:`config_from_mapping`): no string
+    for a number, no unknown name.
+
+    Raises:
+        ConfigError: an unknown aligner or parameter, or a bad value (named).
+    """
+    defaults = REGISTRY[algorithm].Params().model_dump()
+    return _validate_params(algorithm, {**defaults, **dict(overrides)}, where)
+
+
 def parse_config(text: str, source: str = "<string>") -> ConfigFile:
     """Parse config YAML text (:func:`algorithms.yaml_files.parse_yaml`) into a :class:`ConfigFile`.
 

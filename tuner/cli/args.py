@@ -7,6 +7,8 @@ and what was expected, and exits with status :data:`EXIT_USAGE` (no traceback).
 from __future__ import annotations
 
 import argparse
+import errno
+import math
 from collections.abc import Callable
 from typing import NoReturn, TypeVar
 
@@ -27,6 +29,34 @@ def one_line(text: str) -> str:
     """
     lines = [line.strip() for line in str(text).splitlines() if line.strip()]
     return mask_uri("; ".join(lines))
+
+
+#: errno values of a write the machine refused: no space, quota, read-only, permission.
+_DISK_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG)
+#: What SQLite (through SQLAlchemy) says for the same causes.
+_DISK_WORDS = ("database or disk is full", "attempt to write a readonly database",
+               "disk i/o error")
+
+
+def disk_problem(exc: BaseException) -> str | None:
+    """One line for an error caused by a full or refused disk (in ``exc`` or its causes), else None.
+
+    Names the file when the error does; the work already written elsewhere is kept.
+    """
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, OSError) and exc.errno in _DISK_ERRNOS:
+            where = f" writing {str(exc.filename)!r}" if exc.filename else ""
+            return (f"{exc.strerror or exc}{where}; expected a writable folder with free space "
+                    "(nothing incomplete is left under the final name)")
+        text = str(exc).lower()
+        word = next((w for w in _DISK_WORDS if w in text), None)
+        if word is not None:
+            return (f"the database refused a write ({word}); expected a writable folder with "
+                    "free space (committed trials and runs are kept)")
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 class Parser(argparse.ArgumentParser):
@@ -66,9 +96,28 @@ def non_negative_float(text: str) -> float:
     return value
 
 
+def finite_non_negative_float(text: str) -> float:
+    """An argparse type: a finite number >= 0 (``inf`` and ``nan`` refused)."""
+    value = non_negative_float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"got {value}; expected a finite number >= 0")
+    return value
+
+
 def comma_list(text: str) -> list[str]:
-    """An argparse type: ``a, b,c`` -> ``["a", "b", "c"]`` (empty items dropped)."""
-    return [item.strip() for item in text.split(",") if item.strip()]
+    """An argparse type: ``a, b,c`` -> ``["a", "b", "c"]`` (empty items dropped, none at all refused)."""
+    items = [item.strip() for item in text.split(",") if item.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError(f"{text!r} names nothing; expected comma-separated names")
+    return items
+
+
+def port_number(text: str) -> int:
+    """An argparse type: a TCP port, 0 (any free port) to 65535."""
+    value = int_at_least(0)(text)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"got {value}; expected a TCP port 0-65535")
+    return value
 
 
 def add_truth_option(p: argparse.ArgumentParser) -> None:

@@ -14,6 +14,7 @@ from tuner.cli.args import (
     add_truth_option,
     comma_list,
     noise_pair,
+    finite_non_negative_float,
     non_negative_float,
     positive_int,
 )
@@ -113,6 +114,7 @@ def read_config_file(path: Path | None, algorithms: list[str]) -> dict[str, dict
     configs: dict[str, dict[str, Any]] = {name: {} for name in algorithms}
     if path is None:
         return configs
+    from algorithms.config import check_overrides
     from algorithms.yaml_files import parse_yaml, read_text
 
     source = f"--config {str(path)!r}"
@@ -129,6 +131,7 @@ def read_config_file(path: Path | None, algorithms: list[str]) -> dict[str, dict
 
     for name, params in data.items():
         make_aligner(name, params)  # validates: ConfigError names field and value
+        check_overrides(name, params, f"--config {str(path)!r}: {name}")  # strictly, as exports
         if name in configs:
             configs[name] = dict(params)
     return configs
@@ -198,19 +201,22 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                     "noise": ",".join(f"{v:g}" for v in args.noise),
                     "failure_cost_s": args.failure_cost_s},
         )
+    from tuner.report.folders import staged_folder
+
     with run as tracked:
         try:
-            output = run_benchmark(
-                configs,
-                scenarios,
-                out_dir,
-                settings,
-                seeds=list(range(args.seeds)),
-                save_paths=args.save_paths,
-                progress=not args.quiet,
-                executor=executor,
-                failure_cost_s=args.failure_cost_s,
-            )
+            with staged_folder(out_dir) as stage:  # out_dir gets all the files or none
+                output = run_benchmark(
+                    configs,
+                    scenarios,
+                    stage,
+                    settings,
+                    seeds=list(range(args.seeds)),
+                    save_paths=args.save_paths,
+                    progress=not args.quiet,
+                    executor=executor,
+                    failure_cost_s=args.failure_cost_s,
+                )
         finally:
             executor.close()
         print((out_dir / "summary.md").read_text())
@@ -250,7 +256,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--noise", type=noise_pair, default=(0.0, 0.0),
                    help="meter noise REL,ABS_W on measurements (default 0,0: the paper's card; "
                         "under noise every aligner runs every seed)")
-    p.add_argument("--failure-cost-s", type=non_negative_float, default=60.0,
+    p.add_argument("--failure-cost-s", type=finite_non_negative_float, default=60.0,
                    help="seconds per failed die in the expected-seconds table (default 60)")
     add_tracking_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -14,12 +14,14 @@ from tuner.cli.args import (
     add_tracking_options,
     add_truth_option,
     comma_list,
+    finite_non_negative_float,
     noise_pair,
+    non_negative_int,
     non_negative_float,
     positive_int,
 )
 from tuner.errors import StudyError
-from tuner.tracking.uris import mask_uri, sqlite_file
+from tuner.optimize.trial_record import TrialRecord
 
 
 #: ``tune``'s meter noise: 1 % relative plus a 1 nW floor (the bundled scans' dark
@@ -51,7 +53,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                    help=f"Optuna storage URL or journal:PATH (default {DEFAULT_STORAGE})")
     p.add_argument("--sampler", default="tpe", help="tpe, gp, cmaes, random or nsga2")
     p.add_argument("--pruner", default="median", help="median, halving or none")
-    p.add_argument("--seed", type=int, default=0, help="sampler and hold-out seed")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="sampler and hold-out seed")
     p.add_argument("--scans", type=Path,
                    help="folder of scan CSVs (default: the tuning suite, the bundled eight "
                         "plus 36 generated scans, written once under $ALIGNTUNE_CACHE_DIR)")
@@ -68,7 +70,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                         "(the paper's data-profile score)")
     p.add_argument("--objectives", type=comma_list, default=None,
                    help="'success,time' for a Pareto front (overrides --objective)")
-    p.add_argument("--failure-cost-s", type=non_negative_float, default=60.0,
+    p.add_argument("--failure-cost-s", type=finite_non_negative_float, default=60.0,
                    help="seconds charged per failed alignment (default 60: one operator rescue)")
     p.add_argument("--min-success", type=_fraction, default=None,
                    help="configs whose 95 %% success lower bound is below P are infeasible "
@@ -195,42 +197,6 @@ def _array_fields(args: argparse.Namespace) -> dict[str, Any]:
             "heldout_dies": (args.heldout_dies[0], args.heldout_dies[-1])}
 
 
-def _check_storage(url: str) -> None:
-    """Fail on a storage URL that cannot be opened, creating nothing.
-
-    A local file that does not exist yet (``sqlite:///PATH``, ``journal:PATH``) is
-    only parsed: opening it would create it. Anything else is opened, so an
-    unreachable server fails here, before any study or run exists.
-    """
-    from tuner.optimize.storage import open_storage
-
-    if url.startswith("journal:"):
-        if not url[len("journal:"):].strip():
-            raise StudyError(f"storage {url!r} names no file; expected journal:PATH")
-        return
-    path = sqlite_file(url)
-    if path is not None and not path.is_file():
-        import sqlalchemy
-
-        try:
-            sqlalchemy.engine.make_url(url)
-        except Exception as exc:  # noqa: BLE001 - one line for the user
-            raise StudyError(f"cannot parse storage {mask_uri(url)!r}: {exc}") from None
-        if path.exists():
-            raise StudyError(
-                f"storage {mask_uri(url)!r} points at {str(path)!r}, which is not a file; "
-                "expected sqlite:///PATH of a database file"
-            )
-        folder = next(p for p in path.absolute().parents if p.exists())
-        if not folder.is_dir():
-            raise StudyError(
-                f"storage {mask_uri(url)!r}: {str(folder)!r} is a file, so the database "
-                "cannot be created under it; expected sqlite:///PATH in a folder"
-            )
-        return
-    open_storage(url)
-
-
 def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
     """Check every value :func:`tuner.optimize.run.run_study` will use, writing nothing.
 
@@ -243,6 +209,7 @@ def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
         AligntuneError: the first bad value, named in one line.
     """
     from tuner.optimize.config import load_scenarios, split_scenarios
+    from tuner.optimize.storage import check_storage
     from tuner.optimize.samplers import make_pruner, make_sampler
     from tuner.tracking.uris import check_tracking_uri, resolve_tracking_uri
 
@@ -252,7 +219,7 @@ def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
     make_pruner("none" if multi else config.pruner)
     if tracking:
         check_tracking_uri(resolve_tracking_uri(tracking_uri))
-    _check_storage(config.storage)
+    check_storage(config.storage)
     if getattr(config, "wafer", False):  # the problems are wafers: no scans to split
         return
     split_scenarios(load_scenarios(config), config.holdout, config.seed,
@@ -265,7 +232,9 @@ def _run(args: argparse.Namespace, config: Any) -> None:
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)  # the bar and the report say it all
 
-    from tuner.optimize.run import run_study
+    from tuner.optimize.run import drop_interrupt_tracebacks, run_study
+
+    drop_interrupt_tracebacks()
 
     preflight(config, args.tracking_uri, not args.no_tracking)
     # disable=None: the bar is drawn only when stderr is a terminal
@@ -279,9 +248,8 @@ def _run(args: argparse.Namespace, config: Any) -> None:
                                 tracking=not args.no_tracking, progress=progress)
         except KeyboardInterrupt:
             bar.close()
-            print(f"aligntune: interrupted; completed trials of {config.name!r} are kept, "
-                  "rerun the same command to resume", file=sys.stderr)
-            raise
+            raise KeyboardInterrupt(f"interrupted; completed trials of {config.name!r} are "
+                                    "kept, rerun the same command to resume") from None
     print(report(outcome))
 
 
@@ -353,7 +321,7 @@ def _wafer_report(attrs: dict[str, Any], rows: list[tuple[str, Any]],
         if trial is None:
             lines.append(f"| {label} | - | - | - | - | - | - | - |")
             continue
-        a = trial.user_attrs
+        a = TrialRecord.from_trial(trial).metrics
         lines.append(
             f"| {label} | {trial.number} | {_fmt(a.get('expected_s_per_wafer'), '.2f')} | "
             f"{_fmt(a.get('heldout_expected_s_per_wafer'), '.2f')} | "
@@ -405,7 +373,7 @@ def report(outcome: Any) -> str:
         if trial is None:
             lines.append(f"| {label} | - | - | - | - | - | - | - | - |")
             continue
-        a = trial.user_attrs
+        a = TrialRecord.from_trial(trial).metrics
         expected = (f"{_fmt(a.get('expected_s_per_die'), '.2f')} "
                     f"[{_fmt(a.get('expected_s_per_die_ci95_low'), '.2f')}, "
                     f"{_fmt(a.get('expected_s_per_die_ci95_high'), '.2f')}]")

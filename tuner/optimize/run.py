@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 import warnings
 from collections.abc import Callable
@@ -30,12 +31,12 @@ from tuner.optimize.config import Split, StudyConfig, load_scenarios, split_scen
 from tuner.optimize.objective import Objective
 from tuner.optimize.optuna_rdb import rdb_backend
 from tuner.optimize.samplers import make_pruner, make_sampler, process_seed
-from tuner.optimize.storage import open_storage
+from tuner.optimize.storage import check_storage, open_storage, parse_storage_url
 from tuner.optimize.wafer_objective import make_objective
 from tuner.optimize.study import best_trial, create_or_load, paper_default_trial, resumed_split
 from tuner.tracking import tags as T
 from tuner.tracking.names import objective_metric_names
-from tuner.tracking.uris import absolute_url, check_tracking_uri, mask_uri, resolve_tracking_uri
+from tuner.tracking.uris import check_tracking_uri, resolve_tracking_uri
 
 logger = logging.getLogger(__name__)
 
@@ -88,7 +89,7 @@ def run_study(
     if tracking:
         tracking_uri = resolve_tracking_uri(tracking_uri)
         check_tracking_uri(tracking_uri)
-    open_storage(config.storage, config.heartbeat_s)
+    check_storage(config.storage)
     tracker = Tracker(tracking_uri, config.name) if tracking else None
     study = create_or_load(config, fresh_split, tracking_uri)
     name_metrics(study, config.objectives)
@@ -104,7 +105,7 @@ def run_study(
                 T.REGIME: config.regime,
                 T.STUDY: config.name,
                 T.SAMPLER: config.sampler,
-                T.STORAGE: mask_uri(absolute_url(config.storage)),
+                T.STORAGE: parse_storage_url(parse_storage_url(config.storage).absolute()).masked,
             },
             params={
                 "n_trials": n_trials, "n_workers": n_workers, "sampler": config.sampler,
@@ -168,6 +169,24 @@ def name_metrics(study: optuna.Study, objectives: tuple[str, ...] | list[str]) -
         study.set_metric_names(names)
 
 
+def drop_interrupt_tracebacks() -> None:
+    """Keep Optuna from logging a Ctrl-C'd trial's traceback (the CLI says it in one line).
+
+    Optuna logs a trial that raised ``KeyboardInterrupt`` as failed, with the
+    whole traceback, before re-raising it. The filter sits on Optuna's handlers,
+    which every ``optuna.*`` logger propagates to.
+    """
+    import logging
+
+    def no_interrupt(record: logging.LogRecord) -> bool:
+        return not (record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt))
+
+    for handler in logging.getLogger("optuna").handlers:
+        if no_interrupt not in handler.filters and not any(
+                getattr(f, "__name__", "") == "no_interrupt" for f in handler.filters):
+            handler.addFilter(no_interrupt)
+
+
 def _close_abandoned_parent_runs(tracker: Any) -> None:
     """End the parent runs of this study's dead invocations; a tracking error only warns."""
     try:
@@ -205,7 +224,7 @@ def _counting_callback(done: Any, slot: int, progress: Callable[[int, int], None
 
 def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
                  tracking_uri: str | None, parent_run_id: str | None, done: Any,
-                 verbosity: int = optuna.logging.WARNING) -> None:
+                 verbosity: int = optuna.logging.WARNING, parent_pid: int | None = None) -> None:
     """One worker process: load the study and run its share of trials.
 
     ``done`` is a lock-free shared array; this worker writes only
@@ -214,6 +233,9 @@ def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
     """
     import signal
 
+    from tuner.eval.lifeline import die_with_parent
+
+    die_with_parent(parent_pid)  # a SIGKILLed parent leaves no worker computing
     import torch
 
     from tuner.tracking.tracker import Tracker
@@ -250,7 +272,7 @@ def _run_workers(config: StudyConfig, n_trials: int, n_workers: int, tracking_ur
     workers = [
         context.Process(target=_worker_main, daemon=False, name=f"aligntune-worker-{i}",
                         args=(config, share, i, tracking_uri, parent_run_id, shared,
-                              optuna.logging.get_verbosity()))
+                              optuna.logging.get_verbosity(), os.getpid()))
         for i, share in enumerate(shares) if share
     ]
     for worker in workers:

@@ -76,7 +76,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, model_validator
 
 from algorithms.motion import MotionModel
 from algorithms.stage import STAGE_MAX_V, STAGE_MIN_V
@@ -208,10 +208,10 @@ class PhysicsConfig(BaseModel):
     realistic model.
     """
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     name: str = Field("custom", description="label recorded with results and exports")
-    hysteresis: bool = Field(False, description="P-I hysteresis on (False: linear axis)")
+    hysteresis: StrictBool = Field(False, description="P-I hysteresis on (False: linear axis)")
     thresholds_v: tuple[float, ...] = Field(
         (0.0,), description="play thresholds r_i in V, r_0 = 0, strictly increasing"
     )
@@ -222,7 +222,7 @@ class PhysicsConfig(BaseModel):
     model_error: float = Field(
         0.0, ge=0.0, le=0.5, description="relative error of the controller's P-I weights"
     )
-    forward_calibration: bool = Field(
+    forward_calibration: StrictBool = Field(
         True, description="reset/approach drive through the model's rising-branch inverse"
     )
     creep_gamma: float = Field(0.0, ge=0.0, le=0.1, description="creep per decade of time")
@@ -318,7 +318,12 @@ def load_physics(spec: str | Path | PhysicsConfig | None) -> PhysicsConfig:
         )
     data: Any = read_yaml(path, "physics file", PhysicsConfigError)
     if not isinstance(data, dict):
-        raise PhysicsConfigError(f"physics file {text!r} must hold a mapping, got {data!r}")
+        raise PhysicsConfigError(f"physics file {text!r} must hold a mapping, got "
+                                 f"{type(data).__name__}")
+    keys = [k for k in data if not isinstance(k, str)]
+    if keys:
+        raise PhysicsConfigError(f"physics file {text!r}: key {keys[0]!r} is not a field name; "
+                                 f"expected some of {', '.join(PhysicsConfig.model_fields)}")
     data.setdefault("name", path.stem)
     try:
         return PhysicsConfig(**data)

@@ -151,7 +151,7 @@ class Tracker:
         all_tags = {T.KIND: "study", **process_tags(), **provenance(), **tags}
         return self._create_run(run_name, all_tags, params, {})
 
-    def close_abandoned_parent_runs(self) -> list[str]:
+    def close_abandoned_parent_runs(self, kind: str = "study") -> list[str]:
         """Mark KILLED the RUNNING parent runs whose invocation is gone; return their ids.
 
         An invocation killed outright (SIGKILL, power loss) cannot close its
@@ -162,12 +162,13 @@ class Tracker:
         KILLED, with an ``aligntune.failure`` tag, when that process no longer
         exists (or its pid now belongs to a later process). Runs from other
         hosts, containers or boots, and runs without these tags, are left alone.
+        ``kind`` is the runs' ``aligntune.kind`` tag (``study``; ``benchmark``).
         """
         here = process_identity()
         if here is None:
             return []
         host, boot, namespace = process_tags()[T.HOST], *here.split(":")[:2]
-        query = f"tags.`{T.KIND}` = 'study' and attributes.status = 'RUNNING'"
+        query = f"tags.`{T.KIND}` = '{kind}' and attributes.status = 'RUNNING'"
         closed = []
         with tracking_errors(self.tracking_uri):
             for run in self.client.search_runs([self.experiment_id], query, max_results=1000):
@@ -349,10 +350,36 @@ def open_client(uri: str) -> MlflowClient:
     if path is not None and uri == default_uri():
         path.parent.mkdir(parents=True, exist_ok=True)  # the default runs/ folder, on first use
     with tracking_errors(uri), _file_lock(path.with_name(path.name + ".lock") if path else None):
+        if path is not None and not path.exists():
+            _create_sqlite_store(uri, path)
         client = MlflowClient(tracking_uri=driver_uri(uri))
         if path is not None:  # first use creates the tables: two processes must not race
             client.search_experiments(max_results=1)
         return client
+
+
+def _create_sqlite_store(uri: str, path: Path) -> None:
+    """Create a new SQLite tracking store under a temporary name, then rename it into place.
+
+    MLflow creates its tables in many migrations; one that fails half-way (a full
+    disk) would leave a store that says "table ... already exists" for ever.
+    Built aside, the store at ``path`` is either complete or absent.
+    """
+    from mlflow import MlflowClient
+
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".new")
+    os.close(fd)
+    tmp = Path(name)
+    query = uri.partition("?")[2]
+    try:
+        tmp.unlink()  # MLflow makes the file itself
+        client = MlflowClient(
+            tracking_uri=f"sqlite:///{tmp.resolve()}" + (f"?{query}" if query else ""))
+        client.search_experiments(max_results=1)
+        os.replace(tmp, path)  # an open connection follows the file (POSIX)
+    finally:
+        tmp.unlink(missing_ok=True)
+
 
 
 @contextlib.contextmanager
