@@ -22,9 +22,11 @@ suite, ``docs/benchmark/summary.md``), the objective is the line's time per die
 when every failure is rescued by the slow but sure raster (100 % success in the
 paper's benchmark).
 
-The interval is a seeded percentile bootstrap of the mean cost
-(``scipy.stats.bootstrap`` through :func:`tuner.eval.profiles.mean_interval`); a
-group whose runs all cost the same gets ``(value, value)``. a.u. are seconds
+The interval is a seeded percentile bootstrap of the mean cost that resamples
+scans, not runs (:func:`tuner.eval.intervals.mean_interval`); the success
+interval is exact on the scans' effective sample size
+(:func:`tuner.eval.intervals.success_interval`); a group whose runs all cost the
+same gets ``(value, value)``. a.u. are seconds
 divided by :data:`tuner.eval.regimes.SECONDS_PER_AU`.
 """
 
@@ -36,13 +38,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tuner.eval.profiles import (
-    mean_interval,
-    order_algorithms,
-    order_regimes,
-    solved,
-    success_interval,
-)
+from tuner.eval.intervals import clusters_of, mean_interval, success_interval
+from tuner.eval.profiles import order_algorithms, order_regimes, solved
 from tuner.eval.regimes import SECONDS_PER_AU
 
 #: Failure cost in seconds: one operator intervention per failed die.
@@ -102,8 +99,9 @@ def expected_cost(
     if costs.size == 0:
         raise ValueError("expected_cost needs at least one run, got an empty frame")
     ok = solved(results)
-    low_s, high_s = mean_interval(costs, confidence, seed)
-    s_low, s_high = success_interval(ok, confidence, seed)
+    clusters = clusters_of(results)
+    low_s, high_s = mean_interval(costs, confidence, seed, clusters)
+    s_low, s_high = success_interval(ok, confidence, clusters)
     expected_s = float(costs.mean())
     failures = int((~ok).sum())
     return {
@@ -175,12 +173,14 @@ def fallback_cost_s(
 
 
 def min_success_constraint(
-    results: pd.DataFrame, min_success: float, confidence: float = 0.95, seed: int = 0
+    results: pd.DataFrame, min_success: float, confidence: float = 0.95
 ) -> float:
     """``min_success`` minus the success rate's lower bound (``--min-success P``).
 
     Optuna's ``constraints_func`` convention: a value <= 0 is feasible, so a
     config is infeasible when its success lower bound falls below ``min_success``.
+    The bound is exact on the scans' effective sample size, so no finite number of
+    successes reaches 1 (an all-success group is feasible only below its bound).
 
     Args:
         results: one group's rows (``success``, optional ``error``).
@@ -190,7 +190,7 @@ def min_success_constraint(
         raise ValueError(f"min_success={min_success!r}; expected a fraction in [0, 1]")
     if len(results) == 0:
         raise ValueError("min_success_constraint needs at least one run, got an empty frame")
-    low, _ = success_interval(solved(results), confidence, seed)
+    low, _ = success_interval(solved(results), confidence, clusters_of(results))
     return float(min_success - low)
 
 

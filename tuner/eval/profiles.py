@@ -1,4 +1,6 @@
-"""Data profiles (paper Eq. 6), the tuner's score, bootstrap intervals and the summary table.
+"""Data profiles (paper Eq. 6), the tuner's score and the summary table.
+
+Intervals live in :mod:`tuner.eval.intervals` (re-exported here).
 
 The paper-layout markdown tables live in :mod:`tuner.report.tables`.
 
@@ -39,9 +41,9 @@ from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from algorithms.base import REGISTRY
+from tuner.eval.intervals import clusters_of, mean_interval, success_interval  # noqa: F401
 from tuner.eval.regimes import REGIMES
 
 ProfileBy = Literal["steps", "time_s", "time_au"]
@@ -324,71 +326,16 @@ def profile_score(
     return _score_frame(results, _resolve_bounds(bounds_au), strict)
 
 
-# ----------------------------------------------------------------------------- intervals
-
-
-def mean_interval(
-    values: np.ndarray, confidence: float = 0.95, seed: int = 0
-) -> tuple[float, float]:
-    """Seeded percentile-bootstrap interval of the mean of ``values``.
-
-    Args:
-        values: ``(n,)`` numbers (booleans count as 0/1).
-        confidence: confidence level in ``(0, 1)``.
-        seed: seed of the resampling.
-
-    Returns:
-        ``(low, high)``; ``(mean, mean)`` when all values are equal.
-    """
-    values = np.asarray(values, dtype=float).ravel()
-    if values.size == 0:
-        raise ValueError("mean_interval needs at least one value, got an empty array")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence={confidence!r}; expected a value in (0, 1)")
-    mean = float(values.mean())
-    if np.all(values == values[0]):
-        return mean, mean
-    result = stats.bootstrap(
-        (values,),
-        np.mean,
-        confidence_level=confidence,
-        method="percentile",
-        rng=np.random.default_rng(seed),
-    )
-    low, high = float(result.confidence_interval.low), float(result.confidence_interval.high)
-    if not (math.isfinite(low) and math.isfinite(high)):
-        return mean, mean
-    return low, high
-
-
-def success_interval(
-    success: np.ndarray, confidence: float = 0.95, seed: int = 0
-) -> tuple[float, float]:
-    """Bootstrap percentile interval of a success rate (fraction 0-1).
-
-    Args:
-        success: ``(n,)`` booleans, one per run.
-        confidence: confidence level in ``(0, 1)``.
-        seed: seed of the resampling.
-
-    Returns:
-        ``(low, high)``; ``(p, p)`` when every run succeeded or every run failed.
-    """
-    if np.asarray(success).size == 0:
-        raise ValueError("success_interval needs at least one run, got an empty array")
-    return mean_interval(success, confidence, seed)
-
-
 # ----------------------------------------------------------------------------- summary
 
 
-def _summarise_group(group: pd.DataFrame, seed: int) -> dict[str, float]:
+def _summarise_group(group: pd.DataFrame) -> dict[str, float]:
     bad = errored(group)
     ok = group[~bad]
     success = solved(group)
     time_au = ok["time_au"].astype(float)
     time_s = ok["time_s"].astype(float)
-    low, high = success_interval(success, seed=seed)
+    low, high = success_interval(success, clusters=clusters_of(group))
     return {
         "n_runs": len(group),
         "n_errors": int(bad.sum()),
@@ -407,19 +354,18 @@ def _summarise_group(group: pd.DataFrame, seed: int) -> dict[str, float]:
 def summary_table(
     results: pd.DataFrame,
     bounds_au: Mapping[str, tuple[float, float]] | None = None,
-    seed: int = 0,
 ) -> pd.DataFrame:
     """One row per ``(algorithm, regime)``: the paper's Tables 2-5 figures and the score.
 
     Means and medians are over the runs without an error; the success rate counts
-    every run (an errored run is a failure). ``score`` is NaN for a regime without
-    bounds.
+    every run (an errored run is a failure), its interval is exact with the scan as
+    the cluster (:func:`tuner.eval.intervals.success_interval`). ``score`` is NaN for
+    a regime without bounds.
 
     Args:
         results: the benchmark's results frame.
         bounds_au: score bounds per regime in a.u.; default
             :data:`DEFAULT_SCORE_BOUNDS_AU`.
-        seed: seed of the bootstrap intervals.
 
     Returns:
         Frame with columns ``algorithm, regime, n_runs, n_errors, mean_steps,
@@ -429,7 +375,7 @@ def summary_table(
     """
     _check_columns(results, ("steps", "time_s", "time_au", "accuracy"))
     rows = [
-        {"algorithm": algorithm, "regime": regime, **_summarise_group(group, seed)}
+        {"algorithm": algorithm, "regime": regime, **_summarise_group(group)}
         for (algorithm, regime), group in results.groupby(["algorithm", "regime"])
     ]
     summary = pd.DataFrame(rows)

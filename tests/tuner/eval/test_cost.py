@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from tuner.eval.cost import (
     COST_COLUMNS,
@@ -76,8 +77,8 @@ def test_success_read_back_from_csv_as_text_counts() -> None:
 def test_interval_of_a_known_case() -> None:
     """100 dies of 1 s, 10 failed: cost 1 + 60 f, mean 7 s, SE 60 sqrt(0.09 / 100) = 1.8 s.
 
-    With the same seed the bootstrap resamples the same dies as the success
-    interval, so the cost bounds are exactly 1 + 60 (1 - success bound), swapped.
+    Every die is its own window (no scan column), so the bootstrap resamples dies
+    and the success interval is exact on all 100 runs.
     """
     success = np.arange(100) % 10 != 0
     cost = expected_cost(frame(np.ones(100), success), seed=3)
@@ -85,10 +86,8 @@ def test_interval_of_a_known_case() -> None:
     low, high = cost["expected_s_low"], cost["expected_s_high"]
     assert low == pytest.approx(7.0 - 1.96 * 1.8, abs=0.6)
     assert high == pytest.approx(7.0 + 1.96 * 1.8, abs=0.6)
-    s_low, s_high = success_interval(success, seed=3)
-    assert (cost["success_low"], cost["success_high"]) == (s_low, s_high)
-    assert low == pytest.approx(1.0 + 60.0 * (1.0 - s_high), abs=1e-9)
-    assert high == pytest.approx(1.0 + 60.0 * (1.0 - s_low), abs=1e-9)
+    s_low, s_high = stats.binomtest(90, 100).proportion_ci(0.95, method="exact")
+    assert (cost["success_low"], cost["success_high"]) == pytest.approx((s_low, s_high))
     assert cost["expected_au_low"] == pytest.approx(low / SECONDS_PER_AU)
 
 
@@ -126,9 +125,10 @@ def test_fallback_cost_is_the_fallbacks_mean_time() -> None:
 
 
 def test_min_success_uses_the_lower_bound() -> None:
-    perfect = frame(np.ones(20), [True] * 20)
-    assert min_success_constraint(perfect, 0.95) == pytest.approx(-0.05)
-    assert meets_min_success(perfect, 1.0)
+    perfect = frame(np.ones(40), [True] * 40)  # 40/40: exact lower bound 0.025 ** (1 / 40)
+    assert min_success_constraint(perfect, 0.9) == pytest.approx(0.9 - 0.025 ** (1 / 40))
+    assert meets_min_success(perfect, 0.9)
+    assert not meets_min_success(perfect, 0.95) and not meets_min_success(perfect, 1.0)
     success = np.arange(40) % 5 != 0  # 80 %
     runs = frame(np.ones(40), success)
     low, _ = success_interval(success)

@@ -68,13 +68,14 @@ def test_cost_table_is_seeded_like_expected_cost() -> None:
 
 def test_min_success_on_one_run_and_its_forwarded_options() -> None:
     one = _runs([1.0], [True])
-    assert min_success_constraint(one, 0.5) == pytest.approx(-0.5)  # degenerate interval (1, 1)
-    assert meets_min_success(one, 1.0)
+    # one success out of one: the exact lower bound is 0.025, nowhere near certainty
+    assert min_success_constraint(one, 0.5) == pytest.approx(0.5 - 0.025)
+    assert not meets_min_success(one, 0.5) and meets_min_success(one, 0.025)
     runs = _runs([1.0] * 10, [True] * 8 + [False] * 2)
-    wide = min_success_constraint(runs, 0.5, confidence=0.99, seed=1)
-    narrow = min_success_constraint(runs, 0.5, confidence=0.5, seed=1)
+    wide = min_success_constraint(runs, 0.5, confidence=0.99)
+    narrow = min_success_constraint(runs, 0.5, confidence=0.5)
     assert wide > narrow
-    assert meets_min_success(runs, 0.55, confidence=0.5, seed=1) == (narrow + 0.05 <= 1e-12)
+    assert meets_min_success(runs, 0.55, confidence=0.5) == (narrow + 0.05 <= 1e-12)
 
 
 @pytest.mark.parametrize("confidence", [0.0, 1.0, -0.1])

@@ -78,17 +78,13 @@ def test_summary_per_regime() -> None:
     assert table.loc["LS-H", "n_runs"] == 2
 
 
-def test_bootstrap_interval_of_80_in_100_matches_the_binomial_quantiles() -> None:
-    """Percentile bootstrap of a mean of Bernoulli runs: resampled means are
-    Binomial(n, k/n) / n, so the 95 % bounds sit at its 2.5 % and 97.5 % quantiles."""
+def test_success_interval_of_80_in_100_is_scipys_exact_interval() -> None:
+    """Independent runs (no clusters): the Clopper-Pearson interval of scipy's binomtest."""
     success = np.array([True] * 80 + [False] * 20)
-    low, high = success_interval(success, confidence=0.95, seed=0)
-    expected_low = stats.binom.ppf(0.025, 100, 0.8) / 100  # 0.72
-    expected_high = stats.binom.ppf(0.975, 100, 0.8) / 100  # 0.88
-    assert (expected_low, expected_high) == pytest.approx((0.72, 0.88))
-    assert low == pytest.approx(expected_low, abs=0.011)
-    assert high == pytest.approx(expected_high, abs=0.011)
-    low90, high90 = success_interval(success, confidence=0.90, seed=0)
-    assert low90 == pytest.approx(stats.binom.ppf(0.05, 100, 0.8) / 100, abs=0.011)
-    assert high90 == pytest.approx(stats.binom.ppf(0.95, 100, 0.8) / 100, abs=0.011)
+    low, high = success_interval(success, confidence=0.95)
+    exact = stats.binomtest(80, 100).proportion_ci(0.95, method="exact")
+    assert (low, high) == pytest.approx((exact.low, exact.high), rel=1e-12)
+    low90, high90 = success_interval(success, confidence=0.90)
+    exact90 = stats.binomtest(80, 100).proportion_ci(0.90, method="exact")
+    assert (low90, high90) == pytest.approx((exact90.low, exact90.high), rel=1e-12)
     assert low < low90 < 0.8 < high90 < high

@@ -152,15 +152,18 @@ def test_profile_score_needs_bounds_for_every_regime() -> None:
 
 def test_success_interval_contains_estimate() -> None:
     success = np.array([True] * 15 + [False] * 5)
-    low, high = success_interval(success, seed=1)
+    low, high = success_interval(success)
     assert low < 0.75 < high
     assert 0.0 <= low and high <= 1.0
-    assert success_interval(success, seed=1) == (low, high)
+    assert success_interval(success) == (low, high)
 
 
 @pytest.mark.parametrize("value", [True, False])
-def test_success_interval_degenerate(value: bool) -> None:
-    assert success_interval(np.full(12, value)) == (float(value), float(value))
+def test_success_interval_is_open_at_0_and_100_percent(value: bool) -> None:
+    """12 of 12 (or 0 of 12): the exact one-sided bound 0.025 ** (1 / 12) from the 100 % side."""
+    low, high = success_interval(np.full(12, value))
+    bound = 0.025 ** (1 / 12)
+    assert (low, high) == pytest.approx((bound, 1.0) if value else (0.0, 1.0 - bound))
 
 
 def test_success_interval_rejects_empty() -> None:
