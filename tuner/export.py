@@ -6,9 +6,11 @@ params as an :mod:`algorithms.config` file (atomically, never over an existing
 file unless forced), and logs the file as an artifact on the trial's MLflow run
 (tags ``aligntune.exported=true``, ``aligntune.export_path``).
 Before writing, the export gate (:mod:`tuner.optimize.gate`) runs the trial and
-the paper defaults on the study's held-out scenarios (or ``against``) and
-refuses a config whose expected seconds per die is worse than the default's;
-its table goes into the provenance (``gate``) and the trial's MLflow run.
+the paper defaults on the same held-out scenarios, seeds and noise draws (or
+``against``), and gives a paired verdict (``better``, ``no_evidence``, ``worse``)
+on the difference in expected seconds per die; it refuses ``worse`` (and, with
+``require="better"``, ``no_evidence``); its table, difference, interval and
+verdict go into the provenance (``gate``) and the trial's MLflow run.
 :func:`export_all` does this for every study of a storage and writes ``index.yaml``.
 """
 
@@ -309,6 +311,7 @@ def _export_study(
     tracking_uri: str | None,
     against: str | Path | None = None,
     allow_regression: bool = False,
+    require: str = "no_evidence",
 ) -> ExportResult:
     trial = pick_trial(study, trial_number)
     if trial is None:
@@ -319,7 +322,7 @@ def _export_study(
     params = trial_params(algorithm, trial)
     notes: list[str] = []
     gate = gate_trial(study, trial, algorithm, params, against, allow_regression,
-                      lambda: _tracking_uri(tracking_uri, study), notes)
+                      lambda: _tracking_uri(tracking_uri, study), notes, require)
     record = build_provenance(study, trial, storage_url)
     if gate is not None:
         record["gate"] = gate.record()
@@ -353,6 +356,7 @@ def export_trial(
     tracking_uri: str | None = None,
     against: str | Path | None = None,
     allow_regression: bool = False,
+    require: str = "no_evidence",
 ) -> ExportResult:
     """Export one trial of a study as an aligner config file, through the export gate.
 
@@ -365,20 +369,23 @@ def export_trial(
         tracking_uri: MLflow tracking URI; None for the study's (unmasked), else
             ``$MLFLOW_TRACKING_URI`` or ``sqlite:///runs/mlflow.db``.
         against: folder of scans to gate on (None: the study's held-out scans).
-        allow_regression: export even when the gate finds a regression.
+        allow_regression: export whatever the gate's verdict.
+        require: the weakest gate verdict exported: ``no_evidence`` (refuse only
+            ``worse``) or ``better``.
 
     Returns:
         What was written and logged.
 
     Raises:
         ExportError: missing storage, study or trial, or an existing file without ``force``.
-        GateError: the tuned config costs more seconds per die than the paper default.
+        GateError: the gate's verdict is ``worse`` (or ``no_evidence`` under
+            ``require="better"``) without ``allow_regression``.
     """
     storage = open_storage(storage_url)
     study = load_study(storage, study_name, storage_url)
     path = Path(out) if out is not None else default_out(study_name)
     return _export_study(study, storage_url, trial_number, path, force, tracking_uri,
-                         against, allow_regression)
+                         against, allow_regression, require)
 
 
 def _has_complete(study: optuna.Study) -> bool:
@@ -391,6 +398,7 @@ def export_all(
     force: bool = False,
     tracking_uri: str | None = None,
     allow_regression: bool = False,
+    require: str = "no_evidence",
 ) -> ExportIndex:
     """Export the best trial of every study of a storage, plus ``index.yaml``.
 
@@ -422,7 +430,7 @@ def export_all(
     for study, path in zip(ready, targets):
         try:
             results.append(_export_study(study, storage_url, None, path, True, tracking_uri,
-                                         None, allow_regression))
+                                         None, allow_regression, require))
         except GateError as exc:  # the others still export; this one is named in the summary
             skipped[study.study_name] = str(exc)
     index_path = atomic_write_text(out_dir / INDEX_FILE, index_text(results, storage_url))

@@ -44,7 +44,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         if args.against is not None:
             raise CliError("--against gates one study; expected it with --study-name, not --all")
         index = export_all(args.storage, args.out or DEFAULT_EXPORT_DIR, args.force,
-                           args.tracking_uri, args.allow_regression)
+                           args.tracking_uri, args.allow_regression, args.require)
         print(index.summary())
         return 0
     if not args.study_name:
@@ -53,11 +53,15 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     try:
         result = export_trial(args.storage, args.study_name, args.trial, args.out, args.force,
-                              args.tracking_uri, args.against, args.allow_regression)
+                              args.tracking_uri, args.against, args.allow_regression,
+                              args.require)
     except GateError as exc:  # the table on stdout, then the one-line refusal (exit 2)
         print(getattr(exc, "table", ""))
         raise
     print(result.summary())
+    if result.gate is not None and result.gate.verdict == "no_evidence":
+        print(f"aligntune: warning: {result.gate.verdict_line()}; exported without evidence "
+              "that it beats the paper default (--require better refuses this)", file=sys.stderr)
     return 0
 
 
@@ -190,7 +194,10 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--against", type=Path,
                    help="gate on these scans (default: the study's held-out scans and families)")
     p.add_argument("--allow-regression", action="store_true",
-                   help="export even when the tuned config costs more s/die than the default")
+                   help="export whatever the gate's verdict (even 'worse')")
+    p.add_argument("--require", choices=("no_evidence", "better"), default="no_evidence",
+                   help="weakest gate verdict exported: no_evidence (default: refuse only "
+                        "'worse', warn on 'no_evidence') or better")
     p.set_defaults(func=cmd_export)
 
 

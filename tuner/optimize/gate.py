@@ -1,14 +1,23 @@
-"""The export gate: a tuned config must not cost more seconds per die than the paper default.
+"""The export gate: a paired comparison of the tuned config against the paper default.
 
-``aligntune export`` runs the chosen trial's params and the paper defaults side
-by side on scenarios the study did not train on: its held-out scans and
-families (``holdout_datasets`` of the study), or every scan of ``--against DIR``,
-under the study's regime, compute mode, physics, meter noise and seeds. Each
-gets its success rate (95 % bootstrap interval), mean time and expected seconds
-per die (:func:`tuner.eval.cost.expected_cost` with the study's failure cost).
-The tuned config passes when its expected seconds per die is no larger than the
-default's; otherwise :func:`check_gate` raises :class:`GateError` (exit 2, one
-line naming both figures) unless ``allow_regression``.
+``aligntune export`` runs the chosen trial's params and the paper defaults on
+the same scenarios the study did not train on: its held-out scans and families
+(``holdout_datasets`` of the study), or every scan of ``--against DIR``, under
+the study's regime, compute mode, physics, meter noise and seeds, so each
+scenario x seed is run twice with the same noise draws. Each config gets its
+success rate, mean time and expected seconds per die
+(:func:`tuner.eval.cost.expected_cost` with the study's failure cost, intervals
+of :mod:`tuner.eval.intervals`).
+
+The gate's statistic is paired: the mean over scenario x seed of the tuned run's
+cost minus the default run's (:func:`tuner.eval.cost.run_costs_s`), with a
+95 % percentile-bootstrap interval that resamples scans with all their windows
+and seeds (:func:`tuner.eval.intervals.mean_interval`, seeded, so the same export
+gives the same gate). Its verdict (:data:`VERDICTS`): ``better`` when the whole
+interval is below zero, ``worse`` when it is above zero, else ``no_evidence``
+(also when there is one cluster only). :func:`check_gate` refuses ``worse``
+(and, with ``require="better"``, ``no_evidence``) with :class:`GateError`
+(exit 2, one line) unless ``allow_regression``.
 """
 
 from __future__ import annotations
@@ -23,11 +32,93 @@ import optuna
 import pandas as pd
 
 from tuner.errors import ExportError, GateError
-from tuner.eval.cost import DEFAULT_FAILURE_COST_S, expected_cost
+from tuner.eval.cost import DEFAULT_FAILURE_COST_S, expected_cost, run_costs_s
 from tuner.sim.scenarios import Scenario
 
 #: Rows of the gate table, in order.
 LABELS = ("tuned", "paper default")
+#: The gate's verdicts: the paired interval below zero, containing it, above it.
+VERDICTS = ("better", "no_evidence", "worse")
+#: What ``require`` may ask of the verdict (:func:`check_gate`).
+REQUIREMENTS = ("no_evidence", "better")
+#: Seed of the gate's bootstrap (the same export gives the same gate).
+GATE_SEED = 0
+#: Level of the gate's interval.
+GATE_CONFIDENCE = 0.95
+
+
+@dataclass
+class PairedDifference:
+    """Tuned minus paper default, per scenario x seed, and its cluster-bootstrap interval.
+
+    Attributes:
+        difference_s_per_die: mean paired difference in expected seconds per die.
+        difference_ci95_low: lower end of its 95 % interval (s).
+        difference_ci95_high: upper end of its 95 % interval (s).
+        n_pairs: scenario x seed pairs.
+        n_clusters: clusters resampled (scans, or windows of a single scan).
+        cluster_by: the cluster column (``dataset``, ``scenario_id``) or ``run``.
+        method: how the interval was computed, in words.
+    """
+
+    difference_s_per_die: float
+    difference_ci95_low: float
+    difference_ci95_high: float
+    n_pairs: int
+    n_clusters: int
+    cluster_by: str
+    method: str
+
+    @property
+    def verdict(self) -> str:
+        """``better``, ``no_evidence`` or ``worse`` (:data:`VERDICTS`)."""
+        if self.n_clusters >= 2 and self.difference_ci95_high < 0.0:
+            return "better"
+        if self.n_clusters >= 2 and self.difference_ci95_low > 0.0:
+            return "worse"
+        return "no_evidence"
+
+    def record(self) -> dict[str, Any]:
+        """Plain data for the provenance's ``gate``."""
+        return {"difference_s_per_die": float(self.difference_s_per_die),
+                "difference_ci95_low": float(self.difference_ci95_low),
+                "difference_ci95_high": float(self.difference_ci95_high),
+                "verdict": self.verdict, "n_pairs": int(self.n_pairs),
+                "n_clusters": int(self.n_clusters), "cluster_by": self.cluster_by,
+                "method": self.method}
+
+
+def paired_difference(tuned: pd.DataFrame, default: pd.DataFrame,
+                      failure_cost_s: float) -> PairedDifference:
+    """The paired statistic of the gate: per-run cost differences, scans resampled.
+
+    Args:
+        tuned: the tuned config's result rows.
+        default: the paper default's rows on the same scenarios and seeds.
+        failure_cost_s: seconds per failed die.
+
+    Raises:
+        ExportError: the two share no ``(regime, scenario_id, seed)``.
+    """
+    from tuner.eval.intervals import N_RESAMPLES, cluster_column, clusters_of, mean_interval
+
+    keys = ["regime", "scenario_id", "seed"]
+    tuned_rows, default_rows = (frame.set_index(keys).sort_index() for frame in (tuned, default))
+    common = tuned_rows.index.intersection(default_rows.index)
+    if common.empty:
+        raise ExportError("the tuned and default runs share no scenario and seed to compare")
+    pairs = tuned_rows.loc[common].reset_index()
+    baseline = default_rows.loc[common].reset_index()
+    difference = run_costs_s(pairs, failure_cost_s) - run_costs_s(baseline, failure_cost_s)
+    clusters = clusters_of(pairs)
+    low, high = mean_interval(difference, GATE_CONFIDENCE, GATE_SEED, clusters)
+    n_clusters = len(set(clusters))
+    cluster_by = cluster_column(pairs) or "run"
+    method = (f"paired percentile bootstrap of the mean difference, resampling {n_clusters} "
+              f"clusters ({cluster_by}) with their runs; {N_RESAMPLES} resamples, seed "
+              f"{GATE_SEED}")
+    return PairedDifference(float(difference.mean()), low, high, len(pairs), n_clusters,
+                            cluster_by, method)
 
 
 @dataclass
@@ -40,6 +131,7 @@ class GateResult:
         n_scenarios: scenarios (windows) evaluated.
         figures: label (:data:`LABELS`) -> :func:`expected_cost` of its runs.
         failure_cost_s: seconds per failed die.
+        difference: the paired statistic and its verdict.
         notes: e.g. datasets of ``--against`` that the study trained on.
     """
 
@@ -48,6 +140,7 @@ class GateResult:
     n_scenarios: int
     figures: dict[str, dict[str, float]]
     failure_cost_s: float
+    difference: PairedDifference
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -59,12 +152,24 @@ class GateResult:
         return self.figures["paper default"]["expected_s_per_die"]
 
     @property
+    def verdict(self) -> str:
+        """The paired verdict: ``better``, ``no_evidence`` or ``worse``."""
+        return self.difference.verdict
+
+    @property
     def passed(self) -> bool:
-        """True when the tuned config's expected seconds per die is no worse than the default's."""
-        return self.tuned_s <= self.default_s
+        """True unless the verdict is ``worse`` (what the default ``require`` lets through)."""
+        return self.verdict != "worse"
+
+    def verdict_line(self) -> str:
+        """``gate: <verdict> (tuned - default = d s/die [low, high], n clusters)``."""
+        d = self.difference
+        return (f"gate: {d.verdict} (tuned - paper default = {d.difference_s_per_die:+.3f} s/die, "
+                f"95 % CI [{d.difference_ci95_low:+.3f}, {d.difference_ci95_high:+.3f}] over "
+                f"{d.n_pairs} paired runs, {d.n_clusters} clusters ({d.cluster_by}) resampled)")
 
     def table(self) -> str:
-        """The side-by-side markdown table."""
+        """The side-by-side markdown table and the paired verdict."""
         lines = [
             f"export gate on {self.n_scenarios} held-out scenarios ({self.source}: "
             f"{len(self.datasets)} scans), failure cost {self.failure_cost_s:g} s:",
@@ -80,9 +185,7 @@ class GateResult:
                 f"{f['expected_s_per_die']:.3f} [{f['expected_s_low']:.3f}, "
                 f"{f['expected_s_high']:.3f}] | {f['expected_au_per_die']:.3f} |"
             )
-        verdict = "pass" if self.passed else "REGRESSION"
-        lines.append(f"gate: {verdict} (tuned {self.tuned_s:.3f} s/die vs paper default "
-                     f"{self.default_s:.3f} s/die)")
+        lines.append(self.verdict_line())
         return "\n".join(lines)
 
     def record(self) -> dict[str, Any]:
@@ -93,12 +196,13 @@ class GateResult:
             "n_scenarios": self.n_scenarios,
             "failure_cost_s": self.failure_cost_s,
             "passed": self.passed,
+            **self.difference.record(),
             **{label.replace(" ", "_"): {k: _plain(v) for k, v in self.figures[label].items()}
                for label in LABELS},
         }
 
     def metrics(self) -> dict[str, float]:
-        """MLflow metrics for the trial's run (``gate_tuned_*``, ``gate_default_*``)."""
+        """MLflow metrics for the trial's run (``gate_tuned_*``, ``gate_default_*``, ``gate_difference_*``)."""
         out: dict[str, float] = {}
         for label, prefix in zip(LABELS, ("gate_tuned", "gate_default")):
             f = self.figures[label]
@@ -107,6 +211,11 @@ class GateResult:
                         "success_high"):
                 if math.isfinite(f[key]):
                     out[f"{prefix}_{key}"] = float(f[key])
+        d = self.difference
+        for key in ("difference_s_per_die", "difference_ci95_low", "difference_ci95_high"):
+            if math.isfinite(getattr(d, key)):
+                out[f"gate_{key}"] = float(getattr(d, key))
+        out["gate_n_clusters"] = float(d.n_clusters)
         out["gate_passed"] = float(self.passed)
         return out
 
@@ -183,41 +292,72 @@ def run_gate(
     against: str | Path | None = None,
     jobs: int = 1,
 ) -> GateResult:
-    """Evaluate ``params`` and the paper defaults on held-out scenarios, side by side."""
+    """Run ``params`` and the paper defaults on the same held-out scenarios, seeds and noise.
+
+    Args:
+        study: the study (its hold-out, regime, compute mode, physics, noise, seeds).
+        algorithm: the aligner.
+        params: the tuned aligner params.
+        against: a folder of scans to gate on instead of the study's hold-out.
+        jobs: worker processes of the evaluation (the gate does not depend on it).
+
+    Raises:
+        ExportError: no scenarios to gate on (:func:`gate_scenarios`).
+    """
+    from algorithms import make_aligner
     from tuner.eval.evaluate import evaluate
 
     scenarios, source, notes = gate_scenarios(study, against)
     settings, seeds, failure_cost_s = study_settings(study)
-    from algorithms import make_aligner
-
-    figures = {}
-    default = make_aligner(algorithm, {}).params.model_dump(mode="json")
-    for label, config in zip(LABELS, (params, {})):
-        if label == "paper default" and make_aligner(algorithm, params).params.model_dump(
-                mode="json") == default:
-            figures[label] = dict(figures["tuned"])  # the same config: the same figures
-            continue  # (measured compute time would otherwise make it differ from itself)
-        results = evaluate({algorithm: config}, scenarios, settings, seeds=seeds, jobs=jobs).results
-        figures[label] = expected_cost(results, failure_cost_s)
+    tuned = evaluate({algorithm: params}, scenarios, settings, seeds=seeds, jobs=jobs).results
+    same = (make_aligner(algorithm, params).params.model_dump(mode="json")
+            == make_aligner(algorithm, {}).params.model_dump(mode="json"))
+    # the same config: the same runs (measured compute time would make it differ from itself)
+    default = tuned if same else evaluate({algorithm: {}}, scenarios, settings, seeds=seeds,
+                                          jobs=jobs).results
+    figures = {label: expected_cost(rows, failure_cost_s)
+               for label, rows in zip(LABELS, (tuned, default))}
+    difference = paired_difference(tuned, default, failure_cost_s)
     return GateResult(source, sorted({s.dataset for s in scenarios}), len(scenarios), figures,
-                      failure_cost_s, notes)
+                      failure_cost_s, difference, notes)
 
 
-def check_gate(result: GateResult, allow_regression: bool) -> None:
-    """Refuse a regression (one line naming both figures) unless ``allow_regression``.
-
-    Raises:
-        GateError: the tuned config's expected seconds per die exceeds the default's.
-    """
-    if result.passed or allow_regression:
-        return
+def _refusal(result: GateResult, why: str, override: str) -> GateError:
+    d = result.difference
     error = GateError(
-        f"export refused: the tuned config costs {result.tuned_s:.3f} s/die on "
-        f"{result.n_scenarios} held-out scenarios ({result.source}), worse than the paper "
-        f"default's {result.default_s:.3f} s/die; pass --allow-regression to export it anyway"
+        f"export refused: {why}: tuned - paper default = {d.difference_s_per_die:+.3f} s/die "
+        f"(tuned {result.tuned_s:.3f}, default {result.default_s:.3f}), 95 % CI "
+        f"[{d.difference_ci95_low:+.3f}, {d.difference_ci95_high:+.3f}] over {d.n_clusters} "
+        f"{d.cluster_by} clusters of {result.n_scenarios} held-out scenarios ({result.source}); "
+        f"{override}"
     )
     error.table = result.table()  # the CLI prints it before the one-line error
-    raise error
+    return error
+
+
+def check_gate(result: GateResult, allow_regression: bool, require: str = "no_evidence") -> None:
+    """Refuse ``worse`` (and ``no_evidence`` when ``require="better"``) unless ``allow_regression``.
+
+    Args:
+        result: the gate's measurement.
+        allow_regression: export whatever the verdict.
+        require: the weakest verdict exported (:data:`REQUIREMENTS`).
+
+    Raises:
+        GateError: the verdict is below ``require``, without ``allow_regression``.
+        ExportError: ``require`` is not one of :data:`REQUIREMENTS`.
+    """
+    if require not in REQUIREMENTS:
+        raise ExportError(f"require={require!r}; expected one of {', '.join(REQUIREMENTS)}")
+    if allow_regression:
+        return
+    if result.verdict == "worse":
+        raise _refusal(result, "the tuned config is worse than the paper default",
+                       "pass --allow-regression to export it anyway")
+    if result.verdict == "no_evidence" and require == "better":
+        raise _refusal(result, "--require better, but the gate found no evidence that the "
+                       "tuned config is better", "drop --require better (or pass "
+                       "--allow-regression) to export it anyway")
 
 
 def log_gate(run_id: str, result: GateResult, tracking_uri: str) -> None:
@@ -227,21 +367,23 @@ def log_gate(run_id: str, result: GateResult, tracking_uri: str) -> None:
     client = open_client(tracking_uri)
     for key, value in result.metrics().items():
         client.log_metric(run_id, key, value)
-    client.set_tag(run_id, "aligntune.gate", "pass" if result.passed else "regression")
+    client.set_tag(run_id, "aligntune.gate", result.verdict)
     client.log_text(run_id, result.table() + "\n", "export/gate.md")
 
 
 def gate_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial, algorithm: str,
                params: dict[str, Any], against: str | Path | None, allow_regression: bool,
-               tracking_uri: Callable[[], str], notes: list[str]) -> GateResult | None:
+               tracking_uri: Callable[[], str], notes: list[str],
+               require: str = "no_evidence") -> GateResult | None:
     """Run, log and check the gate for one export (None, with a note, when nothing is held out).
 
     Args:
         tracking_uri: called for the MLflow URI when the trial has a run.
-        notes: gets what the user should know (skipped gate, MLflow trouble).
+        notes: gets what the user should know (skipped gate, ``no_evidence``, MLflow trouble).
+        require: the weakest verdict exported (:func:`check_gate`).
 
     Raises:
-        GateError: a regression without ``allow_regression``.
+        GateError: a verdict below ``require`` without ``allow_regression``.
     """
     from tuner.tracking.uris import first_line
 
@@ -263,10 +405,13 @@ def gate_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial, algorithm: 
             log_gate(run_id, gate, tracking_uri())
         except Exception as exc:  # noqa: BLE001 - the gate's verdict does not depend on MLflow
             notes.append(f"could not log the gate to MLflow run {run_id}: {first_line(exc)}")
-    if not gate.passed and allow_regression:
-        notes.append("the tuned config regresses on held-out dies; exported with "
-                     "--allow-regression")
-    check_gate(gate, allow_regression)
+    check_gate(gate, allow_regression, require)
+    if gate.verdict == "worse":
+        notes.append("the tuned config is worse than the paper default on held-out dies; "
+                     "exported with --allow-regression")
+    elif gate.verdict == "no_evidence":
+        notes.append(f"warning: {gate.verdict_line()}: no evidence that the tuned config beats "
+                     "the paper default on held-out dies (--require better refuses this)")
     return gate
 
 

@@ -225,17 +225,21 @@ def test_gate_refuses_a_regression_and_accepts_the_default(tmp_path: Path) -> No
     study = _gate_study(tmp_path)
     bad = run_gate(study, "fix_grad", {"max_iterations": 1})
     assert bad.n_scenarios == 9 and bad.datasets == ["scan_02"]
-    assert not bad.passed and bad.tuned_s > bad.default_s
+    assert bad.verdict == "worse" and not bad.passed and bad.tuned_s > bad.default_s
     with pytest.raises(GateError) as refused:
         check_gate(bad, allow_regression=False)
     message = str(refused.value)
-    assert "\n" not in message
+    assert "\n" not in message and "worse" in message
     assert f"{bad.tuned_s:.3f}" in message and f"{bad.default_s:.3f}" in message
     check_gate(bad, allow_regression=True)  # exported anyway, by request
     same = run_gate(study, "fix_grad", {})
-    assert same.passed and same.tuned_s == same.default_s
+    assert same.verdict == "no_evidence" and same.tuned_s == same.default_s
+    check_gate(same, allow_regression=False)  # exported, with a warning
+    with pytest.raises(GateError, match="--require better"):
+        check_gate(same, allow_regression=False, require="better")
     record = same.record()
     assert record["passed"] and record["tuned"]["n_runs"] == 9
+    assert record["verdict"] == "no_evidence" and record["difference_s_per_die"] == 0.0
 
 
 def test_cli_export_of_a_bad_trial_exits_2_naming_both_figures(
@@ -255,7 +259,7 @@ def test_cli_export_of_a_bad_trial_exits_2_naming_both_figures(
     assert not out.exists()
     assert main([*argv, "--allow-regression"]) == 0
     text = out.read_text()
-    assert "gate:" in text and "passed: false" in text
+    assert "gate:" in text and "passed: false" in text and "verdict: worse" in text
     assert np.isfinite(yaml.safe_load(text)["provenance"]["gate"]["tuned"]["expected_s_per_die"])
 
 
