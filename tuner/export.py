@@ -49,6 +49,7 @@ _TRIAL_METRICS = (
     "expected_s_per_die", "expected_s_per_die_ci95_low", "expected_s_per_die_ci95_high",
     "expected_au_per_die", "failure_rate", "heldout_expected_s_per_die",
     "heldout_expected_s_per_die_ci95_low", "heldout_expected_s_per_die_ci95_high",
+    "heldout_success_ci95_low", "heldout_success_ci95_high",
     "expected_s_per_wafer", "heldout_expected_s_per_wafer", "failures_per_wafer",
     "heldout_failures_per_wafer",  # wafer studies (tuner.optimize.wafer_objective)
 )

@@ -27,7 +27,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     Raises:
         TrackingError: the store is unreachable or malformed (the CLI exits 2).
     """
-    from tuner.tracking.compare import compare_runs
+    from tuner.tracking.compare import WINNERS_CURSE, compare_runs
     from tuner.tracking.uris import mask_uri, resolve_tracking_uri
 
     uri = resolve_tracking_uri(args.tracking_uri)
@@ -37,11 +37,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
         return 0
     if args.format == "csv":
         sys.stdout.write(table.to_csv(index=False))
-    elif args.format == "markdown":
+        return 0
+    if args.format == "markdown":
         sys.stdout.write(markdown_table(table))
     else:
         text = table.to_string(index=False, float_format=lambda v: f"{v:.4g}")
         sys.stdout.write(text + "\n")
+    sys.stdout.write(f"\n{WINNERS_CURSE}\n")
     return 0
 
 

@@ -327,6 +327,21 @@ def _fmt(value: Any, spec: str) -> str:
     return "-"
 
 
+#: Under the tune table: which of the chosen trial's figures to believe.
+WINNERS_CURSE = ("the tuned row won on the training scans, so its train figures are "
+                 "optimistic (winner's curse); believe its held-out figures")
+
+
+def _with_ci(attrs: dict[str, Any], name: str, spec: str, ci_name: str | None = None) -> str:
+    """``value [low, high]`` of a trial attr and its ``<name>_ci95_low/high`` (``-`` if missing)."""
+    from tuner.tracking.names import read_metric
+
+    stem = ci_name or name
+    return (f"{_fmt(attrs.get(name), spec)} "
+            f"[{_fmt(read_metric(attrs, f'{stem}_ci95_low'), spec)}, "
+            f"{_fmt(read_metric(attrs, f'{stem}_ci95_high'), spec)}]")
+
+
 def _held_out(attrs: dict[str, Any]) -> str:
     """The study's held-out scans, or its held-out wafers (a wafer study)."""
     if attrs.get("wafer"):
@@ -395,24 +410,24 @@ def report(outcome: Any) -> str:
     lines.append(f"held-out families: {families}; objective {','.join(attrs.get('objectives', []))}"
                  f"; failure cost {_fmt(attrs.get('failure_cost_s'), 'g')} s; noise "
                  f"{noise[0]:g} rel + {noise[1]:g} W; seeds {attrs.get('seeds', '-')}")
-    lines.append("| | trial | expected s/die [95 % CI] | held-out s/die | train score | "
-                 "held-out score | success | median time (s) | steps |")
-    lines.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    lines.append("| | trial | train s/die [95 % CI] | held-out s/die [95 % CI] | train success "
+                 "[95 % CI] | held-out success [95 % CI] | train score | held-out score | "
+                 "median time (s) | steps |")
+    lines.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for label, trial in rows:
         if trial is None:
-            lines.append(f"| {label} | - | - | - | - | - | - | - | - |")
+            lines.append(f"| {label} | - | - | - | - | - | - | - | - | - |")
             continue
         a = trial.user_attrs
-        expected = (f"{_fmt(a.get('expected_s_per_die'), '.2f')} "
-                    f"[{_fmt(a.get('expected_s_per_die_ci95_low'), '.2f')}, "
-                    f"{_fmt(a.get('expected_s_per_die_ci95_high'), '.2f')}]")
         lines.append(
-            f"| {label} | {trial.number} | {expected} | "
-            f"{_fmt(a.get('heldout_expected_s_per_die'), '.2f')} | "
-            f"{_fmt(a.get('train_score'), '.4f')} | "
-            f"{_fmt(a.get('heldout_score'), '.4f')} | {_fmt(a.get('success_rate'), '.1%')} | "
+            f"| {label} | {trial.number} | {_with_ci(a, 'expected_s_per_die', '.2f')} | "
+            f"{_with_ci(a, 'heldout_expected_s_per_die', '.2f')} | "
+            f"{_with_ci(a, 'success_rate', '.1%', 'success')} | "
+            f"{_with_ci(a, 'heldout_success_rate', '.1%', 'heldout_success')} | "
+            f"{_fmt(a.get('train_score'), '.4f')} | {_fmt(a.get('heldout_score'), '.4f')} | "
             f"{_fmt(a.get('median_time_s'), '.3f')} | {_fmt(a.get('mean_steps'), '.1f')} |"
         )
+    lines.append(WINNERS_CURSE)
     if outcome.parent_run_id:
         lines.append(f"MLflow parent run: {outcome.parent_run_id}")
     return "\n".join(lines)

@@ -184,6 +184,8 @@ class Objective:
         return {
             "heldout_score": metrics["score"],
             "heldout_success_rate": metrics["success_rate"],
+            "heldout_success_ci95_low": metrics["success_low"],
+            "heldout_success_ci95_high": metrics["success_high"],
             "heldout_median_time_s": metrics["median_time_s"],
             "heldout_expected_s_per_die": metrics["expected_s_per_die"],
             "heldout_expected_s_per_die_ci95_low": metrics["expected_s_per_die_ci95_low"],

@@ -21,9 +21,18 @@ COMPARE_COLUMNS = [
     "mean_steps", "baseline_mean_steps", "heldout_score", "baseline_heldout_score", "run_id",
     "expected_s_per_die", "baseline_expected_s_per_die",
     "heldout_expected_s_per_die", "baseline_heldout_expected_s_per_die",
+    "success_ci95_low", "baseline_success_ci95_low",
+    "heldout_success_rate", "baseline_heldout_success_rate",
+    "heldout_success_ci95_low", "baseline_heldout_success_ci95_low",
+    "optimism_s_per_die",
 ]  # fmt: skip
 _COMPARED_METRICS = ("objective", "success_rate", "median_time_s", "mean_steps", "heldout_score",
-                     "expected_s_per_die", "heldout_expected_s_per_die")
+                     "expected_s_per_die", "heldout_expected_s_per_die", "success_ci95_low",
+                     "heldout_success_rate", "heldout_success_ci95_low")
+#: Printed under the table: the best run's training figures are the optimistic ones.
+WINNERS_CURSE = ("the best run won on the training scans, so its training columns are "
+                 "optimistic (winner's curse; optimism_s_per_die = held-out minus training "
+                 "expected s/die); believe the heldout_ columns")
 
 
 def compare_runs(tracking_uri: str | None) -> pd.DataFrame:
@@ -36,6 +45,8 @@ def compare_runs(tracking_uri: str | None) -> pd.DataFrame:
     for the oldest) in its direction (``aligntune.direction``, ``maximize`` unless
     tagged ``minimize``); the baseline is the study's trial tagged
     ``aligntune.paper_default=true`` (NaN columns when there is none).
+    ``optimism_s_per_die`` is the best run's held-out minus training expected
+    seconds per die: how much its training figure flattered it.
 
     Returns:
         Frame with :data:`COMPARE_COLUMNS`; empty when the store holds no trials.
@@ -111,6 +122,7 @@ def _compare_group(group: pd.DataFrame) -> dict[str, Any]:
     for metric in _COMPARED_METRICS:
         row[metric] = best[metric]
         row[f"baseline_{metric}"] = base[metric] if base is not None else math.nan
+    row["optimism_s_per_die"] = best["heldout_expected_s_per_die"] - best["expected_s_per_die"]
     return row
 
 

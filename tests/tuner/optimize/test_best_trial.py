@@ -50,3 +50,24 @@ def test_one_objective_is_optunas_best_and_an_empty_study_has_none() -> None:
 @pytest.mark.parametrize("module", [export, run])
 def test_the_summary_the_parent_run_and_export_share_one_function(module: object) -> None:
     assert module.best_trial is best_trial
+
+
+def test_the_report_shows_the_chosen_trials_held_out_figures_beside_its_training_ones() -> None:
+    """Winner's curse: the best of N on training scans is optimistic there; show held-out too."""
+    study = optuna.create_study(direction="minimize")
+    figures = {"paper_default": True, "expected_s_per_die": 4.0,
+               "expected_s_per_die_ci95_low": 3.5, "expected_s_per_die_ci95_high": 4.5,
+               "heldout_expected_s_per_die": 4.2, "heldout_expected_s_per_die_ci95_low": 3.0,
+               "heldout_expected_s_per_die_ci95_high": 5.0, "success_rate": 1.0,
+               "success_ci95_low": 0.95, "success_ci95_high": 1.0,
+               "heldout_success_rate": 0.9, "heldout_success_ci95_low": 0.8,
+               "heldout_success_ci95_high": 0.96}
+    study.add_trial(optuna.trial.create_trial(value=4.0, user_attrs=figures))
+    tuned = {**figures, "paper_default": False, "expected_s_per_die": 2.0,
+             "heldout_expected_s_per_die": 3.9}
+    study.add_trial(optuna.trial.create_trial(value=2.0, user_attrs=tuned))
+    text = report(StudyOutcome(study, None, 2, 0.1))
+    row = next(line for line in text.splitlines() if line.startswith("| tuned (best)"))
+    assert "| 2.00 [3.50, 4.50] | 3.90 [3.00, 5.00] | 100.0% [95.0%, 100.0%] | " \
+           "90.0% [80.0%, 96.0%] |" in row
+    assert "believe its held-out figures" in text

@@ -98,12 +98,17 @@ def test_a_bad_trial_is_worse_and_refused(tmp_path: Path) -> None:
     check_gate(gate, allow_regression=True)
 
 
-def test_the_gate_is_the_same_run_twice_and_with_two_workers(tmp_path: Path) -> None:
+def test_the_gate_is_the_same_run_twice(tmp_path: Path) -> None:
     study = _study(tmp_path)
-    first = run_gate(study, "fix_grad", BETTER).record()
-    again = run_gate(study, "fix_grad", BETTER).record()
-    two = run_gate(study, "fix_grad", BETTER, jobs=2).record()
-    assert first == again == two
+    assert run_gate(study, "fix_grad", BETTER).record() == run_gate(
+        study, "fix_grad", BETTER).record()
+
+
+@pytest.mark.slow
+def test_the_gate_is_the_same_with_one_or_two_workers(tmp_path: Path) -> None:
+    study = _study(tmp_path)
+    one = run_gate(study, "fix_grad", BETTER).record()
+    assert run_gate(study, "fix_grad", BETTER, jobs=2).record() == one
 
 
 def _export_argv(tmp_path: Path, params: dict, *extra: str) -> list[str]:

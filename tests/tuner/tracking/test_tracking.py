@@ -402,6 +402,28 @@ def test_cmd_compare_formats(
     assert "study-grad" in out and two_studies["fix_grad"][1] in out
     if fmt == "markdown":
         assert out.splitlines()[1].startswith("| --- |")
+    assert ("believe the heldout_ columns" in out) == (fmt != "csv")
+
+
+def test_compare_shows_the_held_out_figures_beside_the_training_ones(tmp_path: Path) -> None:
+    """Winner's curse: the best run's held-out expected s/die next to its training one."""
+    uri = f"sqlite:///{tmp_path / 'curse.db'}"
+    tracker = Tracker(uri, "curse")
+    tags = {T.ALGORITHM: "fix_grad", T.REGIME: "HS-H", T.OBJECTIVE_METRIC: "expected_s_per_die",
+            T.DIRECTION: "minimize"}
+    parent = tracker.start_parent_run("curse", {**tags, T.STUDY: "curse"}, {})
+    for number, (train_s, heldout_s) in enumerate([(4.0, 4.1), (2.0, 3.5), (3.0, 3.0)]):
+        extra = {T.PAPER_DEFAULT: "true"} if number == 0 else {}
+        metrics = {"expected_s_per_die": train_s, "heldout_expected_s_per_die": heldout_s,
+                   "success_ci95_low": 0.95, "heldout_success_rate": 0.9,
+                   "heldout_success_ci95_low": 0.8}
+        tracker.log_trial_run(parent, number, {"x": number}, metrics, extra, "COMPLETE")
+    tracker.finish_parent_run(parent, {}, {})
+    row = compare_runs(uri).iloc[0]
+    assert row["expected_s_per_die"] == 2.0 and row["heldout_expected_s_per_die"] == 3.5
+    assert row["optimism_s_per_die"] == pytest.approx(1.5)
+    assert row["baseline_heldout_expected_s_per_die"] == 4.1
+    assert row["heldout_success_ci95_low"] == 0.8 and row["success_ci95_low"] == 0.95
 
 
 def test_cmd_compare_empty_store(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
