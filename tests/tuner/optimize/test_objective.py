@@ -15,6 +15,7 @@ from pathlib import Path
 import optuna
 import pandas as pd
 import pytest
+from scipy import stats
 
 from tuner.optimize.config import OBJECTIVES, Split, StudyConfig
 from tuner.optimize.objective import Objective, trial_metrics
@@ -142,9 +143,10 @@ def test_trial_metrics_of_a_hand_frame() -> None:
     assert metrics["mean_steps"] == 20.0  # errored run left out
     assert metrics["median_time_s"] == 5.0
     assert metrics["mean_accuracy"] == pytest.approx((1.0 + 0.97 + 0.5) / 3)
-    # Bootstrap of 2 in 4: P(a resample holds no success) = 1/16 > 2.5 %, so the low bound is 0.
-    assert metrics["success_low"] == 0.0
-    assert 0.5 < metrics["success_high"] <= 1.0
+    # Exact (Clopper-Pearson) interval of 2 in 4 independent runs (no scan column).
+    exact = stats.binomtest(2, 4).proportion_ci(0.95, method="exact")
+    assert (metrics["success_low"], metrics["success_high"]) == pytest.approx(
+        (exact.low, exact.high))
 
 
 EXPECTED_SAMPLER = {
