@@ -60,8 +60,9 @@ def cmd_export(args: argparse.Namespace) -> int:
         raise
     print(result.summary())
     if result.gate is not None and result.gate.verdict == "no_evidence":
-        print(f"aligntune: warning: {result.gate.verdict_line()}; exported without evidence "
-              "that it beats the paper default (--require better refuses this)", file=sys.stderr)
+        print("aligntune: warning: gate verdict no_evidence: exported without evidence that "
+              "the tuned config beats the paper default (--require better refuses this)",
+              file=sys.stderr)
     return 0
 
 

@@ -410,8 +410,9 @@ def gate_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial, algorithm: 
         notes.append("the tuned config is worse than the paper default on held-out dies; "
                      "exported with --allow-regression")
     elif gate.verdict == "no_evidence":
-        notes.append(f"warning: {gate.verdict_line()}: no evidence that the tuned config beats "
-                     "the paper default on held-out dies (--require better refuses this)")
+        notes.append("warning: no evidence that the tuned config beats the paper default on "
+                     "held-out dies (the paired interval contains 0; --require better refuses "
+                     "this)")
     return gate
 
 
