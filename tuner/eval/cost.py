@@ -88,7 +88,7 @@ def expected_cost(
         results: one group's rows (``time_s``, ``success``, optional ``error``).
         failure_cost_s: seconds per failed run.
         confidence: interval level.
-        seed: bootstrap seed (the same for the cost and the success intervals).
+        seed: seed of the cost interval's bootstrap (the success interval is exact).
 
     Returns:
         ``n_runs, n_failures, failure_rate, mean_time_s, failure_cost_s,

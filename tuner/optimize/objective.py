@@ -47,7 +47,7 @@ STALE_FAILURE = "its worker stopped beating (killed or lost) mid-trial; failed b
 
 
 def cost_metrics(rows: pd.DataFrame, failure_cost_s: float) -> dict[str, float]:
-    """Expected seconds (and a.u.) per die with its 95 % bootstrap interval (seed 0)."""
+    """Expected seconds (and a.u.) per die with its 95 % interval resampling scans (seed 0)."""
     cost = expected_cost(rows, failure_cost_s) if len(rows) else {}
     nan = math.nan
     return {

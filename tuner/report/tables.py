@@ -34,7 +34,7 @@ _SECTIONS: tuple[tuple[str, str, str, str | None], ...] = (
     ("Table 3s. Average total alignment time (s)", "mean_time_s", "{:.3g}", None),
     ("Table 4. Average final power coupling (% of maximum)", "mean_accuracy_pct", "{:.1f}",
      "table4_accuracy_pct"),
-    ("Table 5. Success rate (%) [95 % bootstrap interval]", "success_pct", "{:.1f}",
+    ("Table 5. Success rate (%) [95 % exact interval, scans as clusters]", "success_pct", "{:.1f}",
      "table5_success_pct"),
     ("Score (log-time area under the data profile, 0-1)", "score", "{:.3f}", None),
 )
@@ -131,7 +131,7 @@ def paper_tables_markdown(
     Returns:
         The markdown text: Table 2 (mean steps), Table 3 (mean time, a.u.),
         Table 3s (mean time, seconds), Table 4 (accuracy, %), Table 5 (success, %,
-        with the 95 % bootstrap interval) and the score.
+        with its exact 95 % interval, scans as clusters) and the score.
     """
     suffix = " — ours (paper)" if paper is not None else ""
     parts = []
@@ -152,7 +152,7 @@ def cost_markdown(cost: pd.DataFrame) -> str:
 
     Returns:
         A markdown section: success with its 95 % interval, mean time, expected
-        seconds per die with its 95 % bootstrap interval, and the same in a.u.
+        seconds per die with its 95 % interval resampling scans, and the same in a.u.
     """
     if cost.empty:
         return ""

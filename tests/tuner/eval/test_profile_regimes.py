@@ -3,8 +3,8 @@
 |P| is counted per regime (paper Eq. 6): HS-H holds 4 problems, LS-H 2. One
 aligner solves 2 problems in each, so its final fraction is 2/4 in HS-H and
 2/2 in LS-H; a |P| pooled over the regimes (4 or 6) gives LS-H 0.5 or 1/3.
-The bootstrap interval of a known binomial case is checked against the
-binomial quantiles it estimates.
+The success interval of a known binomial case is checked against scipy's
+exact (Clopper-Pearson) interval.
 """
 
 from __future__ import annotations
