@@ -147,3 +147,25 @@ def test_export_of_the_default_warns_and_require_better_refuses(
     assert "warning" in capsys.readouterr().err
     gate = yaml.safe_load((tmp_path / "out.yaml").read_text())["provenance"]["gate"]
     assert gate["verdict"] == "no_evidence"
+
+
+def test_log_gate_puts_the_difference_and_the_verdict_on_the_trial_run(tmp_path: Path) -> None:
+    from tuner.eval.cost import expected_cost
+    from tuner.optimize.gate import GateResult, log_gate
+    from tuner.tracking.tracker import open_client
+
+    scans = ["a"] * 3 + ["b"] * 3
+    tuned, default = _rows([1.0, 1.1, 0.9, 1.2, 1.0, 0.8], scans), _rows([2.0] * 6, scans)
+    figures = {"tuned": expected_cost(tuned), "paper default": expected_cost(default)}
+    gate = GateResult("study hold-out", ["a", "b"], 6, figures, 60.0,
+                      paired_difference(tuned, default, 60.0))
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = open_client(uri)
+    run_id = client.create_run(client.create_experiment("gate")).info.run_id
+    log_gate(run_id, gate, uri)
+    run = client.get_run(run_id)
+    assert run.data.tags["aligntune.gate"] == "better"
+    assert run.data.metrics["gate_difference_s_per_die"] == pytest.approx(-1.0)
+    assert run.data.metrics["gate_difference_ci95_high"] < 0.0
+    assert run.data.metrics["gate_n_clusters"] == 2.0
+    assert "gate: better" in gate.table()

@@ -104,8 +104,9 @@ def test_workers_compare_and_export_log_to_a_tracking_server(
     assert "fix_grad,HS-NH,fix_grad-HS-NH" in compare.stdout
 
     out = tmp_path / "tuned.yaml"
-    # Two workers make the 4-trial study's best trial vary, and with it the gate's verdict
-    # on one held-out scan: this test is about what export logs, so it allows a regression.
+    # Two workers make the 4-trial study's best trial vary (the gate of one trial does not:
+    # tests/tuner/optimize/test_gate.py), and with it the gate's verdict on one held-out scan:
+    # this test is about what export logs, so it allows a regression.
     export = _aligntune("export", "--study-name", "fix_grad-HS-NH", "--storage", storage,
                         "--out", str(out), "--tracking-uri", server, "--allow-regression",
                         cwd=tmp_path)
@@ -113,6 +114,7 @@ def test_workers_compare_and_export_log_to_a_tracking_server(
     run_id = yaml.safe_load(out.read_text())["provenance"]["mlflow_run_id"]
     exported = client.get_run(run_id)
     assert exported.data.tags["aligntune.exported"] == "true"
+    assert exported.data.tags["aligntune.gate"] in ("better", "no_evidence", "worse")
     # the exported config and the export gate's table (tuned vs paper default on the hold-out)
     assert [a.path for a in client.list_artifacts(run_id, "export")] == [
         "export/gate.md", "export/tuned.yaml"]
