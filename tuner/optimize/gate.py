@@ -202,7 +202,7 @@ class GateResult:
         }
 
     def metrics(self) -> dict[str, float]:
-        """MLflow metrics for the trial's run (``gate_tuned_*``, ``gate_default_*``, ``gate_difference_*``)."""
+        """MLflow metrics of the trial's run (``gate_tuned_*``, ``gate_default_*``, ``gate_*``)."""
         out: dict[str, float] = {}
         for label, prefix in zip(LABELS, ("gate_tuned", "gate_default")):
             f = self.figures[label]
