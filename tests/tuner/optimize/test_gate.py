@@ -161,7 +161,8 @@ def test_log_gate_puts_the_difference_and_the_verdict_on_the_trial_run(tmp_path:
                       paired_difference(tuned, default, 60.0))
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     client = open_client(uri)
-    run_id = client.create_run(client.create_experiment("gate")).info.run_id
+    experiment = client.create_experiment("gate", artifact_location=(tmp_path / "art").as_uri())
+    run_id = client.create_run(experiment).info.run_id
     log_gate(run_id, gate, uri)
     run = client.get_run(run_id)
     assert run.data.tags["aligntune.gate"] == "better"
