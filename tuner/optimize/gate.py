@@ -173,15 +173,16 @@ class GateResult:
         lines = [
             f"export gate on {self.n_scenarios} held-out scenarios ({self.source}: "
             f"{len(self.datasets)} scans), failure cost {self.failure_cost_s:g} s:",
-            "| config | success % [95 % CI] | mean time (s) | expected s/die [95 % CI] | "
-            "expected a.u./die |",
+            "| config | success % [95 % CI] | mean time (s) [95 % CI] | "
+            "expected s/die [95 % CI] | expected a.u./die |",
             "| --- | ---: | ---: | ---: | ---: |",
         ]
         for label in LABELS:
             f = self.figures[label]
             lines.append(
                 f"| {label} | {100 * (1 - f['failure_rate']):.1f} [{100 * f['success_low']:.1f}, "
-                f"{100 * f['success_high']:.1f}] | {f['mean_time_s']:.3f} | "
+                f"{100 * f['success_high']:.1f}] | {f['mean_time_s']:.3f} "
+                f"[{f['mean_time_s_low']:.3f}, {f['mean_time_s_high']:.3f}] | "
                 f"{f['expected_s_per_die']:.3f} [{f['expected_s_low']:.3f}, "
                 f"{f['expected_s_high']:.3f}] | {f['expected_au_per_die']:.3f} |"
             )
@@ -207,8 +208,8 @@ class GateResult:
         for label, prefix in zip(LABELS, ("gate_tuned", "gate_default")):
             f = self.figures[label]
             for key in ("expected_s_per_die", "expected_s_low", "expected_s_high",
-                        "expected_au_per_die", "mean_time_s", "failure_rate", "success_low",
-                        "success_high"):
+                        "expected_au_per_die", "mean_time_s", "mean_time_s_low",
+                        "mean_time_s_high", "failure_rate", "success_low", "success_high"):
                 if math.isfinite(f[key]):
                     out[f"{prefix}_{key}"] = float(f[key])
         d = self.difference
@@ -285,6 +286,16 @@ def study_settings(study: optuna.Study) -> tuple[Any, list[int], float]:
     return settings, list(range(int(attrs.get("seeds", 1)))), failure_cost_s
 
 
+def gate_figures(rows: pd.DataFrame, failure_cost_s: float) -> dict[str, float]:
+    """:func:`expected_cost` of one config's runs and its mean time's interval (scans resampled)."""
+    from tuner.eval.intervals import clusters_of, mean_interval
+
+    low, high = mean_interval(run_costs_s(rows, 0.0), GATE_CONFIDENCE, GATE_SEED,
+                              clusters_of(rows))
+    return {**expected_cost(rows, failure_cost_s), "mean_time_s_low": low,
+            "mean_time_s_high": high}
+
+
 def run_gate(
     study: optuna.Study,
     algorithm: str,
@@ -315,7 +326,7 @@ def run_gate(
     # the same config: the same runs (measured compute time would make it differ from itself)
     default = tuned if same else evaluate({algorithm: {}}, scenarios, settings, seeds=seeds,
                                           jobs=jobs).results
-    figures = {label: expected_cost(rows, failure_cost_s)
+    figures = {label: gate_figures(rows, failure_cost_s)
                for label, rows in zip(LABELS, (tuned, default))}
     difference = paired_difference(tuned, default, failure_cost_s)
     return GateResult(source, sorted({s.dataset for s in scenarios}), len(scenarios), figures,

@@ -150,13 +150,12 @@ def test_export_of_the_default_warns_and_require_better_refuses(
 
 
 def test_log_gate_puts_the_difference_and_the_verdict_on_the_trial_run(tmp_path: Path) -> None:
-    from tuner.eval.cost import expected_cost
-    from tuner.optimize.gate import GateResult, log_gate
+    from tuner.optimize.gate import GateResult, gate_figures, log_gate
     from tuner.tracking.tracker import open_client
 
     scans = ["a"] * 3 + ["b"] * 3
     tuned, default = _rows([1.0, 1.1, 0.9, 1.2, 1.0, 0.8], scans), _rows([2.0] * 6, scans)
-    figures = {"tuned": expected_cost(tuned), "paper default": expected_cost(default)}
+    figures = {"tuned": gate_figures(tuned, 60.0), "paper default": gate_figures(default, 60.0)}
     gate = GateResult("study hold-out", ["a", "b"], 6, figures, 60.0,
                       paired_difference(tuned, default, 60.0))
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
@@ -170,3 +169,5 @@ def test_log_gate_puts_the_difference_and_the_verdict_on_the_trial_run(tmp_path:
     assert run.data.metrics["gate_difference_ci95_high"] < 0.0
     assert run.data.metrics["gate_n_clusters"] == 2.0
     assert "gate: better" in gate.table()
+    # both scans average 1.0 s: resampling scans sees no spread in the mean time
+    assert "| tuned | 100.0 [54.1, 100.0] | 1.000 [1.000, 1.000] |" in gate.table()
