@@ -450,8 +450,9 @@ def wafer_gate(study: optuna.Study, trial: optuna.trial.FrozenTrial, allow_regre
         return
     count = study.user_attrs["wafer"]["heldout_wafers"]
     if tuned_s <= default_s:
-        notes.append(f"wafer gate: pass (tuned {tuned_s:.2f} s/wafer vs paper default "
-                     f"{default_s:.2f} s/wafer on {count} held-out wafers)")
+        notes.append(f"wafer gate: pass on point estimates (tuned {tuned_s:.2f} s/wafer vs "
+                     f"paper default {default_s:.2f} s/wafer on {count} held-out wafers; no "
+                     "paired interval: the study records one figure per wafer set)")
         return
     if allow_regression:
         notes.append(f"the tuned config regresses on held-out wafers ({tuned_s:.2f} vs "

@@ -129,7 +129,8 @@ def test_export_gates_on_the_heldout_wafers(study: optuna.Study, tmp_path: Path)
     trial0, trial1 = study.trials[0], study.trials[1]
     notes: list[str] = []
     wafer_gate(study, trial0, False, notes)  # the default against itself passes
-    assert notes and notes[0].startswith("wafer gate: pass")
+    assert notes and notes[0].startswith("wafer gate: pass on point estimates")
+    assert "no paired interval" in notes[0]
     tuned = trial1.user_attrs["heldout_expected_s_per_wafer"]
     default = trial0.user_attrs["heldout_expected_s_per_wafer"]
     if tuned > default:
