@@ -48,7 +48,7 @@ STALE_FAILURE = "its worker stopped beating (killed or lost) mid-trial; failed b
 
 
 def cost_metrics(rows: pd.DataFrame, failure_cost_s: float) -> dict[str, float]:
-    """Expected seconds (and a.u.) per die with its 95 % bootstrap interval (seed 0)."""
+    """Expected seconds (and a.u.) per die with its 95 % interval resampling scans (seed 0)."""
     cost = expected_cost(rows, failure_cost_s) if len(rows) else {}
     nan = math.nan
     return {
@@ -185,6 +185,8 @@ class Objective:
         return {
             "heldout_score": metrics["score"],
             "heldout_success_rate": metrics["success_rate"],
+            "heldout_success_ci95_low": metrics["success_low"],
+            "heldout_success_ci95_high": metrics["success_high"],
             "heldout_median_time_s": metrics["median_time_s"],
             "heldout_expected_s_per_die": metrics["expected_s_per_die"],
             "heldout_expected_s_per_die_ci95_low": metrics["expected_s_per_die_ci95_low"],
