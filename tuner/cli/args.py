@@ -101,6 +101,13 @@ def add_compute_option(p: argparse.ArgumentParser) -> None:
                    help="how aligner compute time enters the alignment time")
 
 
+def add_escape_cost_option(p: argparse.ArgumentParser) -> None:
+    """``--escape-cost-s``: the price of a failure the aligner did not notice."""
+    p.add_argument("--escape-cost-s", type=non_negative_float, default=600.0,
+                   help="seconds per undetected failed die, one whose verdict was ok: it is "
+                        "measured misaligned (default 600)")
+
+
 def add_tracking_options(p: argparse.ArgumentParser) -> None:
     """``--tracking-uri URI`` and ``--no-tracking``."""
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default sqlite:///runs/mlflow.db)")

@@ -115,7 +115,9 @@ def cmd_align_bench(args: argparse.Namespace) -> int:
     from algorithms.hardware import (
         VisaStage, check_plan, plan_first_moves, read_bench, run_on_bench,
     )
+    from algorithms.verdict import Verdict
     from tuner.eval.regimes import SECONDS_PER_AU
+    from tuner.eval.runs import verdict_columns
 
     _check_bench_args(args)
     config = read_config(args.config)
@@ -153,6 +155,7 @@ def cmd_align_bench(args: argparse.Namespace) -> int:
                         "measure": _latency_stats(trace.measure_latency_s)},
             "readback_max_error_v": stage.max_readback_error_v,
             "retried_queries": len(stage.retried),
+            **verdict_columns(trace.verdict or Verdict()),  # what the operator sees
         }
     json.dump(summary, sys.stdout, indent=2)
     sys.stdout.write("\n")

@@ -10,6 +10,7 @@ from typing import Any
 
 from tuner.cli.args import (
     add_compute_option,
+    add_escape_cost_option,
     add_tracking_options,
     comma_list,
     noise_pair,
@@ -202,7 +203,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                     "scheduler": args.scheduler or "local", "physics": physics.name,
                     "channels": args.channels or 0,
                     "noise": ",".join(f"{v:g}" for v in args.noise),
-                    "failure_cost_s": args.failure_cost_s},
+                    "failure_cost_s": args.failure_cost_s,
+                    "escape_cost_s": args.escape_cost_s},
         )
     with run as tracked:
         try:
@@ -216,6 +218,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                 progress=not args.quiet,
                 executor=executor,
                 failure_cost_s=args.failure_cost_s,
+                escape_cost_s=args.escape_cost_s,
             )
         finally:
             executor.close()
@@ -256,7 +259,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="meter noise REL,ABS_W on measurements (default 0,0: the paper's card; "
                         "under noise every aligner runs every seed)")
     p.add_argument("--failure-cost-s", type=non_negative_float, default=60.0,
-                   help="seconds per failed die in the expected-seconds table (default 60)")
+                   help="seconds per detected failed die in the expected-seconds table "
+                        "(default 60)")
+    add_escape_cost_option(p)
     add_tracking_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--physics", default="ideal",

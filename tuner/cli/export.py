@@ -65,13 +65,15 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def _scan_scenario(scan_path: Path, window: tuple[int, int] | None) -> Any:
     from tuner.sim.scans import read_scan
-    from tuner.sim.scenarios import make_scenario, window_offsets_v
+    from tuner.sim.scenarios import make_scenario, reading_floor_w, window_offsets_v
     from tuner.sim.surfaces import cached_surface
 
     offset_x, offset_y = window or CENTRE_WINDOW_V
-    surface = cached_surface(read_scan(scan_path))
+    scan = read_scan(scan_path)
+    surface = cached_surface(scan)
     try:
-        return make_scenario(surface, offset_x, offset_y)
+        return make_scenario(surface, offset_x, offset_y,
+                             scan_floor_w=reading_floor_w(scan.power_w))
     except ValueError as exc:
         raise CliError(
             f"--window {offset_x},{offset_y}: {exc}; expected offsets such as "
@@ -95,12 +97,14 @@ def load_stage_scenario(args: argparse.Namespace) -> Any:
 
 
 def align_summary(config_path: Path, row: dict[str, Any], regime: str) -> dict[str, Any]:
-    """The JSON summary of one run (units in the key names)."""
+    """The JSON summary of one run (units in the key names), its verdict and window class."""
+    from tuner.eval.runs import VERDICT_COLUMNS
+
     keys = (
         "algorithm", "scenario_id", "dataset", "offset_x", "offset_y", "seed", "final_x",
         "final_y", "measured_power_w", "final_power_w", "max_power_w", "accuracy", "success",
         "steps", "time_s", "time_au", "motion_s", "compute_s", "error",
-        "actual_final_x", "actual_final_y", "position_error_v",
+        "actual_final_x", "actual_final_y", "position_error_v", *VERDICT_COLUMNS,
     )
     summary = {"config": str(config_path), "regime": regime}
     summary.update({key: plain(row[key], finite=True) for key in keys if key in row})

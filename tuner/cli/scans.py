@@ -51,7 +51,7 @@ def add_parser(subparsers: Any) -> None:
 
 def run_scans_generate(args: argparse.Namespace) -> int:
     """Write the world; print one line naming the folder, count and families."""
-    from tuner.sim.world import write_tuning_suite, write_world
+    from tuner.sim.world_files import write_tuning_suite, write_world
 
     if args.tuning_suite:
         manifest = write_tuning_suite(args.out, args.n, args.seed, args.families)
@@ -89,7 +89,7 @@ def run_scans_plot(args: argparse.Namespace) -> int:
 
     from algorithms.files import atomic_write
     from tuner.sim.scans import read_scan
-    from tuner.sim.world import read_manifest
+    from tuner.sim.world_files import read_manifest
 
     by_family: dict[str, list[dict[str, Any]]] = {}
     for row in read_manifest(args.scans):

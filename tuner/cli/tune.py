@@ -11,6 +11,7 @@ from typing import Any
 from tuner.cli.args import (
     DEFAULT_STORAGE,
     add_compute_option,
+    add_escape_cost_option,
     add_tracking_options,
     comma_list,
     noise_pair,
@@ -67,7 +68,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--objectives", type=comma_list, default=None,
                    help="'success,time' for a Pareto front (overrides --objective)")
     p.add_argument("--failure-cost-s", type=non_negative_float, default=60.0,
-                   help="seconds charged per failed alignment (default 60: one operator rescue)")
+                   help="seconds charged per detected failed alignment (default 60: one "
+                        "operator rescue)")
+    add_escape_cost_option(p)
     p.add_argument("--min-success", type=_fraction, default=None,
                    help="configs whose 95 %% success lower bound is below P are infeasible "
                         "(samplers tpe, nsga2, gp)")
@@ -176,6 +179,7 @@ def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | N
         sampler=args.sampler, seed=args.seed, holdout=args.holdout,
         seeds=args.seeds, pruner=args.pruner, **fields,
         compute=args.compute, failure_cost_s=args.failure_cost_s,
+        escape_cost_s=args.escape_cost_s,
         min_success=args.min_success, noise=tuple(args.noise),
         holdout_families=args.holdout_families,
         **_array_fields(args),

@@ -1,9 +1,10 @@
 """Fiber-array runs (issue 18): an aligner on one die of the simulated array card.
 
-:func:`tuner.eval.evaluate.run_one` hands a run here when its problem is an
+:func:`tuner.eval.runs.run_problem` dispatches a run here when its problem is an
 :class:`ArrayProblem` (a die seed and the array's spec) rather than a
-:class:`~tuner.sim.scenarios.Scenario`; the pool, the tasks and the results frame
-are the single-stage ones, with the :data:`ARRAY_COLUMNS` added.
+:class:`~tuner.sim.scenarios.Scenario`; the pool, the tasks, the judgement
+(:func:`tuner.eval.runs.judge`) and the results frame are the single-stage ones,
+with the :data:`ARRAY_COLUMNS` added.
 """
 
 from __future__ import annotations
@@ -17,15 +18,19 @@ import numpy as np
 
 from algorithms.base import Aligner
 from algorithms.stage import Trace
-from tuner.eval.evaluate import (
+from tuner.eval.runs import (
     RESULT_COLUMNS,
-    SUCCESS_RATIO,
     EvaluationSettings,
     RunOutcome,
-    _for_regime,
-    describe_error,
+    VERDICT_COLUMNS,
+    attempt,
+    judge,
+    judgement_columns,
+    per_regime,
+    run_problem,
+    timed_rows,
 )
-from tuner.eval.regimes import Regime, time_trace
+from tuner.eval.regimes import Regime
 
 #: Extra columns of a fiber-array run (issue 18), after :data:`RESULT_COLUMNS`.
 ARRAY_COLUMNS = [
@@ -70,6 +75,14 @@ def array_problems(die_seeds: Iterable[int], spec: Any = None) -> list[ArrayProb
     return [ArrayProblem(int(seed), spec) for seed in die_seeds]
 
 
+@run_problem.register
+def _run_array_problem(
+    problem: ArrayProblem, aligner: Aligner, seed: int, settings: EvaluationSettings,
+    regimes: Sequence[Regime],
+) -> RunOutcome:
+    return run_array(aligner, problem, seed, settings, regimes)
+
+
 def run_array(
     aligner: Aligner,
     problem: ArrayProblem,
@@ -84,19 +97,15 @@ def run_array(
     is accepted on a one-channel die only, through
     :class:`~algorithms.array_stage.ChannelView` (zero tilt). ``accuracy`` is
     the worst channel's power over its own maximum (``min_accuracy``),
-    ``success`` that every channel reaches :data:`SUCCESS_RATIO`; the trace,
-    its moves ``(x, y1, y2)``, is timed under each regime (a reset when any
-    actuator lowers in the H regimes). The card's physics is ideal (the
+    ``success`` that every channel reaches :data:`~tuner.eval.runs.SUCCESS_RATIO`;
+    the trace, its moves ``(x, y1, y2)``, is timed under each regime (a reset
+    when any actuator lowers in the H regimes). The card's physics is ideal (the
     ``physics`` setting does not apply); ``noise`` is each reading's.
-    A regime-aware aligner runs once per regime, as in :func:`run_one`.
+    A regime-aware aligner runs once per regime, as in :func:`tuner.eval.runs.run_one`.
     """
     if aligner.regime_aware and len(regimes) > 1:
-        outcomes = [run_array(_for_regime(aligner, r), problem, seed, settings, [r])
-                    for r in regimes]
-        for outcome, regime in zip(outcomes, regimes):
-            outcome.path["regime"] = regime.name
-        return RunOutcome([row for o in outcomes for row in o.rows], outcomes[0].path,
-                          [o.path for o in outcomes[1:]])
+        return per_regime(lambda built, one: run_array(built, problem, seed, settings, one),
+                          aligner, regimes)
     from algorithms.array_stage import ArrayTrace, ChannelView
     from tuner.sim.array_card import SimulatedArrayStage
 
@@ -108,49 +117,44 @@ def run_array(
             f"aligner {aligner.name!r} is single-stage; a die of {stage.channels} channels "
             "needs an array aligner"
         )
-    error = ""
-    try:
-        trace = aligner.run(ChannelView(stage, 0) if single else stage, seed=seed)
-    except Exception as exc:  # noqa: BLE001 - one bad die must not kill a study
-        trace = getattr(exc, "partial_trace", None) or (Trace() if single else ArrayTrace())
-        error = describe_error(exc)
-    x_v, y1_v, y2_v = stage.position_v if (error or single) else trace.final_v
+    run = attempt(aligner, ChannelView(stage, 0) if single else stage, seed,
+                  empty_trace=Trace if single else ArrayTrace)
+    trace = run.trace
+    x_v, y1_v, y2_v = stage.position_v if (run.error or single) else trace.final_v
     score = die.score(x_v, y1_v, y2_v)
     worst = int(np.argmin(score["accuracies"]))
+    # The die's success is its worst channel's: min_accuracy is the worst channel's ratio.
+    judgement = judge(run, score["powers_w"][worst], die.truth.own_max_w[worst])
     readings = np.asarray(trace.powers_w, dtype=float).reshape(len(trace.powers_w), -1)
     moves = [[m[0], m[1], m[1]] if single else list(m) for m in trace.moves_v]
     base = {
         "algorithm": aligner.name, "scenario_id": problem.scenario_id, "dataset": die.design,
         "offset_x": die.centre_v[0], "offset_y": die.centre_v[1], "seed": seed,
         "steps": trace.steps, "final_x": x_v, "final_y": 0.5 * (y1_v + y2_v),
-        "final_power_w": score["powers_w"][worst],
+        "final_power_w": judgement.final_power_w,
         "measured_power_w": float(readings.min(axis=1).max()) if readings.size else math.nan,
-        "max_power_w": die.truth.own_max_w[worst],
-        "accuracy": score["min_accuracy"],
-        "success": (not error) and score["min_accuracy"] >= SUCCESS_RATIO,
-        "error": error,
+        "max_power_w": judgement.max_power_w,
+        "accuracy": judgement.accuracy,
+        "success": judgement.success,
+        "error": run.error,
         "actual_final_x": x_v, "actual_final_y": 0.5 * (y1_v + y2_v), "position_error_v": 0.0,
         "channels": stage.channels, "min_accuracy": score["min_accuracy"],
         "uniformity_db": score["uniformity_db"], "final_y1": y1_v, "final_y2": y2_v,
         "final_tilt_mrad": die.geometry.tilt_rad(y2_v - y1_v) * 1e3,
         "die_rotation_mrad": die.die_rotation_rad * 1e3,
+        **judgement_columns(judgement),
     }
-    rows = []
-    for regime in regimes:
-        timing = time_trace(trace, regime, settings.compute, settings.compute_s_per_move)
-        rows.append({**base, "regime": regime.name, "motion_s": timing.motion_s,
-                     "compute_s": timing.compute_s, "time_s": timing.time_s,
-                     "time_au": timing.time_au})
     path = {"algorithm": aligner.name, "scenario_id": problem.scenario_id, "seed": seed,
             "moves": moves}
-    return RunOutcome(rows=rows, path=path)
+    return RunOutcome(rows=timed_rows(base, trace, regimes, settings), path=path)
 
 
 def result_columns(rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """:data:`RESULT_COLUMNS`, plus :data:`ARRAY_COLUMNS` when any row is an array run."""
+    """:data:`RESULT_COLUMNS`, :data:`ARRAY_COLUMNS` when any row is an array run, then
+    :data:`~tuner.eval.runs.VERDICT_COLUMNS` (appended last: no column moves)."""
     if any("channels" in row for row in rows):
-        return RESULT_COLUMNS + ARRAY_COLUMNS
-    return list(RESULT_COLUMNS)
+        return RESULT_COLUMNS + ARRAY_COLUMNS + VERDICT_COLUMNS
+    return RESULT_COLUMNS + VERDICT_COLUMNS
 
 
 def parse_die_seeds(text: str) -> list[int]:

@@ -1,17 +1,34 @@
 """The production objective: expected seconds per die, with a bootstrap interval.
 
-A die costs its alignment time; a failed alignment costs its own time plus a
-failure cost ``C`` (default :data:`DEFAULT_FAILURE_COST_S` = 60 s of operator
-intervention: the paper's "manual intervention")::
+A die costs its alignment time; a failed alignment costs its own time plus what
+the failure costs the line, which depends on whether the aligner noticed it
+(its verdict, :mod:`algorithms.verdict`):
 
-    cost_i = time_s_i + C * failed_i
-    expected seconds per die = mean_i cost_i = mean time + failure rate x C
+- a *detected* failure (verdict ``suspect`` or ``no_light`` on a failed run) costs
+  a failure cost ``C`` (default :data:`DEFAULT_FAILURE_COST_S` = 60 s of operator
+  intervention: the paper's "manual intervention");
+- an *undetected* failure (verdict ``ok`` on a failed run) is measured as a
+  misaligned die: an escape cost ``E`` (default :data:`DEFAULT_ESCAPE_COST_S` = 600 s)::
 
-The mean runs over every run of an ``(algorithm, regime)`` group (one run is
-one die). A run fails when :func:`tuner.eval.profiles.solved` is false: success is
-false, or ``error`` holds text. An errored run is a failure, as in
-:func:`tuner.eval.profiles.summary_table` (so ``failure_rate = 1 - success_pct / 100``
-there, exactly); unlike that table's mean time, which leaves errored runs out,
+    cost_i = time_s_i + C * detected_i + E * undetected_i
+    expected seconds per die = mean_i cost_i
+
+Windows are judged by their ground-truth class (``window_class``,
+:mod:`tuner.eval.windows`): on a ``lit`` window a run fails when
+:func:`tuner.eval.profiles.solved` is false; on a ``dark`` window (no light to
+align on) a run is right when its verdict is ``no_light`` (it costs its search
+time) and fails otherwise; ``ambiguous`` windows are counted but neither scored
+nor priced. The success rate is over lit windows only, the mean cost over lit and
+dark ones. A frame without ``window_class`` is all lit; one without ``verdict``
+(older results) prices every failure as detected, as before verdicts existed;
+the kernel (:mod:`tuner.eval.runs`) writes ``ok`` for a run whose aligner gave
+no verdict, so its failures count as undetected.
+
+The mean runs over every scored run of an ``(algorithm, regime)`` group (one run
+is one die). :func:`tuner.eval.profiles.solved` is false when success is false
+or ``error`` holds text. An errored run is a failure (a detected one: its verdict
+is ``suspect``, reason ``error``), as in :func:`tuner.eval.profiles.summary_table`
+(so on lit windows ``failure_rate = 1 - success_pct / 100`` there, exactly); unlike that table's mean time, which leaves errored runs out,
 an errored run here contributes the time its partial trace took (``time_s``,
 0 s when missing), because the line spent it.
 
@@ -31,6 +48,7 @@ divided by :data:`tuner.eval.regimes.SECONDS_PER_AU`.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -45,38 +63,107 @@ from tuner.eval.profiles import (
 )
 from tuner.eval.regimes import SECONDS_PER_AU
 
-#: Failure cost in seconds: one operator intervention per failed die.
+#: Failure cost in seconds: one operator intervention per detected failed die.
 DEFAULT_FAILURE_COST_S = 60.0
+#: Escape cost in seconds: a failed die the aligner called ``ok`` is measured misaligned.
+DEFAULT_ESCAPE_COST_S = 600.0
 
 COST_COLUMNS = [
     "algorithm", "regime", "n_runs", "n_failures", "failure_rate", "mean_time_s",
     "failure_cost_s", "expected_s_per_die", "expected_s_low", "expected_s_high",
     "expected_au_per_die", "expected_au_low", "expected_au_high",
     "success_low", "success_high",
+    "escape_cost_s", "n_detected", "n_undetected", "n_lit", "n_dark", "n_ambiguous",
+    "success_rate",
 ]
 
 
-def _check_cost(failure_cost_s: float) -> None:
+def _check_cost(failure_cost_s: float, name: str = "failure_cost_s") -> None:
     if not (math.isfinite(failure_cost_s) and failure_cost_s >= 0.0):
-        raise ValueError(f"failure_cost_s={failure_cost_s!r}; expected a finite number >= 0 s")
+        raise ValueError(f"{name}={failure_cost_s!r}; expected a finite number >= 0 s")
 
 
-def run_costs_s(
-    results: pd.DataFrame, failure_cost_s: float = DEFAULT_FAILURE_COST_S
-) -> np.ndarray:
-    """Each run's cost in seconds: its ``time_s`` (NaN as 0) plus ``failure_cost_s`` if it failed.
+@dataclass(frozen=True)
+class RunStatus:
+    """Each run of a results frame classified for scoring (boolean arrays, one per row).
 
-    Args:
-        results: rows with ``time_s``, ``success`` and optionally ``error``.
-        failure_cost_s: seconds charged per failed run (>= 0).
+    Attributes:
+        lit, dark, ambiguous: the window's ground-truth class (:attr:`scored`: lit
+            or dark, the runs success and cost are computed on).
+        right: handled right: solved on a lit window, ``no_light`` on a dark one.
+        detected: a scored run that failed with a verdict other than ``ok``.
+        undetected: a scored run that failed with the verdict ``ok``.
     """
-    _check_cost(failure_cost_s)
+
+    lit: np.ndarray
+    dark: np.ndarray
+    ambiguous: np.ndarray
+    right: np.ndarray
+    detected: np.ndarray
+    undetected: np.ndarray
+
+    @property
+    def scored(self) -> np.ndarray:
+        """Lit or dark: the runs that are scored and priced."""
+        return self.lit | self.dark
+
+
+def run_status(results: pd.DataFrame) -> RunStatus:
+    """The scoring rule of the module docstring applied to every row of ``results``."""
+    n = len(results)
+    window = (results["window_class"].astype(str).to_numpy() if "window_class" in results.columns
+              else np.full(n, "lit"))
+    lit, dark = window == "lit", window == "dark"
+    if "verdict" in results.columns:
+        verdict = results["verdict"].astype(str).to_numpy()
+    else:  # no verdicts recorded: every failure priced as detected
+        verdict = np.full(n, "suspect")
+    right = np.where(dark, verdict == "no_light", solved(results))
+    failed = (lit | dark) & ~right
+    return RunStatus(lit, dark, ~(lit | dark), right & (lit | dark),
+                     failed & (verdict != "ok"), failed & (verdict == "ok"))
+
+
+def _time_s(results: pd.DataFrame) -> np.ndarray:
     missing = [c for c in ("time_s", "success") if c not in results.columns]
     if missing:
         raise ValueError(f"results frame lacks columns {missing}; got {list(results.columns)}")
     time_s = pd.to_numeric(results["time_s"], errors="coerce").to_numpy(float)
-    time_s = np.where(np.isfinite(time_s), time_s, 0.0)
-    return time_s + failure_cost_s * (~solved(results)).astype(float)
+    return np.where(np.isfinite(time_s), time_s, 0.0)
+
+
+def priced_costs_s(
+    results: pd.DataFrame,
+    failure_cost_s: float = DEFAULT_FAILURE_COST_S,
+    escape_cost_s: float = DEFAULT_ESCAPE_COST_S,
+) -> np.ndarray:
+    """Every run's cost in seconds, one per row (an ambiguous window's run: its time).
+
+    Its ``time_s`` (NaN as 0), plus ``failure_cost_s`` for a detected failure or
+    ``escape_cost_s`` for an undetected one (see the module docstring).
+
+    Args:
+        results: rows with ``time_s``, ``success``, optionally ``error``, ``verdict``
+            and ``window_class``.
+        failure_cost_s: seconds charged per detected failure (>= 0).
+        escape_cost_s: seconds charged per undetected failure (>= 0).
+    """
+    _check_cost(failure_cost_s)
+    _check_cost(escape_cost_s, "escape_cost_s")
+    time_s = _time_s(results)
+    status = run_status(results)
+    return (time_s + failure_cost_s * status.detected.astype(float)
+            + escape_cost_s * status.undetected.astype(float))
+
+
+def run_costs_s(
+    results: pd.DataFrame,
+    failure_cost_s: float = DEFAULT_FAILURE_COST_S,
+    escape_cost_s: float = DEFAULT_ESCAPE_COST_S,
+) -> np.ndarray:
+    """:func:`priced_costs_s` of the scored runs only (ambiguous windows left out)."""
+    costs = priced_costs_s(results, failure_cost_s, escape_cost_s)
+    return costs[run_status(results).scored]
 
 
 def expected_cost(
@@ -84,33 +171,41 @@ def expected_cost(
     failure_cost_s: float = DEFAULT_FAILURE_COST_S,
     confidence: float = 0.95,
     seed: int = 0,
+    escape_cost_s: float = DEFAULT_ESCAPE_COST_S,
 ) -> dict[str, float]:
     """Expected seconds (and a.u.) per die of one group of runs, with its interval.
 
     Args:
-        results: one group's rows (``time_s``, ``success``, optional ``error``).
-        failure_cost_s: seconds per failed run.
+        results: one group's rows (``time_s``, ``success``, optional ``error``,
+            ``verdict``, ``window_class``).
+        failure_cost_s: seconds per detected failure.
         confidence: interval level.
         seed: bootstrap seed (the same for the cost and the success intervals).
+        escape_cost_s: seconds per undetected failure.
 
     Returns:
         ``n_runs, n_failures, failure_rate, mean_time_s, failure_cost_s,
         expected_s_per_die, expected_s_low, expected_s_high`` and the same three
-        in a.u., plus ``success_low, success_high`` (the success-rate interval, 0-1).
+        in a.u., ``success_low, success_high`` (the success-rate interval on lit
+        windows, 0-1), then ``escape_cost_s, n_detected, n_undetected, n_lit,
+        n_dark, n_ambiguous`` and ``success_rate`` (on lit windows; NaN without
+        any). ``n_runs`` counts the scored (lit and dark) runs.
     """
-    costs = run_costs_s(results, failure_cost_s)
+    costs = run_costs_s(results, failure_cost_s, escape_cost_s)
     if costs.size == 0:
-        raise ValueError("expected_cost needs at least one run, got an empty frame")
-    ok = solved(results)
+        raise ValueError("expected_cost needs at least one lit or dark run, got none")
+    status = run_status(results)
+    lit_ok = status.right[status.lit]
     low_s, high_s = mean_interval(costs, confidence, seed)
-    s_low, s_high = success_interval(ok, confidence, seed)
+    s_low, s_high = (success_interval(lit_ok, confidence, seed) if lit_ok.size
+                     else (math.nan, math.nan))
     expected_s = float(costs.mean())
-    failures = int((~ok).sum())
+    failures = int((status.detected | status.undetected).sum())
     return {
         "n_runs": int(costs.size),
         "n_failures": failures,
         "failure_rate": failures / costs.size,
-        "mean_time_s": float(run_costs_s(results, 0.0).mean()),
+        "mean_time_s": float(_time_s(results)[status.scored].mean()),
         "failure_cost_s": float(failure_cost_s),
         "expected_s_per_die": expected_s,
         "expected_s_low": low_s,
@@ -120,6 +215,13 @@ def expected_cost(
         "expected_au_high": high_s / SECONDS_PER_AU,
         "success_low": s_low,
         "success_high": s_high,
+        "escape_cost_s": float(escape_cost_s),
+        "n_detected": int(status.detected.sum()),
+        "n_undetected": int(status.undetected.sum()),
+        "n_lit": int(status.lit.sum()),
+        "n_dark": int(status.dark.sum()),
+        "n_ambiguous": int(status.ambiguous.sum()),
+        "success_rate": float(lit_ok.mean()) if lit_ok.size else math.nan,
     }
 
 
@@ -128,13 +230,15 @@ def cost_table(
     failure_cost_s: float = DEFAULT_FAILURE_COST_S,
     confidence: float = 0.95,
     seed: int = 0,
+    escape_cost_s: float = DEFAULT_ESCAPE_COST_S,
 ) -> pd.DataFrame:
     """:func:`expected_cost` per ``(algorithm, regime)``, in the paper's order.
 
     Args:
         results: the benchmark's results frame (``algorithm, regime, time_s,
             success``, optional ``error``).
-        failure_cost_s: seconds per failed run (a float, or :func:`fallback_cost_s`).
+        failure_cost_s: seconds per detected failure (a float, or :func:`fallback_cost_s`).
+        escape_cost_s: seconds per undetected failure.
 
     Returns:
         Frame with :data:`COST_COLUMNS`.
@@ -144,7 +248,7 @@ def cost_table(
             raise ValueError(f"results frame lacks column {column!r}; got {list(results.columns)}")
     rows = [
         {"algorithm": algorithm, "regime": regime,
-         **expected_cost(group, failure_cost_s, confidence, seed)}
+         **expected_cost(group, failure_cost_s, confidence, seed, escape_cost_s)}
         for (algorithm, regime), group in results.groupby(["algorithm", "regime"])
     ]
     table = pd.DataFrame(rows, columns=COST_COLUMNS)
@@ -183,14 +287,20 @@ def min_success_constraint(
     config is infeasible when its success lower bound falls below ``min_success``.
 
     Args:
-        results: one group's rows (``success``, optional ``error``).
+        results: one group's rows (``success``, optional ``error``, ``verdict``,
+            ``window_class``); the rate is on lit windows (on dark ones, a
+            ``no_light`` verdict, when the group holds no lit window).
         min_success: the required lower bound, a fraction in ``[0, 1]``.
     """
     if not (math.isfinite(min_success) and 0.0 <= min_success <= 1.0):
         raise ValueError(f"min_success={min_success!r}; expected a fraction in [0, 1]")
     if len(results) == 0:
         raise ValueError("min_success_constraint needs at least one run, got an empty frame")
-    low, _ = success_interval(solved(results), confidence, seed)
+    status = run_status(results)
+    ok = status.right[status.lit] if status.lit.any() else status.right[status.scored]
+    if ok.size == 0:
+        raise ValueError("min_success_constraint needs a lit or dark run, got only ambiguous ones")
+    low, _ = success_interval(ok, confidence, seed)
     return float(min_success - low)
 
 

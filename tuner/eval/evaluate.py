@@ -2,83 +2,38 @@
 
 One run is one aligner x scenario x seed; its trace is timed under every
 requested regime (Eq. 2-3 is a pure function of the trace), so a run yields
-one results row per regime. Runs go through an executor
-(:mod:`tuner.eval.executors`): a local process pool with one torch thread per
-worker (``jobs=1`` runs in-process: tests, the tuner's inner loop), or Dask.
+one results row per regime. The run and its judgement are the kernel's
+(:mod:`tuner.eval.runs`); this module makes the tasks, sends them through an
+executor (:mod:`tuner.eval.executors`: a local process pool with one torch
+thread per worker, ``jobs=1`` in-process for tests and the tuner's inner loop,
+or Dask) and gathers the rows into one frame.
 """
 
 from __future__ import annotations
 
-import os
-import traceback
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
-from algorithms.base import Aligner, make_aligner
-from algorithms.errors import AligntuneError, StageFaultError
-from algorithms.stage import Trace
-from tuner.eval.executors import Executor, iter_outcomes
+from algorithms.base import REGISTRY, make_aligner
+from tuner.eval.arrays import result_columns
+from tuner.eval.executors import Executor, LocalExecutor
 from tuner.eval.executors import default_jobs  # noqa: F401 - re-exported for callers
-from tuner.eval.regimes import PAPER_REGIMES, ComputeMode, Regime, get_regime, time_trace
-from tuner.sim.physics import PhysicsConfig
-from tuner.sim.probe_card import MeterNoise, SimulatedStage
+from tuner.eval.runs import (  # noqa: F401 - re-exported for callers
+    RESULT_COLUMNS,
+    SUCCESS_RATIO,
+    EvaluationSettings,
+    RunOutcome,
+    RunTask,
+    describe_error,
+    init_run_state,
+    run_one,
+    run_task,
+    task_key,
+)
 from tuner.sim.scenarios import Scenario
-
-#: Success threshold: final true power >= 95 % of the window's maximum (paper 3.5).
-SUCCESS_RATIO = 0.95
-
-RESULT_COLUMNS = [
-    "algorithm", "regime", "scenario_id", "dataset", "offset_x", "offset_y", "seed",
-    "steps", "motion_s", "compute_s", "time_s", "time_au", "final_x", "final_y",
-    "final_power_w", "measured_power_w", "max_power_w", "accuracy", "success", "error",
-    "actual_final_x", "actual_final_y", "position_error_v",
-]
-@dataclass(frozen=True)
-class RunTask:
-    """One aligner x scenario x seed to run."""
-
-    algorithm: str
-    params: Mapping[str, Any]
-    scenario_index: int
-    seed: int
-
-
-@dataclass
-class RunOutcome:
-    """What one run produced: its rows (one per regime) and its path.
-
-    A regime-aware aligner runs once per regime: ``path`` is the first
-    regime's, ``extra_paths`` the others' (each path then names its regime).
-    """
-
-    rows: list[dict[str, Any]]
-    path: dict[str, Any]
-    extra_paths: list[dict[str, Any]] = field(default_factory=list)
-
-
-@dataclass(frozen=True)
-class EvaluationSettings:
-    """How runs are timed and what the stage adds.
-
-    Attributes:
-        regimes: regime names to time each trace under.
-        compute: compute-time mode of :func:`tuner.eval.regimes.time_trace`.
-        compute_s_per_move: seconds per decision in the ``"fixed"`` mode.
-        noise: meter noise of the simulated stage (None: noiseless).
-        physics: piezo physics of the stage (None or ideal: the paper's exact card;
-            otherwise each regime gets its own run, since the path the flexure
-            walks depends on the hysteresis strategy).
-    """
-
-    regimes: Sequence[str] = PAPER_REGIMES
-    compute: ComputeMode = "measured"
-    compute_s_per_move: float = 0.0
-    noise: MeterNoise | None = None
-    physics: PhysicsConfig | None = None
 
 
 @dataclass
@@ -87,135 +42,6 @@ class Evaluation:
 
     results: pd.DataFrame
     paths: list[dict[str, Any]] = field(default_factory=list)
-
-
-def run_one(
-    aligner: Aligner,
-    scenario: Scenario,
-    seed: int,
-    settings: EvaluationSettings,
-    regimes: Sequence[Regime] | None = None,
-) -> RunOutcome:
-    """Run ``aligner`` once on ``scenario`` and score it under every regime.
-
-    An exception inside the aligner is caught: the rows carry its text in
-    ``error`` and count as failures, so one bad scenario never stops a study.
-    A regime-aware aligner (``regime_aware``) is rebuilt with each regime's
-    motion model and run once per regime; a regime-blind one runs once and
-    its trace is timed under every regime.
-    """
-    regimes = regimes or [get_regime(name) for name in settings.regimes]
-    from tuner.eval.arrays import ArrayProblem, run_array
-
-    if isinstance(scenario, ArrayProblem):  # a die of the fiber-array card (issue 18)
-        return run_array(aligner, scenario, seed, settings, regimes)
-    physical = settings.physics is not None and not settings.physics.is_ideal
-    if not (aligner.regime_aware or physical):
-        return _run_scored(aligner, scenario, seed, settings, regimes)
-    # The trace depends on the regime (the aligner plans with its motion model, or
-    # the flexure's path follows the hysteresis strategy): one run per regime.
-    outcomes = [
-        _run_scored(_for_regime(aligner, regime), scenario, seed, settings, [regime])
-        for regime in regimes
-    ]
-    for outcome, regime in zip(outcomes, regimes):
-        outcome.path["regime"] = regime.name
-    return RunOutcome(
-        rows=[row for outcome in outcomes for row in outcome.rows],
-        path=outcomes[0].path,
-        extra_paths=[outcome.path for outcome in outcomes[1:]],
-    )
-
-
-def _for_regime(aligner: Aligner, regime: Regime) -> Aligner:
-    """``aligner`` itself if it is regime-blind, else rebuilt with ``regime``'s motion model."""
-    if not aligner.regime_aware:
-        return aligner
-    return type(aligner)(aligner.params, motion=regime.motion)
-
-
-def _run_scored(
-    aligner: Aligner,
-    scenario: Scenario,
-    seed: int,
-    settings: EvaluationSettings,
-    regimes: Sequence[Regime],
-) -> RunOutcome:
-    """One run of ``aligner`` (as built), its trace timed under each of ``regimes``.
-
-    Under non-ideal physics ``regimes`` holds one regime: the stage walks that
-    regime's hysteresis strategy and the run is judged where the flexure is.
-    """
-    physical = settings.physics is not None and not settings.physics.is_ideal
-    if physical:
-        stage = SimulatedStage(scenario, noise=settings.noise, seed=seed,
-                               physics=settings.physics, motion=regimes[0].motion)
-    else:
-        stage = SimulatedStage(scenario, noise=settings.noise, seed=seed)
-    error = ""
-    try:
-        trace = aligner.run(stage, seed=seed)
-    except Exception as exc:  # noqa: BLE001 - one bad scenario must not kill a study
-        trace = getattr(exc, "partial_trace", None) or Trace()
-        error = describe_error(exc)
-    final_x, final_y = trace.final_v if not error else stage.position_v
-    if stage.card is None:
-        actual_x, actual_y = final_x, final_y
-        final_power_w = stage.true_power_w(final_x, final_y)
-    else:
-        actual_x, actual_y = stage.actual_position_v
-        final_power_w = stage.true_power_at_actual_w()
-    accuracy = final_power_w / scenario.max_power_w if scenario.max_power_w > 0 else 0.0
-    base = {
-        "algorithm": aligner.name,
-        "scenario_id": scenario.scenario_id,
-        "dataset": scenario.dataset,
-        "offset_x": scenario.offset_x,
-        "offset_y": scenario.offset_y,
-        "seed": seed,
-        "steps": trace.steps,
-        "final_x": final_x,
-        "final_y": final_y,
-        "final_power_w": final_power_w,
-        "measured_power_w": max(trace.powers_w, default=float("nan")),
-        "max_power_w": scenario.max_power_w,
-        "accuracy": accuracy,
-        "success": (not error) and accuracy >= SUCCESS_RATIO,
-        "error": error,
-        "actual_final_x": actual_x,
-        "actual_final_y": actual_y,
-        "position_error_v": float(np.hypot(actual_x - final_x, actual_y - final_y)),
-    }
-    rows = []
-    for regime in regimes:
-        timing = time_trace(trace, regime, settings.compute, settings.compute_s_per_move)
-        rows.append(
-            {
-                **base,
-                "regime": regime.name,
-                "motion_s": timing.motion_s,
-                "compute_s": timing.compute_s,
-                "time_s": timing.time_s,
-                "time_au": timing.time_au,
-            }
-        )
-    path = {
-        "algorithm": aligner.name,
-        "scenario_id": scenario.scenario_id,
-        "seed": seed,
-        "moves": [[x, y] for x, y in trace.moves_v],
-    }
-    return RunOutcome(rows=rows, path=path)
-
-
-def describe_error(exc: BaseException) -> str:
-    """One line for the ``error`` column: stage faults are labelled as such."""
-    if isinstance(exc, StageFaultError):
-        return f"stage fault: {exc}"
-    if isinstance(exc, AligntuneError):
-        return f"{type(exc).__name__}: {exc}"
-    last = traceback.extract_tb(exc.__traceback__)[-1]
-    return f"{type(exc).__name__}: {exc} ({os.path.basename(last.filename)}:{last.lineno})"
 
 
 def is_noisy(settings: EvaluationSettings | None) -> bool:
@@ -243,6 +69,32 @@ def make_tasks(
         for index in range(n_scenarios):
             tasks += [RunTask(name, dict(params), index, seed) for seed in aligner_seeds]
     return tasks
+
+
+def iter_outcomes(
+    tasks: Sequence[RunTask],
+    scenarios: Sequence[Scenario],
+    settings: EvaluationSettings,
+    jobs: int = 1,
+    executor: Executor | None = None,
+) -> Iterator[RunOutcome]:
+    """Yield each benchmark task's outcome as it completes.
+
+    Args:
+        tasks: from :func:`make_tasks`.
+        scenarios: the problems (shipped to each worker once).
+        settings: regimes, compute mode, noise, physics.
+        jobs: local worker processes when no ``executor`` is given (1: in-process).
+        executor: where to run (default: ``LocalExecutor(jobs)``).
+    """
+    executor = executor or LocalExecutor(jobs)
+    heavy = {name for name in {t.algorithm for t in tasks} if REGISTRY[name].expensive}
+    pairs = executor.map_unordered(
+        run_task, tasks, shared=(scenarios, settings), setup=init_run_state, key=task_key,
+        first=lambda task: task.algorithm in heavy,  # BO first keeps every core busy
+    )
+    for _, outcome in pairs:
+        yield outcome
 
 
 def evaluate(
@@ -280,8 +132,6 @@ def evaluate(
         paths += outcome.extra_paths
         if progress is not None:
             progress(1)
-    from tuner.eval.arrays import result_columns
-
     results = pd.DataFrame(rows, columns=result_columns(rows))
     sort_keys = ["algorithm", "regime", "scenario_id", "seed"]
     order = {name: i for i, name in enumerate(configs)}

@@ -28,7 +28,6 @@ through :meth:`Executor.map_tasks`.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import threading
 import uuid
@@ -39,14 +38,10 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from functools import lru_cache
 from multiprocessing import get_context
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any, TypeVar
 from urllib.parse import urlsplit
 
 from tuner.errors import ClusterError
-
-if TYPE_CHECKING:
-    from tuner.eval.evaluate import EvaluationSettings, RunOutcome, RunTask
-    from tuner.sim.scenarios import Scenario
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -414,62 +409,3 @@ def default_jobs() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         return os.cpu_count() or 1
-
-
-# --- benchmark tasks (one aligner x scenario x seed) ----------------------------
-
-
-def init_run_state(shared: tuple[Sequence[Scenario], EvaluationSettings]) -> dict[str, Any]:
-    """A worker's benchmark state: the scenarios, settings, regimes and an aligner cache."""
-    from tuner.eval.regimes import get_regime
-
-    scenarios, settings = shared
-    regimes = [get_regime(name) for name in settings.regimes]
-    return {"scenarios": scenarios, "settings": settings, "regimes": regimes, "aligners": {}}
-
-
-def run_task(state: dict[str, Any], task: RunTask) -> RunOutcome:
-    """One benchmark run on a worker (aligners are built once per worker and config)."""
-    from algorithms.base import make_aligner
-    from tuner.eval.evaluate import run_one
-
-    aligners = state["aligners"]
-    config = (task.algorithm, json.dumps(task.params, sort_keys=True))  # params may hold lists
-    if config not in aligners:
-        aligners[config] = make_aligner(task.algorithm, task.params)
-    scenario = state["scenarios"][task.scenario_index]
-    return run_one(aligners[config], scenario, task.seed, state["settings"], state["regimes"])
-
-
-def task_key(task: RunTask) -> tuple[str, str, int, int]:
-    """A benchmark task's identity: aligner, its parameters, scenario, seed."""
-    return (task.algorithm, json.dumps(task.params, sort_keys=True), task.scenario_index,
-            task.seed)
-
-
-def iter_outcomes(
-    tasks: Sequence[RunTask],
-    scenarios: Sequence[Scenario],
-    settings: EvaluationSettings,
-    jobs: int = 1,
-    executor: Executor | None = None,
-) -> Iterator[RunOutcome]:
-    """Yield each benchmark task's outcome as it completes.
-
-    Args:
-        tasks: from :func:`tuner.eval.evaluate.make_tasks`.
-        scenarios: the problems (shipped to each worker once).
-        settings: regimes, compute mode, noise, physics.
-        jobs: local worker processes when no ``executor`` is given (1: in-process).
-        executor: where to run (default: ``LocalExecutor(jobs)``).
-    """
-    from algorithms.base import REGISTRY
-
-    executor = executor or LocalExecutor(jobs)
-    heavy = {name for name in {t.algorithm for t in tasks} if REGISTRY[name].expensive}
-    pairs = executor.map_unordered(
-        run_task, tasks, shared=(scenarios, settings), setup=init_run_state, key=task_key,
-        first=lambda task: task.algorithm in heavy,  # BO first keeps every core busy
-    )
-    for _, outcome in pairs:
-        yield outcome

@@ -121,6 +121,15 @@ def solved(results: pd.DataFrame) -> np.ndarray:
     return _as_bool(results["success"]) & ~errored(results)
 
 
+def lit_runs(results: pd.DataFrame) -> pd.DataFrame:
+    """The runs on lit windows (``window_class``; a frame without it, or without any
+    lit window, is returned whole)."""
+    if "window_class" not in results.columns:
+        return results
+    lit = results[results["window_class"].astype(str) == "lit"]
+    return lit if len(lit) else results
+
+
 def problem_counts(results: pd.DataFrame) -> pd.Series:
     """``|P|`` per regime: distinct ``(scenario_id, seed)`` pairs over all algorithms."""
     return results.drop_duplicates(["regime", *_PROBLEM]).groupby("regime").size()
@@ -413,7 +422,9 @@ def summary_table(
 
     Means and medians are over the runs without an error; the success rate counts
     every run (an errored run is a failure). ``score`` is NaN for a regime without
-    bounds.
+    bounds. With a ``window_class`` column, only the lit windows' runs count
+    (:func:`lit_runs`; dark windows are scored by their verdict in
+    :mod:`tuner.eval.cost`).
 
     Args:
         results: the benchmark's results frame.
@@ -428,6 +439,7 @@ def summary_table(
         algorithms in the paper's order, then regimes in table order.
     """
     _check_columns(results, ("steps", "time_s", "time_au", "accuracy"))
+    results = lit_runs(results)
     rows = [
         {"algorithm": algorithm, "regime": regime, **_summarise_group(group, seed)}
         for (algorithm, regime), group in results.groupby(["algorithm", "regime"])

@@ -24,7 +24,7 @@ import numpy as np
 
 from algorithms.errors import ConfigError
 from tuner.errors import StudyError
-from tuner.eval.cost import DEFAULT_FAILURE_COST_S
+from tuner.eval.cost import DEFAULT_ESCAPE_COST_S, DEFAULT_FAILURE_COST_S
 from tuner.eval.profiles import DEFAULT_SCORE_BOUNDS_AU
 from tuner.eval.regimes import ComputeMode, get_regime
 from tuner.optimize.samplers import PRUNERS, SAMPLERS, check_choice
@@ -77,8 +77,10 @@ class StudyConfig:
         loopback: with ``channels``: ``per_channel`` or ``pairs`` readings.
         train_dies: with ``channels``: die seeds ``(first, last)``, inclusive.
         heldout_dies: with ``channels``: held-out die seeds ``(first, last)``, inclusive.
-        failure_cost_s: seconds charged per failed alignment in the expected
-            seconds per die (:mod:`tuner.eval.cost`).
+        failure_cost_s: seconds charged per detected failed alignment in the
+            expected seconds per die (:mod:`tuner.eval.cost`).
+        escape_cost_s: seconds charged per undetected failed alignment (the
+            aligner said ``ok``: the die is measured misaligned).
         min_success: when set, configs whose success lower bound (95 %) is below
             this fraction are infeasible (samplers of :data:`CONSTRAINED_SAMPLERS`).
         noise: meter noise ``(relative, absolute_w)`` on every measurement
@@ -135,6 +137,7 @@ class StudyConfig:
         return ArrayDieSpec(channels=self.channels, max_rotation_mrad=self.die_rotation_mrad,
                             loopback=self.loopback)
     failure_cost_s: float = DEFAULT_FAILURE_COST_S
+    escape_cost_s: float = DEFAULT_ESCAPE_COST_S
     min_success: float | None = None
     noise: tuple[float, float] = (0.0, 0.0)
     holdout_families: int | tuple[str, ...] = 0
@@ -197,6 +200,8 @@ class StudyConfig:
         load_physics(self.physics)  # PhysicsConfigError names the value
         if not (math.isfinite(self.failure_cost_s) and self.failure_cost_s >= 0.0):
             raise StudyError(f"failure_cost_s={self.failure_cost_s!r}; expected seconds >= 0")
+        if not (math.isfinite(self.escape_cost_s) and self.escape_cost_s >= 0.0):
+            raise StudyError(f"escape_cost_s={self.escape_cost_s!r}; expected seconds >= 0")
         if len(self.noise) != 2 or not all(math.isfinite(v) and v >= 0.0 for v in self.noise):
             raise StudyError(f"noise={self.noise!r}; expected REL,ABS_W, both >= 0")
         if self.min_success is not None:

@@ -23,7 +23,7 @@ import optuna
 import pandas as pd
 
 from tuner.errors import ExportError, GateError
-from tuner.eval.cost import DEFAULT_FAILURE_COST_S, expected_cost
+from tuner.eval.cost import DEFAULT_ESCAPE_COST_S, DEFAULT_FAILURE_COST_S, expected_cost
 from tuner.sim.scenarios import Scenario
 
 #: Rows of the gate table, in order.
@@ -198,7 +198,8 @@ def run_gate(
             figures[label] = dict(figures["tuned"])  # the same config: the same figures
             continue  # (measured compute time would otherwise make it differ from itself)
         results = evaluate({algorithm: config}, scenarios, settings, seeds=seeds, jobs=jobs).results
-        figures[label] = expected_cost(results, failure_cost_s)
+        figures[label] = expected_cost(results, failure_cost_s, escape_cost_s=float(
+            study.user_attrs.get("escape_cost_s", DEFAULT_ESCAPE_COST_S)))
     return GateResult(source, sorted({s.dataset for s in scenarios}), len(scenarios), figures,
                       failure_cost_s, notes)
 

@@ -28,13 +28,14 @@ import pandas as pd
 from algorithms import make_aligner
 from algorithms.config import plain
 from tuner.eval.cost import (
+    DEFAULT_ESCAPE_COST_S,
     DEFAULT_FAILURE_COST_S,
     expected_cost,
     min_success_constraint,
     run_costs_s,
 )
 from tuner.eval.evaluate import EvaluationSettings, run_one
-from tuner.eval.profiles import score_runs, solved
+from tuner.eval.profiles import lit_runs, score_runs, solved
 from tuner.eval.regimes import get_regime
 from tuner.optimize.config import OBJECTIVES, Split, StudyConfig, training_order
 from tuner.tracking import tags as T
@@ -46,9 +47,14 @@ from tuner.sim.physics import load_physics
 STALE_FAILURE = "its worker stopped beating (killed or lost) mid-trial; failed by the heartbeat"
 
 
-def cost_metrics(rows: pd.DataFrame, failure_cost_s: float) -> dict[str, float]:
-    """Expected seconds (and a.u.) per die with its 95 % bootstrap interval (seed 0)."""
-    cost = expected_cost(rows, failure_cost_s) if len(rows) else {}
+def cost_metrics(rows: pd.DataFrame, failure_cost_s: float,
+                 escape_cost_s: float = DEFAULT_ESCAPE_COST_S) -> dict[str, float]:
+    """Expected seconds (and a.u.) per die with its 95 % bootstrap interval (seed 0).
+
+    Detected failures cost ``failure_cost_s``, undetected ones ``escape_cost_s``
+    (:mod:`tuner.eval.cost`).
+    """
+    cost = expected_cost(rows, failure_cost_s, escape_cost_s=escape_cost_s) if len(rows) else {}
     nan = math.nan
     return {
         "success_low": cost.get("success_low", nan),
@@ -64,8 +70,16 @@ def cost_metrics(rows: pd.DataFrame, failure_cost_s: float) -> dict[str, float]:
 
 
 def trial_metrics(rows: pd.DataFrame, bounds_au: tuple[float, float],
-                  failure_cost_s: float = DEFAULT_FAILURE_COST_S) -> dict[str, float]:
-    """Score, expected seconds per die and summary metrics of one trial's runs under one regime."""
+                  failure_cost_s: float = DEFAULT_FAILURE_COST_S,
+                  escape_cost_s: float = DEFAULT_ESCAPE_COST_S) -> dict[str, float]:
+    """Score, expected seconds per die and summary metrics of one trial's runs under one regime.
+
+    Score, success and the means are on the lit windows' runs
+    (:func:`tuner.eval.profiles.lit_runs`); the expected cost prices dark windows
+    by their verdict as well (:mod:`tuner.eval.cost`).
+    """
+    cost = cost_metrics(rows, failure_cost_s, escape_cost_s)
+    rows = lit_runs(rows) if len(rows) else rows
     done = solved(rows)
     ok = rows[rows["error"] == ""]
     return {
@@ -78,7 +92,7 @@ def trial_metrics(rows: pd.DataFrame, bounds_au: tuple[float, float],
         "mean_steps": float(ok["steps"].mean()),
         "mean_accuracy": float(ok["accuracy"].mean()),
         "n_errors": int((rows["error"] != "").sum()),
-        **cost_metrics(rows, failure_cost_s),
+        **cost,
     }
 
 
@@ -123,7 +137,8 @@ class Objective:
         done: list[dict[str, Any]] = []  # filled as scenarios finish: a pruned trial keeps them
         try:
             rows = self._run_training(trial, aligner, done)
-            metrics = trial_metrics(rows, self.config.bounds_au, self.config.failure_cost_s)
+            metrics = trial_metrics(rows, self.config.bounds_au, self.config.failure_cost_s,
+                                    self.config.escape_cost_s)
             metrics.update(self._heldout_metrics(aligner))
             for key, value in metrics.items():
                 trial.set_user_attr(attr_name(key), plain(value, finite=True))
@@ -156,7 +171,8 @@ class Objective:
         if tuple(self.config.objectives) == ("expected_s",):
             # The point estimate only: the bootstrap interval is not needed to prune
             # and was most of a Fix-Grad trial's time (bench/profile_trial.py).
-            return float(run_costs_s(partial, self.config.failure_cost_s).mean())
+            return float(run_costs_s(partial, self.config.failure_cost_s,
+                                     self.config.escape_cost_s).mean())
         return score_runs(partial["time_au"].to_numpy(float), solved(partial),
                           *self.config.bounds_au)
 
@@ -180,7 +196,7 @@ class Objective:
             for row in run_one(aligner, scenario, seed, self._settings, self._regimes).rows
         ]
         metrics = trial_metrics(pd.DataFrame(rows), self.config.bounds_au,
-                                self.config.failure_cost_s)
+                                self.config.failure_cost_s, self.config.escape_cost_s)
         return {
             "heldout_score": metrics["score"],
             "heldout_success_rate": metrics["success_rate"],

@@ -112,6 +112,7 @@ def run_study(
                 "holdout_datasets": ",".join(split.heldout_datasets),
                 "holdout_families": ",".join(split.heldout_families),
                 "failure_cost_s": config.failure_cost_s,
+                "escape_cost_s": config.escape_cost_s,
                 "noise": ",".join(f"{v:g}" for v in config.noise),
                 "min_success": config.min_success if config.min_success is not None else "none",
                 "train_datasets": ",".join(split.train_datasets),

@@ -41,7 +41,7 @@ STUDY_ATTRS = (
     "algorithm", "regime", "objectives", "holdout_datasets", "train_datasets", "scans_dir",
     "seeds", "compute", "regime_constants", "score_bounds_au", "aligntune_version",
     "mlflow_experiment", "tracking_uri", "physics", "failure_cost_s", "noise", "min_success",
-    "holdout_families", "wafer",
+    "holdout_families", "wafer", "escape_cost_s",
 )
 #: Written last by the creating process: a study that has it is initialised.
 INIT_MARKER = "algorithm"
@@ -73,6 +73,7 @@ def study_attrs(config: StudyConfig, split: Split, tracking_uri: str | None) -> 
         "tracking_uri": mask_uri(tracking_uri) if tracking_uri else None,
         "physics": load_physics(config.physics).model_dump(mode="json"),
         "failure_cost_s": float(config.failure_cost_s),
+        "escape_cost_s": float(config.escape_cost_s),
         "noise": [float(v) for v in config.noise],
         "min_success": config.min_success,
         "holdout_families": list(split.heldout_families),
@@ -160,6 +161,7 @@ def _check_same_study(config: StudyConfig, attrs: dict[str, Any]) -> None:
         "seeds": config.seeds, "score_bounds_au": list(config.bounds_au),
         "physics": load_physics(config.physics).model_dump(mode="json"),
         "failure_cost_s": float(config.failure_cost_s),
+        "escape_cost_s": float(config.escape_cost_s),
         "noise": [float(v) for v in config.noise],
         "min_success": config.min_success,
     }

@@ -23,6 +23,7 @@ import optuna
 import pandas as pd
 
 from algorithms.config import plain
+from tuner.eval.cost import DEFAULT_ESCAPE_COST_S
 from tuner.optimize.config import StudyConfig
 from tuner.optimize.objective import Objective
 from tuner.wafer.campaign import WaferRun, expected_seconds_per_wafer, run_wafer
@@ -42,13 +43,14 @@ def wafer_specs(config: StudyConfig, params: dict[str, Any], heldout: bool = Fal
             for wafer in wafers]
 
 
-def wafer_metrics(rows: list[dict[str, Any]], failure_cost_s: float) -> dict[str, float]:
+def wafer_metrics(rows: list[dict[str, Any]], failure_cost_s: float,
+                  escape_cost_s: float = DEFAULT_ESCAPE_COST_S) -> dict[str, float]:
     """Expected seconds per wafer and per-die summaries of die rows (one or more wafers)."""
     frame = pd.DataFrame(rows)
     n_wafers = frame["wafer"].nunique()
     ok = frame[frame["error"] == ""]
     return {
-        "expected_s_per_wafer": expected_seconds_per_wafer(rows, failure_cost_s),
+        "expected_s_per_wafer": expected_seconds_per_wafer(rows, failure_cost_s, escape_cost_s),
         "time_s_per_wafer": float(frame["time_s"].sum()) / n_wafers,
         "time_au_per_wafer": float(frame["time_au"].sum()) / n_wafers,
         "failures_per_wafer": float((~frame["success"].astype(bool)).sum()) / n_wafers,
@@ -87,11 +89,13 @@ class WaferObjective(Objective):
             for index, spec in enumerate(specs, start=1):
                 done += run_wafer(spec)
                 if index < len(specs):
-                    trial.report(expected_seconds_per_wafer(done, self.config.failure_cost_s),
+                    trial.report(expected_seconds_per_wafer(done, self.config.failure_cost_s,
+                                                            self.config.escape_cost_s),
                                  step=index)
                     if trial.should_prune():
                         raise optuna.TrialPruned(f"pruned after {index} wafers")
-            metrics: dict[str, Any] = wafer_metrics(done, self.config.failure_cost_s)
+            metrics: dict[str, Any] = wafer_metrics(done, self.config.failure_cost_s,
+                                                    self.config.escape_cost_s)
             metrics.update(self._heldout_wafer_metrics(aligner_params.model_dump()))
             for key, value in metrics.items():
                 trial.set_user_attr(key, plain(value, finite=True))
@@ -111,7 +115,7 @@ class WaferObjective(Objective):
             return {f"heldout_{key}": None for key in keys}
         rows = [row for spec in wafer_specs(self.config, params, heldout=True)
                 for row in run_wafer(spec)]
-        metrics = wafer_metrics(rows, self.config.failure_cost_s)
+        metrics = wafer_metrics(rows, self.config.failure_cost_s, self.config.escape_cost_s)
         return {f"heldout_{key}": metrics[key] for key in keys}
 
 

@@ -42,6 +42,7 @@ PATHS_REGIME = "HS-H"
 COST_SUMMARY_COLUMNS = [
     "failure_cost_s", "expected_s_per_die", "expected_s_low", "expected_s_high",
     "expected_au_per_die", "expected_au_low", "expected_au_high",
+    "escape_cost_s", "n_lit", "n_dark", "n_ambiguous", "n_detected", "n_undetected",
 ]
 
 
@@ -73,10 +74,12 @@ def run_benchmark(
     progress: bool = True,
     executor: Executor | None = None,
     failure_cost_s: float | None = None,
+    escape_cost_s: float | None = None,
 ) -> BenchmarkOutput:
     """Run the benchmark (on ``executor``, else ``jobs`` local workers) and write ``out_dir``.
 
-    ``failure_cost_s`` prices a failed die in the cost table (None: 60 s).
+    ``failure_cost_s`` prices a detected failed die in the cost table (None: 60 s),
+    ``escape_cost_s`` an undetected one (None: 600 s).
     """
     from tqdm import tqdm
 
@@ -90,7 +93,8 @@ def run_benchmark(
             executor=executor,
         )
     wall_s = time.perf_counter() - started
-    files = write_outputs(evaluation, scenarios, out_dir, save_paths, failure_cost_s)
+    files = write_outputs(evaluation, scenarios, out_dir, save_paths, failure_cost_s,
+                          escape_cost_s)
     summary = pd.read_csv(out_dir / "summary.csv")
     return BenchmarkOutput(out_dir, evaluation, summary, wall_s, files)
 
@@ -101,9 +105,10 @@ def write_outputs(
     out_dir: Path,
     save_paths: bool,
     failure_cost_s: float | None = None,
+    escape_cost_s: float | None = None,
 ) -> list[Path]:
     """Write results, summary tables and figures; return the files written."""
-    from tuner.eval.cost import DEFAULT_FAILURE_COST_S, cost_table
+    from tuner.eval.cost import DEFAULT_ESCAPE_COST_S, DEFAULT_FAILURE_COST_S, cost_table
     from tuner.report.tables import cost_markdown
 
     from tuner.report.plots import plot_data_profiles, plot_search_paths
@@ -117,7 +122,9 @@ def write_outputs(
         lines = "".join(json.dumps(p) + "\n" for p in evaluation.paths)
         files.append(atomic_write_text(out_dir / "paths.jsonl", lines))
     summary = summary_table(results)
-    cost = cost_table(results, DEFAULT_FAILURE_COST_S if failure_cost_s is None else failure_cost_s)
+    cost = cost_table(
+        results, DEFAULT_FAILURE_COST_S if failure_cost_s is None else failure_cost_s,
+        escape_cost_s=DEFAULT_ESCAPE_COST_S if escape_cost_s is None else escape_cost_s)
     summary = summary.merge(cost[["algorithm", "regime", *COST_SUMMARY_COLUMNS]],
                             on=["algorithm", "regime"], how="left")
     files.append(atomic_write_text(out_dir / "summary.csv", summary.to_csv(index=False)))

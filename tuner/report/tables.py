@@ -151,26 +151,32 @@ def cost_markdown(cost: pd.DataFrame) -> str:
         cost: output of :func:`tuner.eval.cost.cost_table`.
 
     Returns:
-        A markdown section: success with its 95 % interval, mean time, expected
-        seconds per die with its 95 % bootstrap interval, and the same in a.u.
+        A markdown section: success on lit windows with its 95 % interval, mean
+        time, expected seconds per die with its 95 % bootstrap interval, the same
+        in a.u., the detected and undetected failures, and the windows by class.
     """
     if cost.empty:
         return ""
     failure_cost_s = float(cost["failure_cost_s"].iloc[0])
+    escape_cost_s = float(cost["escape_cost_s"].iloc[0])
     body = [
         [
             display_name(row["algorithm"]),
             str(row["regime"]),
-            f"{100 * (1 - row['failure_rate']):.1f} [{100 * row['success_low']:.1f}, "
-            f"{100 * row['success_high']:.1f}]",
+            f"{_fmt(100 * row['success_rate'], '{:.1f}')} [{_fmt(100 * row['success_low'], '{:.1f}')}, "
+            f"{_fmt(100 * row['success_high'], '{:.1f}')}]",
             _fmt(row["mean_time_s"], "{:.3g}"),
             f"{_fmt(row['expected_s_per_die'], '{:.3g}')} [{_fmt(row['expected_s_low'], '{:.3g}')}"
             f", {_fmt(row['expected_s_high'], '{:.3g}')}]",
             _fmt(row["expected_au_per_die"], "{:.3g}"),
+            f"{int(row['n_detected'])} / {int(row['n_undetected'])}",
+            f"{int(row['n_lit'])} / {int(row['n_dark'])} / {int(row['n_ambiguous'])}",
         ]
         for _, row in cost.iterrows()
     ]
-    header = ["Algorithm", "Regime", "success % [95 % CI]", "mean time (s)",
-              "expected s/die [95 % CI]", "expected a.u./die"]
-    return (f"### Expected seconds per die (mean time + failure rate x {failure_cost_s:g} s)\n\n"
+    header = ["Algorithm", "Regime", "success % on lit [95 % CI]", "mean time (s)",
+              "expected s/die [95 % CI]", "expected a.u./die", "failures detected / undetected",
+              "windows lit / dark / ambiguous"]
+    return (f"### Expected seconds per die (mean time + {failure_cost_s:g} s per detected "
+            f"failure + {escape_cost_s:g} s per undetected one)\n\n"
             + _markdown_grid(header, body) + "\n")

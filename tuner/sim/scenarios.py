@@ -43,6 +43,11 @@ class Scenario:
         max_power_w: the maximum of ``grid_w`` (the success reference).
         peak_x: local X in volts of that maximum.
         peak_y: local Y in volts of that maximum.
+        scan_peak_w: the brightest reading of the scan the window was cut from, in
+            watts (:attr:`Surface.measured_peak_w`; None: unknown, the window is
+            then taken as lit).
+        scan_floor_w: that scan's floor in watts (the percentile of its readings
+            the reconstruction tapers to; 0 when unknown).
     """
 
     scenario_id: str
@@ -53,6 +58,8 @@ class Scenario:
     max_power_w: float
     peak_x: float
     peak_y: float
+    scan_peak_w: float | None = None
+    scan_floor_w: float = 0.0
 
     @cached_property
     def grid_rows(self) -> list[list[float]]:
@@ -75,9 +82,13 @@ def window_offsets_v(size_v: int = WINDOW_V, step_v: int = WINDOW_STEP_V) -> lis
 
 
 def make_scenario(
-    surface: Surface, offset_x: int, offset_y: int, size_v: int = WINDOW_V
+    surface: Surface, offset_x: int, offset_y: int, size_v: int = WINDOW_V,
+    scan_floor_w: float = 0.0,
 ) -> Scenario:
-    """Cut the ``size_v`` window with local origin at global ``(offset_x, offset_y)`` V."""
+    """Cut the ``size_v`` window with local origin at global ``(offset_x, offset_y)`` V.
+
+    ``scan_floor_w`` is the scan's floor in watts (:attr:`Scenario.scan_floor_w`).
+    """
     grid_w = np.array(
         surface.grid_w[offset_x : offset_x + size_v + 1, offset_y : offset_y + size_v + 1]
     )
@@ -97,18 +108,35 @@ def make_scenario(
         max_power_w=float(grid_w[ix, iy]),
         peak_x=float(ix),
         peak_y=float(iy),
+        scan_peak_w=surface.measured_peak_w,
+        scan_floor_w=scan_floor_w,
     )
 
 
 def windows(
-    surface: Surface, size_v: int = WINDOW_V, step_v: int = WINDOW_STEP_V
+    surface: Surface, size_v: int = WINDOW_V, step_v: int = WINDOW_STEP_V,
+    scan_floor_w: float = 0.0,
 ) -> list[Scenario]:
     """The sliding windows of a surface (paper 3.3.2), x offset outer, y inner.
 
-    With the defaults: 9 windows at offsets {0, 60, 120}^2 V.
+    With the defaults: 9 windows at offsets {0, 60, 120}^2 V. ``scan_floor_w``:
+    the scan's floor in watts, given to every window.
     """
     offsets = window_offsets_v(size_v, step_v)
-    return [make_scenario(surface, ox, oy, size_v) for ox in offsets for oy in offsets]
+    return [make_scenario(surface, ox, oy, size_v, scan_floor_w)
+            for ox in offsets for oy in offsets]
+
+
+def reading_floor_w(
+    power_w: np.ndarray, params: ReconstructionParams | None = None
+) -> float:
+    """A scan's floor in watts: the percentile of its readings the reconstruction tapers to.
+
+    The same rule as :func:`tuner.eval.windows.scan_floor_w` at the default
+    ``floor_percentile`` (5).
+    """
+    percentile = (params or ReconstructionParams()).floor_percentile
+    return float(np.percentile(np.asarray(power_w, dtype=float), percentile))
 
 
 _SUITE_MEMO: dict[tuple, tuple[Scenario, ...]] = {}
@@ -156,7 +184,8 @@ def build_suite(
             raise ScanFormatError(f"scan names {duplicates} repeat in {str(directory)!r}")
         suite: list[Scenario] = []
         for scan in scans:
-            suite.extend(windows(cached_surface(scan, params, cache_path)))
+            suite.extend(windows(cached_surface(scan, params, cache_path),
+                                 scan_floor_w=reading_floor_w(scan.power_w, params)))
         _SUITE_MEMO[key] = tuple(suite)
     return list(_SUITE_MEMO[key])
 

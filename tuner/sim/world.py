@@ -402,19 +402,3 @@ def generate_world(
                "params": spec_params(spec)}
         world.append((scan, row))
     return world
-
-
-#: Names that moved to :mod:`tuner.sim.world_files` (still importable from here).
-_MOVED = (
-    "write_world", "read_manifest", "manifest_frame", "DEFAULT_SUITE_SIZE", "DEFAULT_SUITE_SEED",
-    "write_tuning_suite", "FamilySplit", "split_by_family",
-)
-
-
-def __getattr__(name: str) -> Any:
-    """Re-export the on-disk half (:mod:`tuner.sim.world_files`) without a circular import."""
-    if name in _MOVED:
-        from tuner.sim import world_files
-
-        return getattr(world_files, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

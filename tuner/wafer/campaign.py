@@ -18,10 +18,9 @@ from typing import Any
 import numpy as np
 
 from algorithms import make_aligner
-from algorithms.stage import Trace
-from tuner.eval.cost import DEFAULT_FAILURE_COST_S
-from tuner.eval.evaluate import SUCCESS_RATIO, describe_error
+from tuner.eval.cost import DEFAULT_ESCAPE_COST_S, DEFAULT_FAILURE_COST_S, priced_costs_s
 from tuner.eval.regimes import ComputeMode, get_regime, time_trace
+from tuner.eval.runs import VERDICT_COLUMNS, attempt, judge_on_stage, judgement_columns
 from tuner.sim.probe_card import SimulatedStage
 from tuner.sim.wafer import WaferParams, make_wafer
 from tuner.wafer.predictor import Predictor, PredictorSettings
@@ -32,6 +31,7 @@ DIE_COLUMNS = (
     "prior", "steps", "motion_s", "compute_s", "time_s", "time_au", "accuracy", "success",
     "pred_x", "pred_y", "pred_sigma", "found_x", "found_y", "true_x", "true_y",
     "pred_error_v", "hinted", "trusted", "final_power_w", "max_power_w", "error",
+    *VERDICT_COLUMNS,
 )
 
 
@@ -91,16 +91,10 @@ def run_wafer(spec: WaferRun) -> list[dict[str, Any]]:
         seed = _die_seed(spec.seed, spec.wafer, die.index)
         stage = SimulatedStage(scenario, noise=wd.noise, seed=seed, physics=spec.physics,
                                motion=regime.motion)
-        error = ""
-        try:
-            trace = aligner.run(stage, seed=seed, hint=hint)
-        except Exception as exc:  # noqa: BLE001 - one bad die must not stop the wafer
-            trace = getattr(exc, "partial_trace", None) or Trace()
-            error = describe_error(exc)
-        found_x, found_y = trace.final_v if not error else stage.position_v
-        final_power_w = (stage.true_power_w(found_x, found_y) if stage.card is None
-                         else stage.true_power_at_actual_w())
-        accuracy = final_power_w / scenario.max_power_w
+        run = attempt(aligner, stage, seed, hint=hint)
+        trace = run.trace
+        end = judge_on_stage(run, stage, scenario)
+        found_x, found_y = end.final_v
         best_w = max(trace.powers_w, default=0.0)
         trusted = predictor.observe(die.x_mm, die.y_mm, wd.time_h, (found_x, found_y),
                                     best_w, hint)
@@ -111,16 +105,16 @@ def run_wafer(spec: WaferRun) -> list[dict[str, Any]]:
             "order": die.order, "x_mm": die.x_mm, "y_mm": die.y_mm, "time_h": wd.time_h,
             "algorithm": spec.algorithm, "regime": spec.regime, "prior": spec.prior,
             "steps": trace.steps, "motion_s": timing.motion_s, "compute_s": timing.compute_s,
-            "time_s": timing.time_s, "time_au": timing.time_au, "accuracy": accuracy,
-            "success": (not error) and accuracy >= SUCCESS_RATIO,
+            "time_s": timing.time_s, "time_au": timing.time_au,
+            "accuracy": end.judgement.accuracy, "success": end.judgement.success,
             "pred_x": pred_x, "pred_y": pred_y,
             "pred_sigma": hint.sigma_v if hint else math.nan,
             "found_x": found_x, "found_y": found_y,
             "true_x": wd.optimum_v[0], "true_y": wd.optimum_v[1],
             "pred_error_v": math.hypot(pred_x - wd.optimum_v[0], pred_y - wd.optimum_v[1]),
             "hinted": hint is not None, "trusted": trusted,
-            "final_power_w": final_power_w, "max_power_w": scenario.max_power_w,
-            "error": error,
+            "final_power_w": end.judgement.final_power_w, "max_power_w": scenario.max_power_w,
+            "error": run.error, **judgement_columns(end.judgement),
         })
     return rows
 
@@ -175,18 +169,27 @@ def summarise(dies: Any) -> Any:
 
 
 def expected_seconds_per_wafer(
-    rows: Sequence[Mapping[str, Any]], failure_cost_s: float = DEFAULT_FAILURE_COST_S
+    rows: Sequence[Mapping[str, Any]],
+    failure_cost_s: float = DEFAULT_FAILURE_COST_S,
+    escape_cost_s: float = DEFAULT_ESCAPE_COST_S,
 ) -> float:
-    """Mean over wafers of (alignment seconds + failed dies x ``failure_cost_s``).
+    """Mean over wafers of the dies' costs (:func:`tuner.eval.cost.priced_costs_s`).
+
+    A die costs its alignment seconds, plus ``failure_cost_s`` when it failed and
+    its verdict said so, or ``escape_cost_s`` when it failed with the verdict ``ok``.
 
     Args:
         rows: die rows of :func:`run_wafer` (one or more wafers).
-        failure_cost_s: seconds charged per failed die (operator intervention).
+        failure_cost_s: seconds charged per detected failed die (operator intervention).
+        escape_cost_s: seconds charged per undetected failed die (measured misaligned).
     """
-    totals: dict[Any, float] = {}
-    for row in rows:
-        cost = row["time_s"] + (0.0 if row["success"] else failure_cost_s)
-        totals[row["wafer"]] = totals.get(row["wafer"], 0.0) + cost
-    if not totals:
+    import pandas as pd
+
+    if not rows:
         raise ValueError("no die rows; expected the rows of at least one wafer")
+    frame = pd.DataFrame(list(rows))
+    costs = priced_costs_s(frame, failure_cost_s, escape_cost_s)
+    totals: dict[Any, float] = {}
+    for wafer, cost in zip(frame["wafer"], costs):
+        totals[wafer] = totals.get(wafer, 0.0) + float(cost)
     return math.fsum(totals.values()) / len(totals)

@@ -15,6 +15,7 @@ from tuner.eval.arrays import (
     result_columns,
 )
 from tuner.eval.evaluate import RESULT_COLUMNS, EvaluationSettings, evaluate, run_one
+from tuner.eval.runs import VERDICT_COLUMNS
 from tuner.eval.regimes import get_regime
 from tuner.sim.array_card import ArrayDieSpec, SimulatedArrayStage
 
@@ -80,6 +81,6 @@ def test_single_stage_aligner_runs_on_a_one_channel_die_only() -> None:
 
 def test_evaluate_adds_the_array_columns_only_to_array_runs() -> None:
     results = evaluate({"array_peak_fit": {}}, array_problems([0], TWO), SETTINGS).results
-    assert list(results.columns) == RESULT_COLUMNS + ARRAY_COLUMNS
+    assert list(results.columns) == RESULT_COLUMNS + ARRAY_COLUMNS + VERDICT_COLUMNS
     assert len(results) == 2
-    assert result_columns([{"algorithm": "cross"}]) == RESULT_COLUMNS
+    assert result_columns([{"algorithm": "cross"}]) == RESULT_COLUMNS + VERDICT_COLUMNS

@@ -34,7 +34,8 @@ def test_expected_cost_keys_and_units() -> None:
     assert list(cost) == ["n_runs", "n_failures", "failure_rate", "mean_time_s", "failure_cost_s",
                           "expected_s_per_die", "expected_s_low", "expected_s_high",
                           "expected_au_per_die", "expected_au_low", "expected_au_high",
-                          "success_low", "success_high"]
+                          "success_low", "success_high", "escape_cost_s", "n_detected",
+                          "n_undetected", "n_lit", "n_dark", "n_ambiguous", "success_rate"]
     # costs: 1, 2, 3 and the failure's 4 + 10 = 14 s (a failed run costs its time and the fee)
     assert cost["n_runs"] == 4 and cost["n_failures"] == 1 and cost["failure_rate"] == 0.25
     assert cost["failure_cost_s"] == 10.0

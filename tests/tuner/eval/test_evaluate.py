@@ -9,6 +9,7 @@ import pytest
 from algorithms.base import Aligner, AlignerParams
 from algorithms.stage import sample
 from tuner.eval.evaluate import RESULT_COLUMNS, EvaluationSettings, evaluate, make_tasks, run_one
+from tuner.eval.runs import VERDICT_COLUMNS
 from tuner.eval.regimes import get_regime
 from tuner.sim.probe_card import SimulatedStage
 from tuner.sim.scenarios import Scenario, build_suite
@@ -46,7 +47,7 @@ class _Explodes(Aligner):
 def test_one_row_per_aligner_regime_scenario(suite: list[Scenario]) -> None:
     scenarios = suite[:3]
     results = evaluate({"cross": {}, "fix_grad": {}}, scenarios).results
-    assert list(results.columns) == RESULT_COLUMNS
+    assert list(results.columns) == RESULT_COLUMNS + VERDICT_COLUMNS
     assert len(results) == 2 * 3 * 4
     per_run = results.groupby(["algorithm", "scenario_id"])
     assert (per_run["steps"].nunique() == 1).all()  # one trace serves every regime
@@ -161,7 +162,7 @@ def test_physics_runs_each_regime_and_judges_where_the_flexure_is() -> None:
     pd.testing.assert_frame_equal(ideal, same)  # ideal physics: the paper's card, bit for bit
     real = evaluate({"fix_grad": {}}, [scenario],
                     EvaluationSettings(regimes=regimes, physics=REALISTIC)).results
-    assert list(real.columns) == RESULT_COLUMNS
+    assert list(real.columns) == RESULT_COLUMNS + VERDICT_COLUMNS
     assert (real["position_error_v"] > 0.0).all()
     for _, row in real.iterrows():
         stage = SimulatedStage(scenario)

@@ -29,11 +29,9 @@ from tuner.eval.executors import (
     DaskExecutor,
     LocalExecutor,
     check_scheduler_address,
-    init_run_state,
-    run_task,
-    task_key,
     unique_by_key,
 )
+from tuner.eval.runs import init_run_state, run_task, task_key
 from tuner.sim.scenarios import Scenario, build_suite
 
 ROOT = Path(__file__).resolve().parents[3]

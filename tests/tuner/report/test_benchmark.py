@@ -10,6 +10,7 @@ import pytest
 
 from tuner.cli.main import main
 from tuner.eval.evaluate import RESULT_COLUMNS
+from tuner.eval.runs import VERDICT_COLUMNS
 from tuner.sim.scans import bundled_scans_dir
 
 
@@ -68,7 +69,7 @@ def test_writes_every_file(one_scan_run: Path) -> None:
 
 def test_results_follow_the_contract(one_scan_run: Path) -> None:
     results = pd.read_csv(one_scan_run / "results.csv", keep_default_na=False)
-    assert list(results.columns) == RESULT_COLUMNS
+    assert list(results.columns) == RESULT_COLUMNS + VERDICT_COLUMNS
     assert len(results) == 3 * 9 * 4
     assert set(results["regime"]) == {"HS-H", "HS-NH", "LS-H", "LS-NH"}
     assert set(results["scenario_id"].str.slice(0, 5)) == {"die7_"}

@@ -27,10 +27,12 @@ from tuner.sim.world import (
     WorldSpec,
     generate_world,
     generate_world_scan,
+    world_power_w,
+)
+from tuner.sim.world_files import (
     manifest_frame,
     read_manifest,
     split_by_family,
-    world_power_w,
     write_tuning_suite,
     write_world,
 )
