@@ -32,7 +32,8 @@ def module_name(path: Path) -> str:
 
 def all_modules() -> dict[str, Path]:
     """Every module of :data:`PACKAGES` by dotted name."""
-    return {module_name(p): p for package in PACKAGES for p in sorted((ROOT / package).rglob("*.py"))}
+    return {module_name(p): p
+            for package in PACKAGES for p in sorted((ROOT / package).rglob("*.py"))}
 
 
 def _absolute(node: ast.ImportFrom, importer: str, is_package: bool) -> str:

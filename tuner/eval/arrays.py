@@ -18,11 +18,12 @@ import numpy as np
 
 from algorithms.base import Aligner
 from algorithms.stage import Trace
+from tuner.eval.regimes import Regime
 from tuner.eval.runs import (
     RESULT_COLUMNS,
+    VERDICT_COLUMNS,
     EvaluationSettings,
     RunOutcome,
-    VERDICT_COLUMNS,
     attempt,
     judge,
     judgement_columns,
@@ -30,7 +31,6 @@ from tuner.eval.runs import (
     run_problem,
     timed_rows,
 )
-from tuner.eval.regimes import Regime
 
 #: Extra columns of a fiber-array run (issue 18), after :data:`RESULT_COLUMNS`.
 ARRAY_COLUMNS = [

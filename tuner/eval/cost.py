@@ -28,7 +28,8 @@ The mean runs over every scored run of an ``(algorithm, regime)`` group (one run
 is one die). :func:`tuner.eval.profiles.solved` is false when success is false
 or ``error`` holds text. An errored run is a failure (a detected one: its verdict
 is ``suspect``, reason ``error``), as in :func:`tuner.eval.profiles.summary_table`
-(so on lit windows ``failure_rate = 1 - success_pct / 100`` there, exactly); unlike that table's mean time, which leaves errored runs out,
+(so on lit windows ``failure_rate = 1 - success_pct / 100`` there, exactly);
+unlike that table's mean time, which leaves errored runs out,
 an errored run here contributes the time its partial trace took (``time_s``,
 0 s when missing), because the line spent it.
 

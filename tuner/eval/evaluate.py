@@ -19,8 +19,11 @@ import pandas as pd
 
 from algorithms.base import REGISTRY, make_aligner
 from tuner.eval.arrays import result_columns
-from tuner.eval.executors import Executor, LocalExecutor
-from tuner.eval.executors import default_jobs  # noqa: F401 - re-exported for callers
+from tuner.eval.executors import (  # noqa: F401 - default_jobs re-exported for callers
+    Executor,
+    LocalExecutor,
+    default_jobs,
+)
 from tuner.eval.runs import (  # noqa: F401 - re-exported for callers
     RESULT_COLUMNS,
     SUCCESS_RATIO,

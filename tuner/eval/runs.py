@@ -333,7 +333,7 @@ def run_scenario(
     problem: Scenario, aligner: Aligner, seed: int, settings: EvaluationSettings,
     regimes: Sequence[Regime],
 ) -> RunOutcome:
-    """A single-stage run on one window (once per regime under physics or a regime-aware aligner)."""
+    """A single-stage run on one window (once per regime: under physics, or regime-aware)."""
     if not (aligner.regime_aware or settings.physical):
         return _run_on_window(aligner, problem, seed, settings, regimes)
     # The trace depends on the regime (the aligner plans with its motion model, or
