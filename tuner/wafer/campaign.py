@@ -18,7 +18,12 @@ from typing import Any
 import numpy as np
 
 from algorithms import make_aligner
-from tuner.eval.cost import DEFAULT_ESCAPE_COST_S, DEFAULT_FAILURE_COST_S, priced_costs_s
+from tuner.eval.cost import (
+    DEFAULT_ESCAPE_COST_S,
+    DEFAULT_FAILURE_COST_S,
+    priced_costs_s,
+    run_status,
+)
 from tuner.eval.regimes import ComputeMode, get_regime, time_trace
 from tuner.eval.runs import VERDICT_COLUMNS, attempt, judge_on_stage, judgement_columns
 from tuner.sim.probe_card import SimulatedStage
@@ -147,6 +152,9 @@ def run_campaign(
 def summarise(dies: Any) -> Any:
     """One row per (algorithm, regime, prior, wafer): totals, failures, time percentiles.
 
+    The failures are split last into ``detected_failures`` and ``undetected_failures``
+    by the dies' verdicts (:func:`tuner.eval.cost.run_status`).
+
     Args:
         dies: the die rows as a pandas DataFrame.
     """
@@ -164,6 +172,8 @@ def summarise(dies: Any) -> Any:
             "p99_time_au": float(t.quantile(0.99)), "max_time_au": float(t.max()),
             "median_pred_error_v": float(group["pred_error_v"].median()),
             "hinted_dies": int(group["hinted"].sum()),
+            "detected_failures": int(run_status(group).detected.sum()),
+            "undetected_failures": int(run_status(group).undetected.sum()),
         })
     return pd.DataFrame(out)
 

@@ -99,15 +99,17 @@ def test_summary_counts_windows_and_failures(tmp_path: Path) -> None:
     assert "500 s per undetected" in markdown and "windows lit / dark / ambiguous" in markdown
 
 
+#: The least each command needs to parse.
+REQUIRED = {"benchmark": [], "tune": ["--algorithm", "fix_grad", "--regime", "HS-H",
+                                      "--trials", "2"]}
+
+
 @pytest.mark.parametrize("command", ["benchmark", "tune"])
 def test_escape_cost_is_an_option_with_the_600_s_default(command: str) -> None:
     parser = build_parser()
-    args = parser.parse_args([command, "--escape-cost-s", "120"]
-                             + (["--algorithm", "fix_grad"] if command == "tune" else []))
+    args = parser.parse_args([command, *REQUIRED[command], "--escape-cost-s", "120"])
     assert args.escape_cost_s == 120.0
-    default = parser.parse_args([command] + (["--algorithm", "fix_grad"]
-                                             if command == "tune" else []))
-    assert default.escape_cost_s == 600.0
+    assert parser.parse_args([command, *REQUIRED[command]]).escape_cost_s == 600.0
 
 
 def test_a_negative_escape_cost_is_one_line_exit_2() -> None:

@@ -112,3 +112,17 @@ def test_wafer_cost_prices_undetected_dies_at_the_escape_cost() -> None:
     ]
     # wafer 0: 1 + (1 + 60) = 62 s; wafer 1: 2 + 600 = 602 s
     assert expected_seconds_per_wafer(rows, 60.0, 600.0) == pytest.approx((62 + 602) / 2)
+
+
+def test_wafer_summary_splits_its_failures_by_verdict() -> None:
+    from tuner.wafer.campaign import summarise
+
+    dies = pd.DataFrame({
+        "algorithm": "fix_grad", "regime": "HS-NH", "prior": "affine", "wafer": 0,
+        "time_s": 1.0, "time_au": 1.8, "steps": 10, "pred_error_v": 1.0, "hinted": True,
+        "success": [True, False, False, False], "error": "",
+        "verdict": ["ok", "suspect", "ok", "no_light"], "window_class": "lit",
+    })
+    row = summarise(dies).iloc[0]
+    assert row["failures"] == 3
+    assert (row["detected_failures"], row["undetected_failures"]) == (2, 1)
