@@ -163,7 +163,8 @@ def cost_markdown(cost: pd.DataFrame) -> str:
         [
             display_name(row["algorithm"]),
             str(row["regime"]),
-            f"{_fmt(100 * row['success_rate'], '{:.1f}')} [{_fmt(100 * row['success_low'], '{:.1f}')}, "
+            f"{_fmt(100 * row['success_rate'], '{:.1f}')} "
+            f"[{_fmt(100 * row['success_low'], '{:.1f}')}, "
             f"{_fmt(100 * row['success_high'], '{:.1f}')}]",
             _fmt(row["mean_time_s"], "{:.3g}"),
             f"{_fmt(row['expected_s_per_die'], '{:.3g}')} [{_fmt(row['expected_s_low'], '{:.3g}')}"
