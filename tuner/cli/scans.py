@@ -63,7 +63,7 @@ def add_parser(subparsers: Any) -> None:
 def run_scans_generate(args: argparse.Namespace) -> int:
     """Write the world; print one line naming the folder, count and families."""
     from tuner.report.folders import staged_folder
-    from tuner.sim.world import write_tuning_suite, write_world
+    from tuner.sim.world_files import write_tuning_suite, write_world
 
     if args.out.exists() and not args.out.is_dir():
         raise CliError(f"--out {str(args.out)!r} is a file; expected a folder (new or existing)")
@@ -195,7 +195,7 @@ def run_scans_plot(args: argparse.Namespace) -> int:
 
     from algorithms.files import atomic_write
     from tuner.sim.scans import read_scan
-    from tuner.sim.world import read_manifest
+    from tuner.sim.world_files import read_manifest
 
     by_family: dict[str, list[dict[str, Any]]] = {}
     for row in read_manifest(args.scans):

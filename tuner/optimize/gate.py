@@ -32,7 +32,14 @@ import optuna
 import pandas as pd
 
 from tuner.errors import ExportError, GateError
-from tuner.eval.cost import DEFAULT_FAILURE_COST_S, expected_cost, run_costs_s
+from tuner.eval.cost import (
+    DEFAULT_ESCAPE_COST_S,
+    DEFAULT_FAILURE_COST_S,
+    expected_cost,
+    priced_costs_s,
+    run_costs_s,
+    run_status,
+)
 from tuner.sim.scenarios import Scenario
 
 #: Rows of the gate table, in order.
@@ -89,13 +96,15 @@ class PairedDifference:
 
 
 def paired_difference(tuned: pd.DataFrame, default: pd.DataFrame,
-                      failure_cost_s: float) -> PairedDifference:
+                      failure_cost_s: float,
+                      escape_cost_s: float = DEFAULT_ESCAPE_COST_S) -> PairedDifference:
     """The paired statistic of the gate: per-run cost differences, scans resampled.
 
     Args:
         tuned: the tuned config's result rows.
         default: the paper default's rows on the same scenarios and seeds.
-        failure_cost_s: seconds per failed die.
+        failure_cost_s: seconds per detected failed die.
+        escape_cost_s: seconds per undetected failed die.
 
     Raises:
         ExportError: the two share no ``(regime, scenario_id, seed)``.
@@ -109,8 +118,11 @@ def paired_difference(tuned: pd.DataFrame, default: pd.DataFrame,
         raise ExportError("the tuned and default runs share no scenario and seed to compare")
     pairs = tuned_rows.loc[common].reset_index()
     baseline = default_rows.loc[common].reset_index()
-    difference = run_costs_s(pairs, failure_cost_s) - run_costs_s(baseline, failure_cost_s)
-    clusters = clusters_of(pairs)
+    # Both configs ran the same windows, so one mask of scored (lit or dark) runs serves both.
+    scored = run_status(pairs).scored
+    difference = (priced_costs_s(pairs, failure_cost_s, escape_cost_s)
+                  - priced_costs_s(baseline, failure_cost_s, escape_cost_s))[scored]
+    clusters = clusters_of(pairs)[scored]
     low, high = mean_interval(difference, GATE_CONFIDENCE, GATE_SEED, clusters)
     n_clusters = len(set(clusters))
     cluster_by = cluster_column(pairs) or "run"
@@ -287,14 +299,16 @@ def study_settings(study: optuna.Study) -> tuple[Any, list[int], float]:
     return settings, list(range(int(attrs.get("seeds", 1)))), failure_cost_s
 
 
-def gate_figures(rows: pd.DataFrame, failure_cost_s: float) -> dict[str, float]:
+def gate_figures(rows: pd.DataFrame, failure_cost_s: float,
+                 escape_cost_s: float = DEFAULT_ESCAPE_COST_S) -> dict[str, float]:
     """:func:`expected_cost` of one config's runs and its mean time's interval (scans resampled)."""
     from tuner.eval.intervals import clusters_of, mean_interval
 
-    low, high = mean_interval(run_costs_s(rows, 0.0), GATE_CONFIDENCE, GATE_SEED,
-                              clusters_of(rows))
-    return {**expected_cost(rows, failure_cost_s), "mean_time_s_low": low,
-            "mean_time_s_high": high}
+    scored = run_status(rows).scored
+    low, high = mean_interval(run_costs_s(rows, 0.0, 0.0), GATE_CONFIDENCE, GATE_SEED,
+                              clusters_of(rows)[scored])
+    return {**expected_cost(rows, failure_cost_s, escape_cost_s=escape_cost_s),
+            "mean_time_s_low": low, "mean_time_s_high": high}
 
 
 def run_gate(
@@ -321,15 +335,16 @@ def run_gate(
 
     scenarios, source, notes = gate_scenarios(study, against)
     settings, seeds, failure_cost_s = study_settings(study)
+    escape_cost_s = float(study.user_attrs.get("escape_cost_s", DEFAULT_ESCAPE_COST_S))
     tuned = evaluate({algorithm: params}, scenarios, settings, seeds=seeds, jobs=jobs).results
     same = (make_aligner(algorithm, params).params.model_dump(mode="json")
             == make_aligner(algorithm, {}).params.model_dump(mode="json"))
     # the same config: the same runs (measured compute time would make it differ from itself)
     default = tuned if same else evaluate({algorithm: {}}, scenarios, settings, seeds=seeds,
                                           jobs=jobs).results
-    figures = {label: gate_figures(rows, failure_cost_s)
+    figures = {label: gate_figures(rows, failure_cost_s, escape_cost_s)
                for label, rows in zip(LABELS, (tuned, default))}
-    difference = paired_difference(tuned, default, failure_cost_s)
+    difference = paired_difference(tuned, default, failure_cost_s, escape_cost_s)
     return GateResult(source, sorted({s.dataset for s in scenarios}), len(scenarios), figures,
                       failure_cost_s, difference, notes)
 
