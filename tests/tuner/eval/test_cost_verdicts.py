@@ -101,7 +101,9 @@ def test_cost_table_and_summary_count_on_their_windows() -> None:
 
 def test_min_success_is_on_lit_windows() -> None:
     runs = _runs([("lit", True, "ok", 1.0), ("dark", False, "ok", 1.0)])
-    assert min_success_constraint(runs, 0.5) == pytest.approx(-0.5)  # 1/1 lit: bound (1, 1)
+    # 1 success in 1 lit run (the dark run is not counted): the exact lower bound is
+    # 0.025 ** (1 / 1) = 0.025, so the constraint is 0.5 - 0.025.
+    assert min_success_constraint(runs, 0.5) == pytest.approx(0.5 - 0.025)
 
 
 def test_wafer_cost_prices_undetected_dies_at_the_escape_cost() -> None:
