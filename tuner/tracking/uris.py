@@ -6,6 +6,7 @@ first, so a password in a storage or tracking URI never leaves the process.
 
 from __future__ import annotations
 
+import http.client
 import os
 import re
 import urllib.error
@@ -172,6 +173,12 @@ def check_tracking_uri(uri: str) -> None:
 
 def _probe_health(uri: str) -> None:
     parts = urllib.parse.urlsplit(uri)
+    match = _USERINFO.match(uri)
+    if match and "@" not in parts.netloc:  # a raw / ? # in the password cut the authority
+        raise TrackingError(
+            f"tracking URI {mask_uri(uri)!r}: the password holds '/', '?' or '#', which an "
+            "HTTP URL cannot carry raw; expected them %-escaped (%2F, %3F, %23) or "
+            "MLFLOW_TRACKING_USERNAME / MLFLOW_TRACKING_PASSWORD")
     host = parts.netloc.rsplit("@", 1)[-1]  # urllib cannot send user:password@ itself
     url = urllib.parse.urlunsplit(parts._replace(netloc=host)).rstrip("/") + "/health"
     expected = "expected a running server or a sqlite:/// URI"
@@ -180,7 +187,7 @@ def _probe_health(uri: str) -> None:
             status = response.status
     except urllib.error.HTTPError as exc:
         status = exc.code
-    except (urllib.error.URLError, OSError, ValueError) as exc:
+    except (urllib.error.URLError, OSError, ValueError, http.client.HTTPException) as exc:
         reason = getattr(exc, "reason", exc)
         reason = getattr(reason, "strerror", None) or str(reason)
         raise TrackingError(

@@ -110,6 +110,10 @@ CASES = [
     ("weak2-file-tracking-missing-folder",
      ["tune", "--algorithm", "fix_grad", "--regime", "HS-H", "--trials", "1",
       "--tracking-uri", "file:///nonexistent/dir/mlruns"], "points into missing folder"),
+    ("bug1-http-password-with-slash", ["compare", "--tracking-uri", "http://u:s3cr/et@127.0.0.1:9"],
+     "the password holds '/', '?' or '#', which an HTTP URL cannot carry raw"),
+    ("bug1-http-password-with-hash", ["benchmark", "--tracking-uri", "http://u:s3#cr@127.0.0.1:9"],
+     "the password holds '/', '?' or '#'"),
     ("weak7-empty-regimes", ["benchmark", "--regimes", ""],
      "argument --regimes: '' names nothing"),
     ("weak7-empty-algorithms", ["benchmark", "--algorithms", " , "],
@@ -142,6 +146,7 @@ def test_hostile_input_is_one_line_exit_2_and_writes_nothing(
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
     assert needle in err, err
     assert "root:" not in err  # /etc/passwd's first line
+    assert "s3cr" not in err and "et@127" not in err
     assert _files(tmp_path) == before
 
 
