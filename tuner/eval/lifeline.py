@@ -23,6 +23,8 @@ import time
 PR_SET_PDEATHSIG = 1
 #: How often the watchdog thread looks at the parent's pid, s.
 WATCH_INTERVAL_S = 1.0
+#: Parent pids this process already watches -> whether the kernel signal is set.
+_WATCHED: dict[int, bool] = {}
 
 
 def _set_parent_death_signal() -> bool:
@@ -63,9 +65,26 @@ def die_with_parent(parent_pid: int | None = None,
         the watchdog guards the process.
     """
     parent_pid = os.getppid() if parent_pid is None else parent_pid
+    if parent_pid in _WATCHED:
+        return _WATCHED[parent_pid]
     kernel = _set_parent_death_signal()
     if _parent_gone(parent_pid):  # the parent died before the signal was set
         os._exit(1)
     threading.Thread(target=_watch, args=(parent_pid, interval_s), daemon=True,
                      name="aligntune-parent-watch").start()
+    _WATCHED[parent_pid] = kernel
     return kernel
+
+
+def guard_spawned_child() -> None:
+    """In a ``multiprocessing`` child, :func:`die_with_parent` at once (else nothing).
+
+    Called when :mod:`tuner` is first imported, which in a spawned worker is while
+    it unpickles its task, long before a pool's initialiser runs (the imports of a
+    worker took over a minute on a loaded machine).
+    """
+    import multiprocessing
+
+    parent = multiprocessing.parent_process()
+    if parent is not None and parent.pid is not None:
+        die_with_parent(parent.pid)
