@@ -84,7 +84,17 @@ def guard_spawned_child() -> None:
     worker took over a minute on a loaded machine).
     """
     import multiprocessing
+    import multiprocessing.spawn
 
     parent = multiprocessing.parent_process()
     if parent is not None and parent.pid is not None:
         die_with_parent(parent.pid)
+    elif _spawning(multiprocessing):  # still starting up: no parent_process yet
+        die_with_parent(os.getppid())
+
+
+def _spawning(multiprocessing: object) -> bool:
+    """This process is a ``spawn`` child still importing and unpickling what it runs."""
+    current = multiprocessing.current_process()  # type: ignore[attr-defined]
+    return bool(getattr(current, "_inheriting", False)  # set by spawn for its start-up
+                or multiprocessing.spawn.is_forking(sys.argv))  # type: ignore[attr-defined]

@@ -69,3 +69,59 @@ def test_a_worker_whose_parent_is_already_gone_exits_at_once() -> None:
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env=env, timeout=60)
     assert done.returncode == 1 and "survived" not in done.stdout
+
+
+def test_a_spawned_worker_that_imports_tuner_dies_with_its_parent(tmp_path: Path) -> None:
+    """No initialiser: importing :mod:`tuner` in a multiprocessing child arms the guard."""
+    (tmp_path / "spawned_target.py").write_text(textwrap.dedent("""
+        import time
+        import tuner  # noqa: F401 - arms the guard
+
+
+        def work() -> None:
+            time.sleep(120)
+    """))
+    parent_code = textwrap.dedent("""
+        import multiprocessing, time
+        import spawned_target
+        if __name__ == "__main__":
+            child = multiprocessing.get_context("spawn").Process(target=spawned_target.work)
+            child.start()
+            print(child.pid, flush=True)
+            time.sleep(120)
+    """)
+    (tmp_path / "parent.py").write_text(parent_code)
+    env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{tmp_path}"}
+    parent = subprocess.Popen([sys.executable, str(tmp_path / "parent.py")],
+                              stdout=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
+    try:
+        child_pid = int(parent.stdout.readline())
+        deadline = time.monotonic() + 60.0  # the child has imported tuner
+        while time.monotonic() < deadline and not _armed(child_pid):
+            time.sleep(0.2)
+        assert _alive(child_pid)
+        parent.send_signal(signal.SIGKILL)
+        parent.wait()
+        deadline = time.monotonic() + 10.0
+        while _alive(child_pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(child_pid)
+    finally:
+        parent.kill()
+        parent.wait()
+
+
+def _armed(pid: int) -> bool:
+    """The process runs a second thread (the watchdog)."""
+    try:
+        return len(os.listdir(f"/proc/{pid}/task")) >= 2
+    except FileNotFoundError:
+        return False
+
+
+def test_the_main_process_is_not_guarded() -> None:
+    """Only multiprocessing children die with their parent, never a command itself."""
+    import tuner.eval.lifeline as lifeline
+
+    lifeline.guard_spawned_child()
+    assert os.getpid() not in [p for p in lifeline._WATCHED] and os.getppid() not in lifeline._WATCHED
