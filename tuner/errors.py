@@ -43,6 +43,10 @@ class UnknownRegimeError(TunerError, ValueError):
     """A regime name (or hysteresis strategy) that is not one of the known ones."""
 
 
+class RegimeFileError(UnknownRegimeError):
+    """A regime file that cannot be read or holds a bad value (named in the message)."""
+
+
 class ClusterError(TunerError):
     """A Dask cluster that cannot be used: unreachable, without workers, or running other code."""
 

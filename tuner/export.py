@@ -55,7 +55,7 @@ _STUDY_ATTRS = (
     "objectives", "train_datasets", "holdout_datasets", "scans_dir", "seeds", "compute",
     "score_bounds_au", "regime_constants", "mlflow_experiment", "tracking_uri",
     "aligntune_version", "physics", "failure_cost_s", "noise", "min_success",
-    "holdout_families", "wafer",
+    "holdout_families", "wafer", "regime_file",
 )
 _COMPLETE = optuna.trial.TrialState.COMPLETE
 
@@ -315,6 +315,7 @@ def _export_study(
         raise ExportError(f"study {study.study_name!r} has no feasible COMPLETE trial "
                           "(every one violates --min-success); pass --trial N")
     algorithm, regime = _algorithm_and_regime(study)
+    regime = study.user_attrs.get("regime_file", {}).get("name", regime)  # a file: its name
     _refuse_existing(out, force)
     params = trial_params(algorithm, trial)
     notes: list[str] = []

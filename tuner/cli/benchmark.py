@@ -190,6 +190,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     )
     run = contextlib.nullcontext(None)
     if tracking_uri is not None:
+        from tuner.eval.regimes import regime_params
         from tuner.tracking import tags as T
         from tuner.tracking.benchmark_run import BenchmarkRun
 
@@ -202,7 +203,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                     "scheduler": args.scheduler or "local", "physics": physics.name,
                     "channels": args.channels or 0,
                     "noise": ",".join(f"{v:g}" for v in args.noise),
-                    "failure_cost_s": args.failure_cost_s},
+                    "failure_cost_s": args.failure_cost_s, **regime_params(regimes)},
         )
     with run as tracked:
         try:

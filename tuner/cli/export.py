@@ -128,6 +128,22 @@ def physics_mismatch(recorded: Any, physics: Any) -> str | None:
             f"{physics.name!r} (differs in {', '.join(differs) or 'fields'})")
 
 
+def _align_regime(args: argparse.Namespace, config: Any) -> Any:
+    """The run's regime (``--regime`` name or file, else the config's); warn when its
+    constants differ from the ones the config was tuned under."""
+    from tuner.eval.regimes import config_regime, get_regime, regime_mismatch
+
+    if args.regime:
+        regime = get_regime(args.regime)
+    else:
+        regime = config_regime(config.regime or DEFAULT_REGIME, config.provenance)
+    why = regime_mismatch(config.provenance.get("regime_constants"), regime)
+    if why is not None:
+        print(f"aligntune: warning: {why}; results may not match the tuned ones",
+              file=sys.stderr)
+    return regime
+
+
 def _align_physics(args: argparse.Namespace, config: Any) -> Any:
     """The run's physics (``--physics``); warn on stderr when the config's differs."""
     from tuner.sim.physics import load_physics
@@ -144,20 +160,20 @@ def cmd_align(args: argparse.Namespace) -> int:
     """``aligntune align``: run an exported config on a scenario, print JSON."""
     from algorithms.config import read_config
     from tuner.eval.evaluate import EvaluationSettings, run_one
-    from tuner.eval.regimes import get_regime
     from tuner.sim.probe_card import MeterNoise
 
     if args.plot is not None and args.plot.suffix.lower() != ".png":
         raise CliError(f"--plot {str(args.plot)!r}: expected a .png file name")
     config = read_config(args.config)
-    regime = get_regime(args.regime or config.regime or DEFAULT_REGIME).name
+    run_regime = _align_regime(args, config)
+    regime = run_regime.name
     physics = _align_physics(args, config)
     aligner = config.make_aligner()
     scenario = load_stage_scenario(args)
     noise = MeterNoise(*args.noise) if any(v > 0.0 for v in args.noise) else None
     settings = EvaluationSettings(regimes=(regime,), noise=noise,
                                   physics=None if physics.is_ideal else physics)
-    outcome = run_one(aligner, scenario, args.seed, settings)
+    outcome = run_one(aligner, scenario, args.seed, settings, [run_regime])
     summary = align_summary(args.config, outcome.rows[0], regime)
     summary["physics"] = physics.name
     if args.plot is not None:
@@ -202,7 +218,8 @@ def _add_align(sub: argparse._SubParsersAction) -> None:
     where.add_argument("--scenario", help="scenario id of the suite, e.g. scan_01_x060_y060")
     p.add_argument("--scans", type=Path, help="scan CSV folder for --scenario (default bundled)")
     p.add_argument("--window", type=_window, help="window offsets X,Y in volts for --scan")
-    p.add_argument("--regime", help=f"timing regime (default: the config's, else {DEFAULT_REGIME})")
+    p.add_argument("--regime", help=f"timing regime: a name or a regime FILE.yaml (default: "
+                   f"the config's, else {DEFAULT_REGIME})")
     p.add_argument("--seed", type=non_negative_int, default=0, help="run seed (default 0)")
     p.add_argument("--noise", type=noise_pair, default=(0.0, 0.0),
                    help="simulated meter noise REL,ABS_W, seeded by --seed (default 0,0)")

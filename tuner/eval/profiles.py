@@ -42,7 +42,7 @@ import pandas as pd
 from scipy import stats
 
 from algorithms.base import REGISTRY
-from tuner.eval.regimes import REGIMES
+from tuner.eval.regimes import REGIMES, Regime
 
 ProfileBy = Literal["steps", "time_s", "time_au"]
 
@@ -65,6 +65,30 @@ DEFAULT_SCORE_BOUNDS_AU: dict[str, tuple[float, float]] = {
     "HS-A": (0.5, 50.0),
     "LS-A": (5.0, 500.0),
 }
+
+#: The move the bounds of a user's own regime are scaled by (V): a typical fine step.
+_BOUNDS_MOVE_V = 10.0
+
+
+def regime_score_bounds_au(regime: Regime) -> tuple[float, float]:
+    """The score bounds of ``regime``: its own entry, else scaled from the paper's.
+
+    A regime from a file gets the bounds of the HS regime of its hysteresis kind,
+    scaled by what a :data:`_BOUNDS_MOVE_V` move costs under it against under HS
+    (both in a.u.), so the score keeps its meaning on a faster or slower card.
+    """
+    if regime.name in DEFAULT_SCORE_BOUNDS_AU:
+        return DEFAULT_SCORE_BOUNDS_AU[regime.name]
+    base = REGIMES["HS-NH" if regime.hysteresis == "compensated" else "HS-H"]
+    low, high = DEFAULT_SCORE_BOUNDS_AU[base.name]
+    scale = _move_au(regime) / _move_au(base)
+    return (low * scale, high * scale)
+
+
+def _move_au(regime: Regime) -> float:
+    """A.u. of one :data:`_BOUNDS_MOVE_V` move with its settle under ``regime``."""
+    return (_BOUNDS_MOVE_V / regime.slew_v_per_s + regime.settle_s) / regime.au_s
+
 
 _PROBLEM = ["scenario_id", "seed"]
 _REQUIRED = ("algorithm", "regime", "scenario_id", "seed", "success")

@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
-from typing import Literal
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal
 
 import numpy as np
 
@@ -49,6 +50,8 @@ class Regime:
             move that lowers x or y), ``"compensated"`` (the NH regimes) or
             ``"approach"`` (the A regimes: come in from ``margin_v`` below).
         margin_v: approach margin in volts (``"approach"`` only, else 0).
+        seconds_per_au: the a.u. conversion of this regime (None: :data:`SECONDS_PER_AU`).
+        source: the regime file it was read from (None: built in).
     """
 
     name: str
@@ -56,6 +59,8 @@ class Regime:
     settle_s: float
     hysteresis: HysteresisStrategy
     margin_v: float = 0.0
+    seconds_per_au: float | None = None
+    source: str | None = None
 
     def __post_init__(self) -> None:
         if self.hysteresis not in HYSTERESIS_STRATEGIES:
@@ -63,6 +68,17 @@ class Regime:
                 f"regime {self.name!r}: hysteresis {self.hysteresis!r} is not one of "
                 f"{', '.join(HYSTERESIS_STRATEGIES)}"
             )
+
+    @property
+    def au_s(self) -> float:
+        """Seconds per a.u. under this regime (its own, else the paper's)."""
+        return SECONDS_PER_AU if self.seconds_per_au is None else self.seconds_per_au
+
+    def constants(self) -> dict[str, object]:
+        """Name, timing constants and a.u. conversion (what results and MLflow record)."""
+        return {"name": self.name, "slew_v_per_s": self.slew_v_per_s,
+                "settle_s": self.settle_s, "hysteresis": self.hysteresis,
+                "margin_v": self.margin_v, "seconds_per_au": self.au_s}
 
     @property
     def motion(self) -> MotionModel:
@@ -136,10 +152,18 @@ def with_margin(name: str, margin_v: float) -> str:
 def get_regime(name: str) -> Regime:
     """Return the regime called ``name`` (``HS-A@M``: HS-A with ``margin_v = M`` V).
 
+    A ``name`` ending in ``.yaml``/``.yml`` is a regime file
+    (:mod:`tuner.eval.regime_files`); the regime takes the file's ``name``.
+
     Raises:
         UnknownRegimeError: ``name`` is not a known regime, or a margin is given for
             a regime that does not approach, or it is not a number in 0-120 V.
+        RegimeFileError: the regime file cannot be read or holds a bad value.
     """
+    from tuner.eval.regime_files import is_regime_file
+
+    if is_regime_file(name):
+        return regime_from_file(name)
     base, sep, margin_text = name.partition(MARGIN_SEP)
     try:
         regime = REGIMES[base]
@@ -168,6 +192,40 @@ def get_regime(name: str) -> Regime:
                   regime.hysteresis, margin_v)
 
 
+def regime_from_file(path: str) -> Regime:
+    """The regime a regime file describes (its ``source`` is the path).
+
+    Raises:
+        RegimeFileError: the file cannot be read or holds a bad value.
+    """
+    from tuner.eval.regime_files import read_regime_file
+
+    data = read_regime_file(path)
+    return Regime(data.name, data.slew_v_per_s, data.settle_s, data.hysteresis,
+                  data.margin_v if data.hysteresis == "approach" else 0.0,
+                  seconds_per_au=data.seconds_per_au, source=str(path))
+
+
+def regime_label(name: str) -> str:
+    """What results call the regime ``name``: a file's ``name``, else ``name`` itself."""
+    from tuner.eval.regime_files import is_regime_file
+
+    return get_regime(name).name if is_regime_file(name) else name
+
+
+def regime_params(names: Sequence[str]) -> dict[str, object]:
+    """Flat MLflow params naming each regime and its constants (``regime.<name>.settle_s``)."""
+    params: dict[str, object] = {}
+    for name in names:
+        regime = get_regime(name)
+        for key, value in regime.constants().items():
+            if key != "name":
+                params[f"regime.{regime.name}.{key}"] = value
+        if regime.source is not None:
+            params[f"regime.{regime.name}.file"] = regime.source
+    return params
+
+
 def move_times_s(
     moves_v: np.ndarray, start_v: tuple[float, float], regime: Regime
 ) -> np.ndarray:
@@ -190,6 +248,7 @@ class TraceTiming:
 
     motion_s: float
     compute_s: float
+    seconds_per_au: float = SECONDS_PER_AU
 
     @property
     def time_s(self) -> float:
@@ -197,7 +256,7 @@ class TraceTiming:
 
     @property
     def time_au(self) -> float:
-        return self.time_s / SECONDS_PER_AU
+        return self.time_s / self.seconds_per_au
 
 
 def time_trace(
@@ -230,13 +289,63 @@ def time_trace(
         raise ValueError(
             f"compute mode {compute!r} is not one of 'measured', 'excluded', 'fixed'"
         )
-    return TraceTiming(motion_s=motion_s, compute_s=compute_s)
+    return TraceTiming(motion_s=motion_s, compute_s=compute_s, seconds_per_au=regime.au_s)
 
 
 def regimes_json() -> str:
     """The regimes and the a.u. conversion as JSON (``aligntune regimes``)."""
     payload = {
         "seconds_per_au": SECONDS_PER_AU,
-        "regimes": {name: asdict(r) for name, r in REGIMES.items()},
+        "regimes": {name: _public(asdict(r)) for name, r in REGIMES.items()},
     }
     return json.dumps(payload, indent=2)
+
+
+def _public(fields: dict[str, object]) -> dict[str, object]:
+    """A regime's fields without the unset optional ones (a.u. conversion, source file)."""
+    return {k: v for k, v in fields.items() if not (k in ("seconds_per_au", "source") and v is None)}
+
+
+def config_regime(name: str, provenance: Mapping[str, Any]) -> Regime:
+    """The regime an exported config names, its own regime file's content included.
+
+    A config tuned under a regime file records the file's content in its provenance
+    (``regime_file``) and the file's ``name`` as its regime, so it runs without the file.
+
+    Raises:
+        UnknownRegimeError: ``name`` is neither known, nor a file, nor recorded.
+    """
+    from tuner.eval.regime_files import is_regime_file, parse_regime_file
+
+    recorded = provenance.get("regime_file")
+    if isinstance(recorded, Mapping) and recorded.get("name") == name and not is_regime_file(name):
+        data = parse_regime_file(dict(recorded), "the config's provenance regime_file")
+        return Regime(data.name, data.slew_v_per_s, data.settle_s, data.hysteresis,
+                      data.margin_v if data.hysteresis == "approach" else 0.0,
+                      seconds_per_au=data.seconds_per_au)
+    return get_regime(name)
+
+
+def regime_mismatch(recorded: object, regime: Regime) -> str | None:
+    """Why ``regime`` differs from the constants a config recorded (None: the same or unknown).
+
+    Args:
+        recorded: the config's ``regime_constants`` provenance (None when absent).
+        regime: the regime of this run.
+    """
+    if not isinstance(recorded, Mapping):
+        return None
+    current = regime.constants()
+    keys = ("slew_v_per_s", "settle_s", "hysteresis", "margin_v", "seconds_per_au")
+    differs = [k for k in keys if k in recorded and not _same(recorded[k], current[k])]
+    if not differs:
+        return None
+    pairs = ", ".join(f"{k} {recorded[k]!r} -> {current[k]!r}" for k in differs)
+    return (f"the config was tuned under regime {recorded.get('name', '?')!r}, this run uses "
+            f"{regime.name!r} ({pairs})")
+
+
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return bool(np.isclose(float(a), float(b), rtol=1e-9, atol=0.0))
+    return a == b

@@ -25,8 +25,8 @@ import numpy as np
 from algorithms.errors import ConfigError
 from tuner.errors import StudyError
 from tuner.eval.cost import DEFAULT_FAILURE_COST_S
-from tuner.eval.profiles import DEFAULT_SCORE_BOUNDS_AU
-from tuner.eval.regimes import ComputeMode, get_regime
+from tuner.eval.profiles import regime_score_bounds_au
+from tuner.eval.regimes import ComputeMode, get_regime, regime_label
 from tuner.optimize.samplers import PRUNERS, SAMPLERS, check_choice
 from tuner.optimize.storage import default_heartbeat_s
 from tuner.sim.scenarios import Scenario, build_suite
@@ -167,11 +167,11 @@ class StudyConfig:
 
     @property
     def name(self) -> str:
-        return self.study_name or f"{self.algorithm}-{self.regime}"
+        return self.study_name or f"{self.algorithm}-{regime_label(self.regime)}"
 
     @property
     def bounds_au(self) -> tuple[float, float]:
-        return self.score_bounds_au or DEFAULT_SCORE_BOUNDS_AU[self.regime]
+        return self.score_bounds_au or regime_score_bounds_au(get_regime(self.regime))
 
     def validate(self) -> None:
         """Raise a one-line error for the first bad value."""

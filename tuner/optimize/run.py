@@ -25,6 +25,7 @@ import optuna
 import pandas as pd
 
 from tuner.errors import StudyError, TrackingError
+from tuner.eval.regimes import regime_label, regime_params
 from tuner.optimize.config import Split, StudyConfig, load_scenarios, split_scenarios
 from tuner.optimize.objective import Objective
 from tuner.optimize.optuna_rdb import rdb_backend
@@ -98,7 +99,7 @@ def run_study(
             tags={
                 T.KIND: "study",
                 T.ALGORITHM: config.algorithm,
-                T.REGIME: config.regime,
+                T.REGIME: regime_label(config.regime),
                 T.STUDY: config.name,
                 T.SAMPLER: config.sampler,
                 T.STORAGE: mask_uri(absolute_url(config.storage)),
@@ -115,7 +116,7 @@ def run_study(
                 "noise": ",".join(f"{v:g}" for v in config.noise),
                 "min_success": config.min_success if config.min_success is not None else "none",
                 "train_datasets": ",".join(split.train_datasets),
-                **_wafer_params(config),
+                **_wafer_params(config), **regime_params([config.regime]),
             },
         )
     started = time.perf_counter()

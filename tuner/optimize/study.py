@@ -28,7 +28,7 @@ from typing import Any
 import optuna
 
 from tuner.errors import StudyError
-from tuner.eval.regimes import SECONDS_PER_AU, get_regime
+from tuner.eval.regimes import Regime, get_regime
 from tuner.optimize.config import OBJECTIVES, Split, StudyConfig, split_scenarios
 from tuner.optimize.samplers import make_pruner, make_sampler, process_seed
 from tuner.optimize.storage import open_storage
@@ -50,6 +50,15 @@ INIT_WAIT_S = 60.0
 
 
 
+def _regime_file_attr(regime: Regime) -> dict[str, Any]:
+    """``{"regime_file": content}`` for a regime read from a file (else nothing)."""
+    if regime.source is None:
+        return {}
+    from tuner.eval.regime_files import read_regime_file
+
+    return {"regime_file": read_regime_file(regime.source).model_dump(mode="json")}
+
+
 def study_attrs(config: StudyConfig, split: Split, tracking_uri: str | None) -> dict[str, Any]:
     """The study's user attributes (see the module docstring)."""
     from dataclasses import asdict
@@ -66,7 +75,8 @@ def study_attrs(config: StudyConfig, split: Split, tracking_uri: str | None) -> 
         "scans_dir": str(config.scans_dir) if config.scans_dir else None,
         "seeds": config.seeds,
         "compute": config.compute,
-        "regime_constants": {**asdict(regime), "seconds_per_au": SECONDS_PER_AU},
+        "regime_constants": {**asdict(regime), "seconds_per_au": regime.au_s},
+        **_regime_file_attr(regime),
         "score_bounds_au": list(config.bounds_au),
         "aligntune_version": provenance()[T.VERSION],
         "mlflow_experiment": config.name,
