@@ -47,6 +47,10 @@ class RegimeFileError(UnknownRegimeError):
     """A regime file that cannot be read or holds a bad value (named in the message)."""
 
 
+class CalibrationError(TunerError, ValueError):
+    """Timed moves that cannot give a regime (too few, one length, bad latencies)."""
+
+
 class ClusterError(TunerError):
     """A Dask cluster that cannot be used: unreachable, without workers, or running other code."""
 

@@ -8,7 +8,7 @@ so a controller-only install imports ``algorithms`` without it.
 from __future__ import annotations
 
 from algorithms.hardware.bench import AxisConfig, BenchConfig, MeterConfig, PiezoConfig, read_bench
-from algorithms.hardware.plan import check_plan, plan_first_moves, run_on_bench
+from algorithms.hardware.plan import check_plan, open_bench_stage, plan_first_moves, run_on_bench
 from algorithms.hardware.visa_stage import VisaStage
 
 __all__ = [
@@ -18,6 +18,7 @@ __all__ = [
     "PiezoConfig",
     "VisaStage",
     "check_plan",
+    "open_bench_stage",
     "plan_first_moves",
     "read_bench",
     "run_on_bench",

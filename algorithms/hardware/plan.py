@@ -83,6 +83,11 @@ def check_plan(bench: BenchConfig, moves_v: list[tuple[float, float]]) -> None:
                 )
 
 
+def open_bench_stage(bench: BenchConfig) -> Any:
+    """The (unopened) stage the bench file's piezo ``driver`` selects; use it as a context manager."""
+    return VisaStage(bench)
+
+
 def run_on_bench(aligner: Any, stage: VisaStage, seed: int = 0) -> Trace:
     """Run ``aligner`` on an open ``stage``; the trace carries the per-call latencies.
 

@@ -344,6 +344,13 @@ class VisaStage:
             axis.to_stage_v(self._readback(axis.channel)) for _, axis in self._axes()
         )
 
+    def time_readback_s(self) -> float:
+        """Wall seconds of reading both channels back without a move (the I/O of a move's
+        verification, which a move's latency includes and its settling does not)."""
+        start_s = self._clock()
+        self._read_position()
+        return self._clock() - start_s
+
     def move_to(self, x_v: float, y_v: float) -> None:
         """Move to ``(x_v, y_v)`` stage-frame volts and verify the readback.
 

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from algorithms.errors import AligntuneError
-from tuner.cli.args import int_at_least, non_negative_float
+from tuner.cli.args import int_at_least, non_negative_float, number_pair
 from tuner.errors import CliError
 
 #: Moves ``--dry-run`` and the pre-flight check plan: the seed cross-scan's first sweep
@@ -44,9 +44,10 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     scenario = get_scenario(args.scenario, args.scans)
     noise = MeterNoise(relative=args.noise_relative) if args.noise_relative else None
     physics, motion = _emulate_physics(args)
+    latency = _motion_latency(args, motion)
     emulator = CardEmulator(scenario, host=args.host, port=args.port, faults=faults,
                             controller_max_v=args.controller_max_v, noise=noise, seed=args.seed,
-                            physics=physics, motion=motion)
+                            physics=physics, motion=motion, motion_latency=latency)
     try:
         emulator.start()
     except OSError as exc:
@@ -57,7 +58,8 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     try:  # the banner inside: a Ctrl-C right after a client read it still stops cleanly
         print(f"emulating {scenario.scenario_id} at {emulator.resource} (piezo controller and "
               f"power meter on one port); faults: {', '.join(args.fault or []) or 'none'}; "
-              f"physics: {physics.name} ({args.regime}); Ctrl-C stops", flush=True)
+              f"physics: {physics.name} ({args.regime}); motion: "
+              f"{_latency_text(latency)}; Ctrl-C stops", flush=True)
         deadline = None if args.duration_s is None else time.monotonic() + args.duration_s
         while deadline is None or time.monotonic() < deadline:
             time.sleep(0.2)
@@ -78,6 +80,33 @@ def _emulate_physics(args: argparse.Namespace) -> tuple[Any, Any]:
 
     physics = load_physics(args.physics)  # PhysicsConfigError: one line, exit 2
     return physics, get_regime(args.regime).motion
+
+
+def latency_pair(text: str) -> tuple[float, float]:
+    """An argparse type: ``SLEW_V_PER_S,SETTLE_S`` (``800,0.02``), slew > 0, settle >= 0."""
+    expected = "SLEW_V_PER_S,SETTLE_S, e.g. 800,0.02 (800 V/s, 20 ms)"
+    slew_v_per_s, settle_s = number_pair(text, float, expected)
+    if not (0.0 < slew_v_per_s < math.inf and 0.0 <= settle_s <= 10.0):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected {expected}; slew > 0 V/s and settle in 0-10 s")
+    return slew_v_per_s, settle_s
+
+
+def _motion_latency(args: argparse.Namespace, motion: Any) -> Any:
+    """``--motion-latency``: the motion model each move sleeps by (the regime's strategy)."""
+    if args.motion_latency is None:
+        return None
+    from algorithms.motion import MotionModel
+
+    slew_v_per_s, settle_s = args.motion_latency
+    return MotionModel(slew_v_per_s, settle_s, motion.hysteresis, motion.margin_v)
+
+
+def _latency_text(latency: Any) -> str:
+    if latency is None:
+        return "instant"
+    return (f"{latency.slew_v_per_s:g} V/s, settle {latency.settle_s * 1e3:g} ms, "
+            f"{latency.hysteresis}")
 
 
 # --- align --bench ---------------------------------------------------------------
@@ -113,7 +142,7 @@ def cmd_align_bench(args: argparse.Namespace) -> int:
     """``aligntune align --bench``: run an exported config on the bench, print JSON."""
     from algorithms.config import read_config
     from algorithms.hardware import (
-        VisaStage, check_plan, plan_first_moves, read_bench, run_on_bench,
+        check_plan, open_bench_stage, plan_first_moves, read_bench, run_on_bench,
     )
     from tuner.eval.regimes import SECONDS_PER_AU
 
@@ -134,8 +163,12 @@ def cmd_align_bench(args: argparse.Namespace) -> int:
         return 0
     check_plan(bench, plan)  # refuses before anything is opened or moved
     start_s = time.perf_counter()
-    with VisaStage(bench) as stage:
+    with open_bench_stage(bench) as stage:
         trace = run_on_bench(aligner, stage, seed=args.seed)
+        if args.trace_out is not None:
+            from tuner.cli.calibrate import write_trace
+
+            write_trace(args.trace_out, trace)
         final_power_w = stage.measure()  # one reading at the answer; not a step
         stage.measure_latencies_s.pop()
         wall_s = time.perf_counter() - start_s
@@ -193,7 +226,11 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
                         "FILE.yaml")
     p.add_argument("--regime", default="HS-NH",
                    help="with --physics: the emulated controller's hysteresis strategy and "
-                        "clock, HS-NH (default, inverse-P-I feedforward), HS-H, HS-A[@M], LS-*")
+                        "clock, HS-NH (default, inverse-P-I feedforward), HS-H, HS-A[@M], LS-*, "
+                        "or a regime FILE.yaml")
+    p.add_argument("--motion-latency", type=latency_pair, metavar="SLEW_V_PER_S,SETTLE_S",
+                   help="make each move take its time under this slew and settle (real sleeps, "
+                        "the --regime's hysteresis strategy), e.g. 800,0.02")
     p.set_defaults(func=cmd_emulate)
 
 
@@ -203,6 +240,9 @@ def add_align_options(align: argparse.ArgumentParser, where: argparse._MutuallyE
                        help="bench YAML: run on VISA instruments (docs/benches/*.yaml)")
     align.add_argument("--dry-run", action="store_true",
                        help="with --bench: print the planned first moves and limits, move nothing")
+    align.add_argument("--trace-out", type=Path,
+                       help="with --bench: write each move's from, to and latency as JSON lines "
+                            "(for aligntune calibrate --from-trace)")
     align.add_argument("--plan-moves", type=int_at_least(1), default=DEFAULT_PLAN_MOVES,
                        help=f"moves checked before a bench run (default {DEFAULT_PLAN_MOVES})")
 
@@ -215,6 +255,8 @@ def align_dispatch(simulated: Callable[[argparse.Namespace], int]) -> Callable[[
             return cmd_align_bench(args)
         if args.dry_run:
             raise CliError("--dry-run plans a bench run; expected it with --bench")
+        if args.trace_out is not None:
+            raise CliError("--trace-out records a bench run's latencies; expected it with --bench")
         return simulated(args)
 
     return dispatch

@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from algorithms.errors import AligntuneError
-from tuner.cli import bench, benchmark, catalog, compare, export, scans, tune, wafer
+from tuner.cli import bench, benchmark, calibrate, catalog, compare, export, scans, tune, wafer
 from tuner.cli.args import EXIT_USAGE, Parser, one_line
 
 
@@ -21,7 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``aligntune`` parser with every subcommand."""
     parser = Parser(prog="aligntune", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for group in (catalog, scans, benchmark, tune, compare, export, bench, wafer):
+    for group in (catalog, scans, benchmark, tune, compare, export, bench, wafer, calibrate):
         group.add_parser(sub)
     return parser
 

@@ -34,6 +34,14 @@ feedforward) says whether each setpoint is compensated, reached through a reset 
 file only addresses the instruments; the client (``align --bench``) sends plain
 setpoints, one channel at a time, and each is a move of the card.
 
+Motion in time (``motion_latency=``, ``aligntune emulate --motion-latency
+SLEW_V_PER_S,SETTLE_S``): each move of the card takes what that motion model says
+(Eq. 2-3 with the emulated controller's hysteresis strategy). The setpoints written
+since the last reply form one move, timed from the first of them to the first query
+that follows (a readback, a power reading): that reply is held until the move is
+done, as a controller answers a settled readback. A move's time is capped at
+:data:`MAX_MOVE_S`.
+
 Faults (:class:`Fault`, parsed from ``KIND:VALUE[:PREFIX]``): ``delay:S`` delays
 every reply by S seconds; ``drop:N`` withholds the N-th reply; ``garble:N``
 replaces the N-th reply with garbage; ``close:N`` closes the connection instead
@@ -47,6 +55,7 @@ import re
 import socket
 import socketserver
 import threading
+import time
 from dataclasses import dataclass
 from typing import Literal
 
@@ -58,6 +67,8 @@ from tuner.sim.scenarios import Scenario
 
 FaultKind = Literal["delay", "drop", "garble", "close"]
 GARBLED_REPLY = "?#%garbled%#?"
+#: Longest time one emulated move may take (s), whatever the motion model says.
+MAX_MOVE_S = 10.0
 #: Longest accepted command line (bytes); a longer one closes the connection.
 MAX_LINE_BYTES = 4096
 _SET = re.compile(r"^([xyz])voltage=\s*([-+]?\d+(?:\.\d*)?)$", re.IGNORECASE)
@@ -183,6 +194,8 @@ class CardEmulator:
         physics: piezo physics of the card (None or ideal: the exact card).
         motion: the emulated controller's hysteresis strategy and clock; needed
             with non-ideal physics (e.g. ``get_regime("HS-NH").motion``).
+        motion_latency: when given, every move takes the time this model says
+            (real sleeps, at most :data:`MAX_MOVE_S` each); None: moves are instant.
 
     Attributes:
         stage: the simulated card.
@@ -206,6 +219,7 @@ class CardEmulator:
         idle_timeout_s: float = 600.0,
         physics: PhysicsConfig | str | None = None,
         motion: MotionModel | None = None,
+        motion_latency: MotionModel | None = None,
     ) -> None:
         self.scenario = scenario
         self.stage = SimulatedStage(scenario, noise=noise, seed=seed, physics=physics,
@@ -228,6 +242,9 @@ class CardEmulator:
         self._errors: list[str] = []
         self._server: _Server | None = None
         self._thread: threading.Thread | None = None
+        self.motion_latency = motion_latency
+        self._move_from_v: tuple[float, float] | None = None
+        self._move_started_s = 0.0
 
     # --- life cycle -----------------------------------------------------------------------
 
@@ -290,6 +307,7 @@ class CardEmulator:
             if reply is None:
                 return True
             delay_s, action = self._fault_for(command)
+            delay_s += self._move_wait_s()
         if delay_s > 0.0 and self.stopping.wait(delay_s):
             return False
         if action == "drop":
@@ -322,11 +340,29 @@ class CardEmulator:
                 self.events.append(f"{fault.kind} reply {int(fault.value)} to {command!r}")
         return delay_s, action
 
+    def _start_move(self) -> None:
+        """Note where a move starts (its first setpoint since the last reply)."""
+        if self.motion_latency is not None and self._move_from_v is None:
+            self._move_from_v = self.stage.position_v
+            self._move_started_s = time.monotonic()
+
+    def _move_wait_s(self) -> float:
+        """Seconds until the pending move is done (0 without one); ends the move."""
+        if self.motion_latency is None or self._move_from_v is None:
+            return 0.0
+        cost_s = float(self.motion_latency.costs_from_s(self._move_from_v,
+                                                        [self.stage.position_v])[0])
+        self._move_from_v = None
+        done_s = self._move_started_s + min(cost_s, MAX_MOVE_S)
+        return max(0.0, done_s - time.monotonic())
+
     def _set_channel(self, channel: str, value_v: float) -> None:
         limit_v = min(self.controller_max_v, STAGE_MAX_V)
         if not STAGE_MIN_V <= value_v <= limit_v:
             self.events.append(f"refused {channel}voltage={value_v} (0-{limit_v:g} V)")
             return
+        if channel in ("x", "y"):
+            self._start_move()
         x_v, y_v = self.stage.position_v
         if channel == "x":
             self.stage.move_to(value_v, y_v)

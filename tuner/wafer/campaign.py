@@ -109,7 +109,7 @@ def run_wafer(spec: WaferRun) -> list[dict[str, Any]]:
         rows.append({
             "wafer": spec.wafer, "die": die.index, "col": die.col, "row": die.row,
             "order": die.order, "x_mm": die.x_mm, "y_mm": die.y_mm, "time_h": wd.time_h,
-            "algorithm": spec.algorithm, "regime": spec.regime, "prior": spec.prior,
+            "algorithm": spec.algorithm, "regime": regime.name, "prior": spec.prior,
             "steps": trace.steps, "motion_s": timing.motion_s, "compute_s": timing.compute_s,
             "time_s": timing.time_s, "time_au": timing.time_au, "accuracy": accuracy,
             "success": (not error) and accuracy >= SUCCESS_RATIO,
