@@ -195,11 +195,17 @@ def fit_motion(
     if not np.all(np.isfinite(latency_s)) or np.any(latency_s < 0):
         bad = latency_s[~(np.isfinite(latency_s) & (latency_s >= 0))][0]
         raise CalibrationError(f"move latency {bad!r} s; expected finite seconds >= 0")
-    strategies = (hysteresis,) if hysteresis else DETECTED_STRATEGIES
-    fits = [_fit_one(from_v, to_v, latency_s, s, margin_v) for s in strategies]
-    best = min(fits, key=lambda f: f.rss_s2 / max(1, f.n_moves - f.n_outliers))
     if hysteresis:
-        return best
+        return _fit_one(from_v, to_v, latency_s, hysteresis, margin_v)
+    fits, failures = [], []
+    for strategy in DETECTED_STRATEGIES:  # a strategy that cannot fit is not the bench's
+        try:
+            fits.append(_fit_one(from_v, to_v, latency_s, strategy, margin_v))
+        except CalibrationError as exc:
+            failures.append(f"{strategy}: {exc}")
+    if not fits:
+        raise CalibrationError("; ".join(failures))
+    best = min(fits, key=lambda f: f.rss_s2 / max(1, f.n_moves - f.n_outliers))
     alternatives = {f.hysteresis: f.rms_residual_s for f in fits}
     return MotionFit(**{**best.__dict__, "alternatives": alternatives})
 
