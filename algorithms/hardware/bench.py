@@ -33,8 +33,9 @@ controller past its own limit is refused on load.
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -107,6 +108,7 @@ class PiezoConfig(_Instrument):
             readback's display resolution (0.1 V on an MDT693) must fit inside it.
     """
 
+    driver: Literal["visa"] = "visa"
     read_termination: str = "\r"
     write_termination: str = "\r"
     idn_query: str | None = "id?"
@@ -114,6 +116,15 @@ class PiezoConfig(_Instrument):
     hard_limit_v: float = Field(gt=0.0, le=1000.0)
     settle_s: float = Field(0.0, ge=0.0, le=10.0)
     readback_tolerance_v: float = Field(0.15, gt=0.0, le=10.0)
+
+    @property
+    def hard_limit_controller(self) -> float:
+        """The hard limit in controller units (V)."""
+        return self.hard_limit_v
+
+    @property
+    def unit(self) -> str:
+        return "V"
 
     @model_validator(mode="after")
     def _below_controller(self) -> PiezoConfig:
@@ -124,6 +135,68 @@ class PiezoConfig(_Instrument):
                 "controller_max_v"
             )
         return self
+
+
+class GcsPiezoConfig(_Frozen):
+    """A PI piezo controller spoken to in GCS through PIPython's TCP client (``driver: gcs``).
+
+    Attributes:
+        host: the controller's IP address or host name.
+        port: its GCS TCP port (PI's default 50000).
+        timeout_ms: I/O timeout of one GCS call (ms).
+        x_axis: the GCS axis identifier driving stage x (``"1"``, ``"A"``...).
+        y_axis: the GCS axis identifier driving stage y.
+        unit: the controller's position unit (closed loop: ``um``).
+        controller_max: the controller's own travel in ``unit``.
+        hard_limit: the highest position the tuner may command, in ``unit``.
+        servo_on: switch the servos on when opening (False: require them on).
+        on_target_timeout_s: how long a move may take to report on target (s).
+        on_target_poll_s: wait between on-target queries (s).
+        position_tolerance: the largest accepted |POS? - target| in ``unit``.
+        settle_s: extra wait after on target, before the readback (s).
+    """
+
+    driver: Literal["gcs"]
+    host: str = Field(min_length=1)
+    port: int = Field(50000, ge=1, le=65535)
+    timeout_ms: int = Field(2000, ge=1, le=600_000)
+    x_axis: str = Field("1", min_length=1, max_length=16, pattern=r"^[A-Za-z0-9_]+$")
+    y_axis: str = Field("2", min_length=1, max_length=16, pattern=r"^[A-Za-z0-9_]+$")
+    unit: Literal["um", "V"] = "um"
+    controller_max: float = Field(gt=0.0, le=10_000.0)
+    hard_limit: float = Field(gt=0.0, le=10_000.0)
+    servo_on: bool = True
+    on_target_timeout_s: float = Field(2.0, gt=0.0, le=600.0)
+    on_target_poll_s: float = Field(0.001, ge=0.0, le=1.0)
+    position_tolerance: float = Field(0.01, gt=0.0, le=100.0)
+    settle_s: float = Field(0.0, ge=0.0, le=10.0)
+
+    @model_validator(mode="after")
+    def _gcs_consistent(self) -> GcsPiezoConfig:
+        if self.hard_limit > self.controller_max:
+            raise ValueError(
+                f"hard_limit={self.hard_limit} {self.unit} exceeds the controller's travel "
+                f"controller_max={self.controller_max} {self.unit}; expected hard_limit <= "
+                "controller_max"
+            )
+        if self.x_axis == self.y_axis:
+            raise ValueError(f"x_axis and y_axis are both {self.x_axis!r}; expected two axes")
+        return self
+
+    @property
+    def hard_limit_controller(self) -> float:
+        """The hard limit in controller units (``unit``)."""
+        return self.hard_limit
+
+    @property
+    def controller_max_v(self) -> float:
+        """The controller's travel in its units (named as the VISA piezo's for summaries)."""
+        return self.controller_max
+
+    @property
+    def resource(self) -> str:
+        """Where the controller is, for messages (``gcs://host:port``)."""
+        return f"gcs://{self.host}:{self.port}"
 
 
 class MeterConfig(_Instrument):
@@ -167,9 +240,17 @@ class BenchConfig(_Frozen):
     schema_version: int = Field(BENCH_SCHEMA_VERSION, ge=1, le=BENCH_SCHEMA_VERSION)
     name: str | None = None
     visa_library: str = "@py"
-    piezo: PiezoConfig
+    piezo: Annotated[PiezoConfig | GcsPiezoConfig, Field(discriminator="driver")]
     meter: MeterConfig
     axes: Axes
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_driver(cls, data: Any) -> Any:
+        """A piezo without ``driver`` is the VISA (ASCII) one."""
+        if isinstance(data, dict) and isinstance(data.get("piezo"), dict):
+            data = {**data, "piezo": {"driver": "visa", **data["piezo"]}}
+        return data
 
     @model_validator(mode="after")
     def _limits_consistent(self) -> BenchConfig:
@@ -182,11 +263,14 @@ class BenchConfig(_Frozen):
             axis = getattr(self.axes, axis_name)
             for key in ("min_v", "max_v"):
                 controller_v = axis.to_controller_v(getattr(axis, key))
-                if not 0.0 <= controller_v <= self.piezo.hard_limit_v:
+                hard = self.piezo.hard_limit_controller
+                unit = self.piezo.unit
+                if not 0.0 <= controller_v <= hard:
+                    field = "hard_limit_v" if unit == "V" and self.piezo.driver == "visa" else "hard_limit"
                     raise ValueError(
                         f"axes.{axis_name}.{key}={getattr(axis, key)} V maps to "
-                        f"{controller_v:g} controller V, outside 0-{self.piezo.hard_limit_v:g} V "
-                        "(piezo.hard_limit_v); expected the axis range inside the hard limit"
+                        f"{controller_v:g} controller {unit}, outside 0-{hard:g} {unit} "
+                        f"(piezo.{field}); expected the axis range inside the hard limit"
                     )
         return self
 
@@ -210,7 +294,8 @@ class BenchConfig(_Frozen):
                 "controller"
             )
         parts.append(
-            f"hard limit {self.piezo.hard_limit_v:g} V <= controller {self.piezo.controller_max_v:g} V"
+            f"hard limit {self.piezo.hard_limit_controller:g} {self.piezo.unit} <= controller "
+            f"{self.piezo.controller_max_v:g} {self.piezo.unit}"
         )
         return "; ".join(parts)
 
@@ -235,7 +320,8 @@ def bench_from_mapping(data: object, source: str = "<bench>") -> BenchConfig:
     try:
         return BenchConfig.model_validate(_tuples(data), strict=True)
     except ValidationError as error:
-        raise ConfigError(f"{source}: {validation_message(error)}") from None
+        message = re.sub(r"\bpiezo\.(visa|gcs)\.", "piezo.", validation_message(error))
+        raise ConfigError(f"{source}: {message}") from None
 
 
 def _tuples(value: object) -> object:

@@ -84,7 +84,15 @@ def check_plan(bench: BenchConfig, moves_v: list[tuple[float, float]]) -> None:
 
 
 def open_bench_stage(bench: BenchConfig) -> Any:
-    """The (unopened) stage the bench file's piezo ``driver`` selects; use it as a context manager."""
+    """The (unopened) stage the bench file's piezo ``driver`` selects; use it as a context manager.
+
+    ``visa``: :class:`VisaStage` (ASCII piezo over VISA); ``gcs``:
+    :class:`~algorithms.hardware.gcs_stage.GcsStage` (a PI controller through PIPython).
+    """
+    if bench.piezo.driver == "gcs":
+        from algorithms.hardware.gcs_stage import GcsStage
+
+        return GcsStage(bench)
     return VisaStage(bench)
 
 

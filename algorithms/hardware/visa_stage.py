@@ -288,11 +288,12 @@ class VisaStage:
             )
         stage_v = quantise_v(float(value_v), low_v, high_v)
         controller_v = axis.to_controller_v(stage_v)
-        hard_v = self.bench.piezo.hard_limit_v
+        hard_v = self.bench.piezo.hard_limit_controller
         if not 0.0 <= controller_v <= hard_v + LIMIT_TOLERANCE_V:
             raise StageLimitError(
-                f"move target {name}={value_v!r} V is {controller_v:g} controller V, outside "
-                f"the hard limit 0-{hard_v:g} V; nothing was sent"
+                f"move target {name}={value_v!r} V is {controller_v:g} controller "
+                f"{self.bench.piezo.unit}, outside the hard limit 0-{hard_v:g} "
+                f"{self.bench.piezo.unit}; nothing was sent"
             )
         return stage_v
 

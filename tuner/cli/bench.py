@@ -41,13 +41,16 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         faults = tuple(Fault.parse(text) for text in args.fault or ())
     except ValueError as exc:
         raise CliError(f"--fault: {exc}") from None
+    gcs_faults = _gcs_faults(args)
     scenario = get_scenario(args.scenario, args.scans)
     noise = MeterNoise(relative=args.noise_relative) if args.noise_relative else None
     physics, motion = _emulate_physics(args)
     latency = _motion_latency(args, motion)
     emulator = CardEmulator(scenario, host=args.host, port=args.port, faults=faults,
                             controller_max_v=args.controller_max_v, noise=noise, seed=args.seed,
-                            physics=physics, motion=motion, motion_latency=latency)
+                            physics=physics, motion=motion, motion_latency=latency,
+                            piezo=args.piezo, gcs_faults=gcs_faults,
+                            gcs_servo_on=args.gcs_servo_on)
     try:
         emulator.start()
     except OSError as exc:
@@ -56,7 +59,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
             "expected a free local port (--port)"
         ) from None
     try:  # the banner inside: a Ctrl-C right after a client read it still stops cleanly
-        print(f"emulating {scenario.scenario_id} at {emulator.resource} (piezo controller and "
+        print(f"emulating {scenario.scenario_id} at {emulator.resource} ({args.piezo} piezo controller and "
               f"power meter on one port); faults: {', '.join(args.fault or []) or 'none'}; "
               f"physics: {physics.name} ({args.regime}); motion: "
               f"{_latency_text(latency)}; Ctrl-C stops", flush=True)
@@ -80,6 +83,18 @@ def _emulate_physics(args: argparse.Namespace) -> tuple[Any, Any]:
 
     physics = load_physics(args.physics)  # PhysicsConfigError: one line, exit 2
     return physics, get_regime(args.regime).motion
+
+
+def _gcs_faults(args: argparse.Namespace) -> Any:
+    """``--gcs-fault`` (with ``--piezo gcs`` only)."""
+    from tuner.sim.gcs_dialogue import GcsFaults
+
+    if args.gcs_fault and args.piezo != "gcs":
+        raise CliError(f"--gcs-fault {args.gcs_fault[0]}: expected it with --piezo gcs")
+    try:
+        return GcsFaults.parse(tuple(args.gcs_fault or ()))
+    except ValueError as exc:
+        raise CliError(f"--gcs-fault: {exc}") from None
 
 
 def latency_pair(text: str) -> tuple[float, float]:
@@ -228,6 +243,13 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
                    help="with --physics: the emulated controller's hysteresis strategy and "
                         "clock, HS-NH (default, inverse-P-I feedforward), HS-H, HS-A[@M], LS-*, "
                         "or a regime FILE.yaml")
+    p.add_argument("--piezo", choices=("ascii", "gcs"), default="ascii",
+                   help="piezo dialogue: ascii (MDT693-style, default) or gcs (a PI GCS 2 "
+                        "subset for PIPython: *IDN?, SVO, SVO?, MOV, MOV?, POS?, ONT?, ERR?, VOL?)")
+    p.add_argument("--gcs-fault", action="append", metavar="KIND:N",
+                   help="with --piezo gcs: the N-th MOV gets gcs-error:N, servo-off:N or stuck:N")
+    p.add_argument("--gcs-servo-on", action="store_true",
+                   help="with --piezo gcs: the servos start on (default off, as after power-up)")
     p.add_argument("--motion-latency", type=latency_pair, metavar="SLEW_V_PER_S,SETTLE_S",
                    help="make each move take its time under this slew and settle (real sleeps, "
                         "the --regime's hysteresis strategy), e.g. 800,0.02")

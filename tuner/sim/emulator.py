@@ -6,7 +6,8 @@ session is its own connection, and every connection drives the same
 :class:`~tuner.probe_card.SimulatedStage`. Lines end with CR, LF or CR LF;
 replies end with ``terminator`` (LF by default).
 
-Piezo controller (Thorlabs MDT693-style; controller volts = stage volts):
+Piezo controller (Thorlabs MDT693-style; controller volts = stage volts; with
+``piezo="gcs"`` a PI GCS controller instead, :mod:`tuner.sim.gcs_dialogue`):
 
 - ``xvoltage=V`` / ``yvoltage=V`` / ``zvoltage=V``: set a channel, no reply. A
   value outside 0-``controller_max_v`` is refused (the output stays); the card's
@@ -61,6 +62,7 @@ from typing import Literal
 
 from algorithms.motion import MotionModel
 from algorithms.stage import STAGE_MAX_V, STAGE_MIN_V
+from tuner.sim.gcs_dialogue import GcsController, GcsFaults
 from tuner.sim.physics import PhysicsConfig
 from tuner.sim.probe_card import MeterNoise, SimulatedStage
 from tuner.sim.scenarios import Scenario
@@ -73,6 +75,8 @@ MAX_MOVE_S = 10.0
 MAX_LINE_BYTES = 4096
 _SET = re.compile(r"^([xyz])voltage=\s*([-+]?\d+(?:\.\d*)?)$", re.IGNORECASE)
 _GET = re.compile(r"^([xyz])voltage\?$", re.IGNORECASE)
+#: Commands for the power meter when the piezo speaks GCS (the rest go to the GCS controller).
+_METER = re.compile(r"^(MEAS:|SENS:|EMU:|SYST:ERR\?|\*RST|\*CLS)", re.IGNORECASE)
 
 
 @dataclass(frozen=True)
@@ -196,6 +200,10 @@ class CardEmulator:
             with non-ideal physics (e.g. ``get_regime("HS-NH").motion``).
         motion_latency: when given, every move takes the time this model says
             (real sleeps, at most :data:`MAX_MOVE_S` each); None: moves are instant.
+        piezo: the piezo dialogue: ``ascii`` (MDT693-style) or ``gcs`` (a PI GCS 2
+            subset, :mod:`tuner.sim.gcs_dialogue`); the meter is SCPI either way.
+        gcs_faults: faults of the GCS controller (``piezo="gcs"`` only).
+        gcs_servo_on: whether the GCS servos start switched on.
 
     Attributes:
         stage: the simulated card.
@@ -220,6 +228,9 @@ class CardEmulator:
         physics: PhysicsConfig | str | None = None,
         motion: MotionModel | None = None,
         motion_latency: MotionModel | None = None,
+        piezo: Literal["ascii", "gcs"] = "ascii",
+        gcs_faults: GcsFaults | None = None,
+        gcs_servo_on: bool = False,
     ) -> None:
         self.scenario = scenario
         self.stage = SimulatedStage(scenario, noise=noise, seed=seed, physics=physics,
@@ -243,6 +254,12 @@ class CardEmulator:
         self._server: _Server | None = None
         self._thread: threading.Thread | None = None
         self.motion_latency = motion_latency
+        self.gcs: GcsController | None = None
+        if piezo == "gcs":
+            self.gcs = GcsController(
+                lambda x_v, y_v: self.stage.move_to(x_v, y_v), lambda: self.stage.position_v,
+                f"aligntune,card-emulator E-727 GCS subset,{scenario.scenario_id},1",
+                gcs_faults or GcsFaults(), servo_on=gcs_servo_on, on_move=self._start_move)
         self._move_from_v: tuple[float, float] | None = None
         self._move_started_s = 0.0
 
@@ -377,6 +394,8 @@ class CardEmulator:
 
     def _respond(self, command: str) -> str | None:
         """The reply to ``command`` (None: no reply)."""
+        if self.gcs is not None and not _METER.match(command):
+            return self.gcs.respond(command)
         match = _SET.match(command)
         if match:
             self._set_channel(match.group(1).lower(), float(match.group(2)))
