@@ -123,8 +123,8 @@ class GcsStage(VisaStage):
     def _close_gcs(self) -> None:
         device, self._device = self._device, None
         if device is not None:
-            try:
-                device.close()
+            try:  # GCSDevice's own exit: unregisters its (class-wide) callback, then closes
+                device.__exit__(None, None, None)
             except Exception:  # noqa: BLE001 - closing a dead connection must not mask the fault
                 pass
 
