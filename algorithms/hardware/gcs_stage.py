@@ -125,7 +125,7 @@ class GcsStage(VisaStage):
         if device is not None:
             try:  # GCSDevice's own exit: unregisters its (class-wide) callback, then closes
                 device.__exit__(None, None, None)
-            except Exception:  # noqa: BLE001 - closing a dead connection must not mask the fault
+            except Exception:  # noqa: BLE001, S110 - closing a dead connection must not mask the fault
                 pass
 
     def close(self) -> None:

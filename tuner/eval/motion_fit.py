@@ -119,17 +119,17 @@ class MotionFit:
         """The fit as a small text table."""
         lines = [
             f"{'constant':14} {'fit':>12} {'95 % interval':>27}",
-            f"{'slew_v_per_s':14} {self.slew_v_per_s:12.5g} "
-            f"{self.slew_ci95_v_per_s[0]:13.5g} - {self.slew_ci95_v_per_s[1]:<11.5g}",
-            f"{'settle_s':14} {self.settle_s:12.5g} "
-            f"{self.settle_ci95_s[0]:13.5g} - {self.settle_ci95_s[1]:<11.5g}",
+            (f"{'slew_v_per_s':14} {self.slew_v_per_s:12.5g} "
+             f"{self.slew_ci95_v_per_s[0]:13.5g} - {self.slew_ci95_v_per_s[1]:<11.5g}"),
+            (f"{'settle_s':14} {self.settle_s:12.5g} "
+             f"{self.settle_ci95_s[0]:13.5g} - {self.settle_ci95_s[1]:<11.5g}"),
             f"hysteresis {self.hysteresis}"
             + (f" (margin {self.margin_v:g} V)" if self.hysteresis == "approach" else "")
             + (" chosen by residual RMS: " + ", ".join(
                 f"{k} {v * 1e3:.3g} ms" for k, v in self.alternatives.items())
                if self.alternatives else " (given)"),
-            f"moves {self.n_moves}, outliers left out {self.n_outliers}, "
-            f"residual RMS {self.rms_residual_s * 1e3:.3g} ms",
+            (f"moves {self.n_moves}, outliers left out {self.n_outliers}, "
+             f"residual RMS {self.rms_residual_s * 1e3:.3g} ms"),
         ]
         return "\n".join(lines)
 

@@ -95,14 +95,14 @@ class GcsController:
         move_to: Callable[[float, float], None],
         position_v: Callable[[], tuple[float, float]],
         identity: str,
-        faults: GcsFaults = GcsFaults(),
+        faults: GcsFaults | None = None,
         servo_on: bool = False,
         on_move: Callable[[], None] = lambda: None,
     ) -> None:
         self._move_to = move_to
         self._position_v = position_v
         self._identity = identity
-        self.faults = faults
+        self.faults = faults or GcsFaults()
         self.servo = {axis: servo_on for axis in GCS_AXES}
         self._on_move = on_move
         self._error = 0
@@ -168,28 +168,27 @@ class GcsController:
         pairs = self._pairs(words)
         if pairs is not None:
             self.servo.update({axis: bool(int(v)) for axis, v in pairs.items()})
-        return None
 
     def _mov(self, words: list[str]) -> None:
         pairs = self._pairs(words)
         if pairs is None:
-            return None
+            return
         self._movs += 1
         if self._movs == self.faults.servo_off_at_mov:
             self.servo["1"] = False
         if self._movs == self.faults.error_at_mov:
             self._error = ERR_STOPPED
-            return None
+            return
         if not all(self.servo[axis] for axis in pairs):
             self._error = ERR_SERVO_OFF
-            return None
+            return
         if not all(TRAVEL_UM[0] <= um <= TRAVEL_UM[1] for um in pairs.values()):
             self._error = ERR_OUT_OF_LIMITS
-            return None
+            return
         self._target_um.update(pairs)
         self._stuck = self._movs == self.faults.stuck_at_mov
         self._on_move()
         if not self._stuck:
             x_um, y_um = (self._target_um[axis] for axis in GCS_AXES)
             self._move_to(x_um / UM_PER_V, y_um / UM_PER_V)
-        return None
+        return

@@ -111,7 +111,7 @@ def test_calibrate_on_the_emulator_returns_the_stage_to_its_start(
             bench[role]["resource"] = emulator.resource
         bench_path = tmp_path / "bench.yaml"
         bench_path.write_text(yaml.safe_dump(bench), encoding="utf-8")
-        code, out, _ = _run(capsys, "calibrate", "--bench", str(bench_path), "--out",
+        code, _out, _ = _run(capsys, "calibrate", "--bench", str(bench_path), "--out",
                             str(tmp_path / "r.yaml"), "--lengths", "3", "--repeats", "1")
         moves = [line for line in emulator.log if line.lower().startswith("xvoltage=")]
         assert emulator.position_v == (0.0, 0.0)  # back where it started

@@ -8,7 +8,11 @@ import pytest
 from algorithms.motion import MotionModel
 from tuner.errors import CalibrationError
 from tuner.eval.motion_fit import (
-    MAX_PATTERN_MOVES, MoveSample, calibration_pattern, fit_motion, path_terms,
+    MAX_PATTERN_MOVES,
+    MoveSample,
+    calibration_pattern,
+    fit_motion,
+    path_terms,
 )
 
 

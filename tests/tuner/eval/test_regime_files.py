@@ -7,16 +7,26 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from algorithms.stage import Trace
 from tuner.errors import RegimeFileError, UnknownRegimeError
 from tuner.eval.profiles import DEFAULT_SCORE_BOUNDS_AU, regime_score_bounds_au
 from tuner.eval.regime_files import (
-    RegimeFile, is_regime_file, read_regime_file, regime_file_text, write_regime_file,
+    RegimeFile,
+    is_regime_file,
+    read_regime_file,
+    regime_file_text,
+    write_regime_file,
 )
 from tuner.eval.regimes import (
-    REGIMES, SECONDS_PER_AU, config_regime, get_regime, regime_label, regime_mismatch,
-    regime_params, time_trace,
+    REGIMES,
+    SECONDS_PER_AU,
+    config_regime,
+    get_regime,
+    regime_label,
+    regime_mismatch,
+    regime_params,
+    time_trace,
 )
-from algorithms.stage import Trace
 
 GOOD = """schema_version: 1
 name: my-prober

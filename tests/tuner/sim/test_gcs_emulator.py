@@ -113,10 +113,9 @@ def test_moves_reach_the_card_through_pipython() -> None:
 
 
 def test_a_servo_that_is_off_is_refused_when_the_bench_says_so() -> None:
-    with _emulator() as emulator:
-        with pytest.raises(StageFaultError, match=r"PI GCS controller gcs://127\.0\.0\.1:\d+: "
-                                                  r"servo off on axis 1, 2"):
-            GcsStage(_bench(emulator.port, servo_on=False)).open()
+    expected = r"PI GCS controller gcs://127\.0\.0\.1:\d+: servo off on axis 1, 2"
+    with _emulator() as emulator, pytest.raises(StageFaultError, match=expected):
+        GcsStage(_bench(emulator.port, servo_on=False)).open()
 
 
 @pytest.mark.parametrize(
@@ -131,12 +130,12 @@ def test_a_servo_that_is_off_is_refused_when_the_bench_says_so() -> None:
 def test_faults_are_named_and_the_stage_is_back_at_the_last_good_position(
     gcs_faults: GcsFaults, faults: tuple[Fault, ...], message: str
 ) -> None:
-    with _emulator(gcs_faults=gcs_faults, faults=faults) as emulator:
-        with GcsStage(_bench(emulator.port)) as stage:
-            stage.move_to(40.0, 40.0)
-            with pytest.raises(StageFaultError, match=message) as info:
-                stage.move_to(80.0, 64.0)
-                stage.move_to(16.0, 24.0)
+    with _emulator(gcs_faults=gcs_faults, faults=faults) as emulator, \
+            GcsStage(_bench(emulator.port)) as stage:
+        stage.move_to(40.0, 40.0)
+        with pytest.raises(StageFaultError, match=message) as info:
+            stage.move_to(80.0, 64.0)
+            stage.move_to(16.0, 24.0)
         text = str(info.value)
         assert "PI GCS controller gcs://127.0.0.1" in text and "\n" not in text
         assert "stage returned to the last good position (40.000, 40.000) V" in text
