@@ -150,3 +150,18 @@ def test_params_mismatch_and_config_regime(tmp_path: Path) -> None:
     with pytest.raises(UnknownRegimeError, match="my-prober"):
         config_regime("my-prober", {})
     assert np.isfinite(regime.motion.slew_v_per_s)
+
+
+def test_a_study_on_a_regime_file_is_named_and_scored_by_its_constants(tmp_path: Path) -> None:
+    from tuner.optimize.config import StudyConfig
+    from tuner.optimize.study import _regime_file_attr
+
+    path = _write(tmp_path, GOOD)
+    config = StudyConfig(algorithm="fix_grad", regime=str(path), storage="sqlite://")
+    config.validate()
+    assert config.name == "fix_grad-my-prober"
+    assert config.bounds_au == regime_score_bounds_au(get_regime(str(path)))
+    attr = _regime_file_attr(get_regime(str(path)))
+    assert attr["regime_file"]["name"] == "my-prober"
+    assert attr["regime_file"]["source"] == "hand-written for a test"
+    assert _regime_file_attr(REGIMES["HS-H"]) == {}
