@@ -83,6 +83,19 @@ def check_plan(bench: BenchConfig, moves_v: list[tuple[float, float]]) -> None:
                 )
 
 
+def open_bench_stage(bench: BenchConfig) -> Any:
+    """The (unopened) stage the bench file's piezo ``driver`` selects; use it as a context manager.
+
+    ``visa``: :class:`VisaStage` (ASCII piezo over VISA); ``gcs``:
+    :class:`~algorithms.hardware.gcs_stage.GcsStage` (a PI controller through PIPython).
+    """
+    if bench.piezo.driver == "gcs":
+        from algorithms.hardware.gcs_stage import GcsStage
+
+        return GcsStage(bench)
+    return VisaStage(bench)
+
+
 def run_on_bench(aligner: Any, stage: VisaStage, seed: int = 0) -> Trace:
     """Run ``aligner`` on an open ``stage``; the trace carries the per-call latencies.
 

@@ -297,11 +297,12 @@ class VisaStage:
             )
         stage_v = quantise_v(float(value_v), low_v, high_v)
         controller_v = axis.to_controller_v(stage_v)
-        hard_v = self.bench.piezo.hard_limit_v
+        hard_v = self.bench.piezo.hard_limit_controller
         if not 0.0 <= controller_v <= hard_v + LIMIT_TOLERANCE_V:
             raise StageLimitError(
-                f"move target {name}={value_v!r} V is {controller_v:g} controller V, outside "
-                f"the hard limit 0-{hard_v:g} V; nothing was sent"
+                f"move target {name}={value_v!r} V is {controller_v:g} controller "
+                f"{self.bench.piezo.unit}, outside the hard limit 0-{hard_v:g} "
+                f"{self.bench.piezo.unit}; nothing was sent"
             )
         return stage_v
 
@@ -352,6 +353,13 @@ class VisaStage:
         return tuple(  # type: ignore[return-value]
             axis.to_stage_v(self._readback(axis.channel)) for _, axis in self._axes()
         )
+
+    def time_readback_s(self) -> float:
+        """Wall seconds of reading both channels back without a move (the I/O of a move's
+        verification, which a move's latency includes and its settling does not)."""
+        start_s = self._clock()
+        self._read_position()
+        return self._clock() - start_s
 
     def move_to(self, x_v: float, y_v: float) -> None:
         """Move to ``(x_v, y_v)`` stage-frame volts and verify the readback.

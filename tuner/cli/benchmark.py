@@ -188,6 +188,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     )
     run = contextlib.nullcontext(None)
     if tracking_uri is not None:
+        from tuner.eval.regimes import regime_params
         from tuner.tracking import tags as T
         from tuner.tracking.benchmark_run import BenchmarkRun
 
@@ -201,7 +202,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                     "channels": args.channels or 0,
                     "noise": ",".join(f"{v:g}" for v in args.noise),
                     "failure_cost_s": args.failure_cost_s,
-                    "escape_cost_s": args.escape_cost_s},
+                    "escape_cost_s": args.escape_cost_s, **regime_params(regimes)},
         )
     from tuner.report.folders import staged_folder
 

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from algorithms.errors import AligntuneError
-from tuner.cli import bench, benchmark, catalog, compare, export, scans, tune, wafer
+from tuner.cli import bench, benchmark, calibrate, catalog, compare, export, scans, tune, wafer
 from tuner.cli.args import EXIT_USAGE, Parser, disk_problem, one_line
 
 #: The values of ``--log-level``, quietest last.
@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
              "(default WARNING)",
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for group in (catalog, scans, benchmark, tune, compare, export, bench, wafer):
+    for group in (catalog, scans, benchmark, tune, compare, export, bench, wafer, calibrate):
         group.add_parser(sub)
     return parser
 

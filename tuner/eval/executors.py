@@ -28,7 +28,6 @@ through :meth:`Executor.map_tasks`.
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import os
 import threading

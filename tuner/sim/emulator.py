@@ -6,7 +6,8 @@ session is its own connection, and every connection drives the same
 :class:`~tuner.probe_card.SimulatedStage`. Lines end with CR, LF or CR LF;
 replies end with ``terminator`` (LF by default).
 
-Piezo controller (Thorlabs MDT693-style; controller volts = stage volts):
+Piezo controller (Thorlabs MDT693-style; controller volts = stage volts; with
+``piezo="gcs"`` a PI GCS controller instead, :mod:`tuner.sim.gcs_dialogue`):
 
 - ``xvoltage=V`` / ``yvoltage=V`` / ``zvoltage=V``: set a channel, no reply. A
   value outside 0-``controller_max_v`` is refused (the output stays); the card's
@@ -34,6 +35,14 @@ feedforward) says whether each setpoint is compensated, reached through a reset 
 file only addresses the instruments; the client (``align --bench``) sends plain
 setpoints, one channel at a time, and each is a move of the card.
 
+Motion in time (``motion_latency=``, ``aligntune emulate --motion-latency
+SLEW_V_PER_S,SETTLE_S``): each move of the card takes what that motion model says
+(Eq. 2-3 with the emulated controller's hysteresis strategy). The setpoints written
+since the last reply form one move, timed from the first of them to the first query
+that follows (a readback, a power reading): that reply is held until the move is
+done, as a controller answers a settled readback. A move's time is capped at
+:data:`MAX_MOVE_S`.
+
 Faults (:class:`Fault`, parsed from ``KIND:VALUE[:PREFIX]``): ``delay:S`` delays
 every reply by S seconds; ``drop:N`` withholds the N-th reply; ``garble:N``
 replaces the N-th reply with garbage; ``close:N`` closes the connection instead
@@ -47,21 +56,27 @@ import re
 import socket
 import socketserver
 import threading
+import time
 from dataclasses import dataclass
 from typing import Literal
 
 from algorithms.motion import MotionModel
 from algorithms.stage import STAGE_MAX_V, STAGE_MIN_V
+from tuner.sim.gcs_dialogue import GcsController, GcsFaults
 from tuner.sim.physics import PhysicsConfig
 from tuner.sim.probe_card import MeterNoise, SimulatedStage
 from tuner.sim.scenarios import Scenario
 
 FaultKind = Literal["delay", "drop", "garble", "close"]
 GARBLED_REPLY = "?#%garbled%#?"
+#: Longest time one emulated move may take (s), whatever the motion model says.
+MAX_MOVE_S = 10.0
 #: Longest accepted command line (bytes); a longer one closes the connection.
 MAX_LINE_BYTES = 4096
 _SET = re.compile(r"^([xyz])voltage=\s*([-+]?\d+(?:\.\d*)?)$", re.IGNORECASE)
 _GET = re.compile(r"^([xyz])voltage\?$", re.IGNORECASE)
+#: Commands for the power meter when the piezo speaks GCS (the rest go to the GCS controller).
+_METER = re.compile(r"^(MEAS:|SENS:|EMU:|SYST:ERR\?|\*RST|\*CLS)", re.IGNORECASE)
 
 
 @dataclass(frozen=True)
@@ -183,6 +198,12 @@ class CardEmulator:
         physics: piezo physics of the card (None or ideal: the exact card).
         motion: the emulated controller's hysteresis strategy and clock; needed
             with non-ideal physics (e.g. ``get_regime("HS-NH").motion``).
+        motion_latency: when given, every move takes the time this model says
+            (real sleeps, at most :data:`MAX_MOVE_S` each); None: moves are instant.
+        piezo: the piezo dialogue: ``ascii`` (MDT693-style) or ``gcs`` (a PI GCS 2
+            subset, :mod:`tuner.sim.gcs_dialogue`); the meter is SCPI either way.
+        gcs_faults: faults of the GCS controller (``piezo="gcs"`` only).
+        gcs_servo_on: whether the GCS servos start switched on.
 
     Attributes:
         stage: the simulated card.
@@ -206,6 +227,10 @@ class CardEmulator:
         idle_timeout_s: float = 600.0,
         physics: PhysicsConfig | str | None = None,
         motion: MotionModel | None = None,
+        motion_latency: MotionModel | None = None,
+        piezo: Literal["ascii", "gcs"] = "ascii",
+        gcs_faults: GcsFaults | None = None,
+        gcs_servo_on: bool = False,
     ) -> None:
         self.scenario = scenario
         self.stage = SimulatedStage(scenario, noise=noise, seed=seed, physics=physics,
@@ -228,6 +253,15 @@ class CardEmulator:
         self._errors: list[str] = []
         self._server: _Server | None = None
         self._thread: threading.Thread | None = None
+        self.motion_latency = motion_latency
+        self.gcs: GcsController | None = None
+        if piezo == "gcs":
+            self.gcs = GcsController(
+                lambda x_v, y_v: self.stage.move_to(x_v, y_v), lambda: self.stage.position_v,
+                f"aligntune,card-emulator E-727 GCS subset,{scenario.scenario_id},1",
+                gcs_faults or GcsFaults(), servo_on=gcs_servo_on, on_move=self._start_move)
+        self._move_from_v: tuple[float, float] | None = None
+        self._move_started_s = 0.0
 
     # --- life cycle -----------------------------------------------------------------------
 
@@ -290,6 +324,7 @@ class CardEmulator:
             if reply is None:
                 return True
             delay_s, action = self._fault_for(command)
+            delay_s += self._move_wait_s()
         if delay_s > 0.0 and self.stopping.wait(delay_s):
             return False
         if action == "drop":
@@ -322,11 +357,29 @@ class CardEmulator:
                 self.events.append(f"{fault.kind} reply {int(fault.value)} to {command!r}")
         return delay_s, action
 
+    def _start_move(self) -> None:
+        """Note where a move starts (its first setpoint since the last reply)."""
+        if self.motion_latency is not None and self._move_from_v is None:
+            self._move_from_v = self.stage.position_v
+            self._move_started_s = time.monotonic()
+
+    def _move_wait_s(self) -> float:
+        """Seconds until the pending move is done (0 without one); ends the move."""
+        if self.motion_latency is None or self._move_from_v is None:
+            return 0.0
+        cost_s = float(self.motion_latency.costs_from_s(self._move_from_v,
+                                                        [self.stage.position_v])[0])
+        self._move_from_v = None
+        done_s = self._move_started_s + min(cost_s, MAX_MOVE_S)
+        return max(0.0, done_s - time.monotonic())
+
     def _set_channel(self, channel: str, value_v: float) -> None:
         limit_v = min(self.controller_max_v, STAGE_MAX_V)
         if not STAGE_MIN_V <= value_v <= limit_v:
             self.events.append(f"refused {channel}voltage={value_v} (0-{limit_v:g} V)")
             return
+        if channel in ("x", "y"):
+            self._start_move()
         x_v, y_v = self.stage.position_v
         if channel == "x":
             self.stage.move_to(value_v, y_v)
@@ -341,6 +394,8 @@ class CardEmulator:
 
     def _respond(self, command: str) -> str | None:
         """The reply to ``command`` (None: no reply)."""
+        if self.gcs is not None and not _METER.match(command):
+            return self.gcs.respond(command)
         match = _SET.match(command)
         if match:
             self._set_channel(match.group(1).lower(), float(match.group(2)))
