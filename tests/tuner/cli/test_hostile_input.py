@@ -83,7 +83,7 @@ CASES = [
                                   "binary.yaml", "--no-tracking"],
      "cannot read --config 'binary.yaml': not UTF-8 text"),
     ("bug7-physics-binary", ["benchmark", "--physics", "binary.yaml"],
-     "physics file 'binary.yaml' is not UTF-8 text"),
+     "physics file 'binary.yaml': not UTF-8 text"),
     ("bug7-physics-int-key", ["benchmark", "--physics", "intkey.yaml"],
      "physics file 'intkey.yaml': key 1 is not a field name"),
     ("bug7-physics-inf-creep", ["benchmark", "--physics", "inf_creep.yaml"],
