@@ -11,13 +11,17 @@ Beyond the paper: the production aligner, built from what wins where it wins.
 3. **Verdict** from the readings only (:func:`algorithms.verdict.judge_readings`):
    ``no_light`` when nothing stood ``light_ratio`` times above the floor it
    measured; ``suspect`` when a brighter reading lies elsewhere, the top is
-   flat, the budget ran out, or (``confirm_first``, and always after a rung)
-   the best reading is not bracketed by readings within ``confirm_radius_v``
-   on all four sides (``unconfirmed_max``).
+   flat, a second local maximum stands among the readings (``second_peak``),
+   the budget ran out, the envelope fit of the flank readings peaks more than
+   ``envelope_tol_v`` from the best reading (``fit_disagrees``: ripple), or
+   (``confirm_first``, and always after a rung) the best reading is not
+   bracketed by readings within ``confirm_radius_v`` on all four sides
+   (``unconfirmed_max``).
 4. **Recovery ladder** while the verdict is ``suspect``: ``solver`` (COBYQA from
-   the best reading with a trust radius of ``solver_radius_v``, at most
-   ``rung_solver_steps`` measurements), then ``wide`` (the same with
-   ``wide_radius_v`` and ``rung_wide_steps``: a neighbouring fringe or lobe),
+   the best reading, or the envelope's peak, with a trust radius of
+   ``solver_radius_v``, at most ``rung_solver_steps`` measurements), then
+   ``wide`` (the same with ``wide_radius_v`` and ``rung_wide_steps``, started on
+   the second peak when there is one: a neighbouring fringe or lobe),
    then ``raster`` (a square grid of ``raster_spacing_v`` around the best
    reading, at most ``rung_raster_steps`` points). A rung with 0 steps is off.
    Each rung is judged again; the first ``ok`` ends the ladder, and the
