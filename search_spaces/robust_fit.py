@@ -27,6 +27,8 @@ def suggest_robust_fit(trial: optuna.trial.BaseTrial) -> RobustFit.Params:
     - ``wide_radius_v`` 5-40 V (log; 15) and ``rung_wide_steps`` 4-40 (16).
     - ``raster_spacing_v`` 2-15 V (log; 6) and ``rung_raster_steps`` 0-49 (25).
     - ``solver_final_radius_v`` 0.1-2 V (log; 0.5).
+    - ``envelope_tol_v`` 2-30 V (log; 6) and ``flank_fraction`` 0.4-0.9 (0.7): the
+      ripple check.
     """
     values: dict[str, Any] = suggest_peak_fit(trial).model_dump()
     values["confirm_first"] = trial.suggest_categorical("confirm_first", [True, False])
@@ -36,6 +38,8 @@ def suggest_robust_fit(trial: optuna.trial.BaseTrial) -> RobustFit.Params:
         "solver_final_radius_v", 0.1, 2.0, log=True)
     values["wide_radius_v"] = trial.suggest_float("wide_radius_v", 5.0, 40.0, log=True)
     values["raster_spacing_v"] = trial.suggest_float("raster_spacing_v", 2.0, 15.0, log=True)
+    values["envelope_tol_v"] = trial.suggest_float("envelope_tol_v", 2.0, 30.0, log=True)
+    values["flank_fraction"] = trial.suggest_float("flank_fraction", 0.4, 0.9)
     values["rung_solver_steps"] = trial.suggest_int("rung_solver_steps", 4, 30)
     values["rung_wide_steps"] = trial.suggest_int("rung_wide_steps", 4, 40)
     values["rung_raster_steps"] = trial.suggest_int("rung_raster_steps", 0, 49)
