@@ -40,6 +40,10 @@ PRE_HINT_DIGESTS = {
     "peak_fit/reset": "c24e369080eb126f",
 }
 MOTIONS = {"none": None, "reset": MotionModel(1000.0, 0.002, "reset")}
+#: The pre-hint code visited the seed cross in grid order; the paper's seeded aligners
+#: now default to Python's set order, so their digests are checked in the listed order.
+LISTED_SEED = {"seed_x_order": "listed", "seed_y_order": "listed"}
+SET_ORDER_SEEDED = ("local_bo", "var_grad", "fix_grad")
 
 
 def _digest(trace: Trace) -> str:
@@ -55,7 +59,8 @@ def _pinned_stage() -> GaussianStage:
 @pytest.mark.parametrize("motion", sorted(MOTIONS))
 @pytest.mark.parametrize("name", SINGLE)
 def test_no_hint_gives_the_pre_hint_trace(name: str, motion: str) -> None:
-    aligner = make_aligner(name, motion=MOTIONS[motion])
+    params = LISTED_SEED if name in SET_ORDER_SEEDED else None
+    aligner = make_aligner(name, params, motion=MOTIONS[motion])
     trace = aligner.run(_pinned_stage(), seed=4, hint=None)
     key = f"{name}/{motion}"
     if key in PRE_HINT_DIGESTS:
