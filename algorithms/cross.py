@@ -24,9 +24,9 @@ light the unhinted scan follows (:mod:`algorithms.hints`).
 
 from __future__ import annotations
 
-import numpy as np
 from typing import Literal
 
+import numpy as np
 from pydantic import Field, field_validator
 
 from algorithms.base import Aligner, AlignerParams, register
