@@ -26,6 +26,7 @@ Run: ``python bench/bench_fidelity.py DIR [--hypothesis NAME] [--markdown]``.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 from collections.abc import Callable
@@ -94,7 +95,22 @@ def _seed_both_set_order(moves_v: np.ndarray) -> np.ndarray:
     return _seed_y_set_order(_seed_x_set_order(moves_v))
 
 
+def _lhs_longest_order(moves_v: np.ndarray, n_design: int = 8) -> np.ndarray:
+    """Global BO's Latin-hypercube points measured in the order that travels furthest
+    (an upper bound on what the order of the initial design can explain)."""
+    design = moves_v[:n_design]
+    after = moves_v[n_design] if len(moves_v) > n_design else design[-1]
+    orders = np.array(list(itertools.permutations(range(n_design))))
+    tours = np.concatenate([np.broadcast_to(ORIGIN_V, (len(orders), 1, 2)), design[orders],
+                            np.broadcast_to(after, (len(orders), 1, 2))], axis=1)
+    lengths = np.hypot(*np.moveaxis(np.diff(tours, axis=1), 2, 0)).sum(axis=1)
+    out = moves_v.copy()
+    out[:n_design] = design[orders[int(np.argmax(lengths))]]
+    return out
+
+
 HYPOTHESES: dict[str, PathTransform] = {
+    "lhs_longest_order": _lhs_longest_order,
     "seed_y_set_order": _seed_y_set_order,
     "seed_x_set_order": _seed_x_set_order,
     "seed_both_set_order": _seed_both_set_order,
@@ -106,8 +122,10 @@ HYPOTHESES: dict[str, PathTransform] = {
 SEEDED = ("local_bo", "var_grad", "fix_grad")
 #: Transforms that only make sense for some aligners (others keep their path).
 APPLIES_TO: dict[str, tuple[str, ...]] = {
-    name: SEEDED for name in ("seed_y_descending", "seed_y_set_order", "seed_x_set_order",
-                              "seed_both_set_order", "seed_x_frozenset_order")}
+    "lhs_longest_order": ("global_bo",),
+    **{name: SEEDED for name in ("seed_y_descending", "seed_y_set_order", "seed_x_set_order",
+                                 "seed_both_set_order", "seed_x_frozenset_order")},
+}
 
 
 def _unit_regime(hysteresis: str, distance: bool) -> Regime:
