@@ -97,7 +97,10 @@ def test_without_hysteresis_the_given_order_is_kept(motion: MotionModel | None) 
 # --- gradient aligners: plan_moves -------------------------------------------
 
 #: Trace digests of the paper-default gradient aligners, computed with the code
-#: before ``plan_moves`` existed (same stages as :func:`_stage`).
+#: before ``plan_moves`` existed (same stages as :func:`_stage`). That code visited
+#: the seed's X arm in grid order; the defaults now follow the paper's set order,
+#: so the digests are checked with ``LISTED_SEED``.
+LISTED_SEED = {"seed_x_order": "listed"}
 GOLDEN = {
     "fix_grad|60,60|0": "15c1ac09a4653bd1",
     "fix_grad|60,60|2e-07": "4420330c0e20bac2",
@@ -130,7 +133,7 @@ def _digest(trace) -> str:
 def test_plan_moves_off_leaves_the_traces_bit_identical(key: str, motion) -> None:
     name, peak, noise = key.split("|")
     x_v, y_v = (float(v) for v in peak.split(","))
-    aligner = make_aligner(name, {}, motion=motion)
+    aligner = make_aligner(name, LISTED_SEED, motion=motion)
     assert not aligner.regime_aware
     assert _digest(aligner.run(_stage((x_v, y_v), float(noise)))) == GOLDEN[key]
 
@@ -138,7 +141,7 @@ def test_plan_moves_off_leaves_the_traces_bit_identical(key: str, motion) -> Non
 @pytest.mark.parametrize("name", ["fix_grad", "var_grad"])
 def test_plan_moves_without_hysteresis_changes_nothing(name: str) -> None:
     for motion in (None, COMPENSATED):
-        planned = make_aligner(name, {"plan_moves": True}, motion=motion)
+        planned = make_aligner(name, {"plan_moves": True, **LISTED_SEED}, motion=motion)
         assert planned.regime_aware  # the harness hands it each regime's motion
         assert _digest(planned.run(_stage((97.0, 23.0), 2e-7))) == GOLDEN[f"{name}|97,23|2e-07"]
 
