@@ -143,8 +143,9 @@ def test_a_config_beyond_the_bench_limit_is_refused_before_any_command(
         code, out, err = run_cli("align", "--config", str(config), "--bench", str(bench))
         assert emulator.log == []  # not even a connection's first command
     assert code == 2 and out == ""
-    # fix_grad's seed sweeps x over 0, 20, ..., 120 V at y = 60 V: move 7 is x = 120 V.
-    assert err == ("aligntune: error: planned move 7 x=120 V is outside the bench limits "
+    # fix_grad's seed sweeps x over {0, 20, ..., 120} V at y = 60 V in the paper's set order
+    # (0, 80, 100, 20, 40, 120, 60): move 6 is x = 120 V.
+    assert err == ("aligntune: error: planned move 6 x=120 V is outside the bench limits "
                    "0-100 V of axis x; refused before any move (the config was tuned for "
                    "a wider range)\n")
 
@@ -159,7 +160,8 @@ def test_dry_run_prints_the_plan_and_moves_nothing(
     assert code == 0, err
     plan = json.loads(out)
     assert plan["dry_run"] is True and plan["within_limits"] is True
-    assert plan["planned_first_moves_v"] == [[20.0 * k, 60.0] for k in range(7)]
+    assert plan["planned_first_moves_v"] == [
+        [x, 60.0] for x in (0.0, 80.0, 100.0, 20.0, 40.0, 120.0, 60.0)]
     assert plan["bounds_v"] == [0.0, 120.0]
 
 
