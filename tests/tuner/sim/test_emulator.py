@@ -85,19 +85,20 @@ def test_bench_run_matches_the_simulated_run(
 
 
 #: fault -> (message fragment, the stage position the emulator is left at).
-#: Move k of fix_grad's seed sweep goes to x = 20 (k - 1) V at y = 60 V; reply 1
-#: of ``xvoltage?`` is the start readback, so reply 5 belongs to move 4 (60, 60)
-#: and the last good position is move 3 (40, 60); power reading 3 is taken at move 3.
+#: fix_grad's seed sweep visits x = 0, 80, 100, 20, ... V at y = 60 V (the paper's set
+#: order); reply 1 of ``xvoltage?`` is the start readback, so reply 5 belongs to move 4
+#: (20, 60) and the last good position is move 3 (100, 60); power reading 3 is taken at
+#: move 3.
 FAULTS = {
     "garble:5:xvoltage?": ("command 'xvoltage?' got answer '?#%garbled%#?': expected a "
-                           "voltage in brackets", (40.0, 60.0)),
+                           "voltage in brackets", (100.0, 60.0)),
     "drop:5:yvoltage?": ("command 'yvoltage?' got no answer: timed out after 300 ms",
-                         (40.0, 60.0)),
+                         (100.0, 60.0)),
     "close:5:xvoltage?": ("command 'xvoltage?' got no answer: timed out after 300 ms",
-                          (40.0, 60.0)),
+                          (100.0, 60.0)),
     "garble:3:MEAS:POW?": ("command 'MEAS:POW?' got answer '?#%garbled%#?': expected a "
-                           "number (power)", (40.0, 60.0)),
-    "drop:3:MEAS:POW?": ("command 'MEAS:POW?' got no answer: timed out", (40.0, 60.0)),
+                           "number (power)", (100.0, 60.0)),
+    "drop:3:MEAS:POW?": ("command 'MEAS:POW?' got no answer: timed out", (100.0, 60.0)),
     "delay:1:MEAS:POW?": ("command 'MEAS:POW?' got no answer: timed out", (0.0, 60.0)),
 }
 
@@ -116,7 +117,7 @@ def test_each_fault_gives_one_line_exit_2_and_the_last_good_position(
     assert fragment in err
     assert position_v == left_v
     if "voltage?" in spec:  # a move fault: the last good position was written back
-        assert "stage returned to the last good position (40.000, 60.000) V" in err
+        assert "stage returned to the last good position (100.000, 60.000) V" in err
 
 
 def test_a_retry_recovers_a_dropped_reply(scenario: Any, config: Path, tmp_path: Path) -> None:
@@ -264,10 +265,10 @@ def test_a_restore_that_cannot_be_verified_says_so(
         position_v = emulator.position_v
         sets = emulator.set_commands
     assert code == 2 and err.count("\n") == 1
-    assert "restoring the last good position (40.000, 60.000) V failed: " in err
-    # The restore was written all the same: the card is back at (40, 60), unverified.
-    assert sets[-2:] == ["xvoltage=40.000", "yvoltage=60.000"]
-    assert position_v == (40.0, 60.0)
+    assert "restoring the last good position (100.000, 60.000) V failed: " in err
+    # The restore was written all the same: the card is back at (100, 60), unverified.
+    assert sets[-2:] == ["xvoltage=100.000", "yvoltage=60.000"]
+    assert position_v == (100.0, 60.0)
 
 
 def test_simulation_only_options_are_refused_with_bench(config: Path, tmp_path: Path) -> None:
