@@ -38,8 +38,8 @@ from algorithms.array_stage import (
     pose_d_to_actuators,
 )
 from algorithms.base import Aligner, AlignerParams, register
-from algorithms.errors import AlignmentError
 from algorithms.cross import PAPER_SEED_GRID_V, CrossSeedParams
+from algorithms.errors import AlignmentError
 from algorithms.gradient import FixGrad
 
 #: Floor of log power, relative to a channel's best reading (no log of zero).

@@ -31,9 +31,9 @@ import torch
 from algorithms import REGISTRY, make_aligner
 from algorithms.array_stage import ChannelView
 from tuner.eval.evaluate import EvaluationSettings, evaluate
-from tuner.sim.probe_card import MeterNoise
 from tuner.eval.regimes import REGIMES, SECONDS_PER_AU
 from tuner.sim.array_card import SimulatedArrayStage, make_die
+from tuner.sim.probe_card import MeterNoise
 from tuner.sim.scenarios import build_suite
 
 torch.set_num_threads(1)

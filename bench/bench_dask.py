@@ -37,7 +37,7 @@ import torch
 
 from algorithms import REGISTRY
 from tuner.eval.evaluate import EvaluationSettings, evaluate
-from tuner.eval.executors import DaskExecutor, LocalExecutor
+from tuner.eval.executors import DaskExecutor
 from tuner.sim.scenarios import build_suite
 
 ROOT = Path(__file__).resolve().parents[1]

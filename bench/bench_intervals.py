@@ -32,7 +32,10 @@ sys.path.insert(0, str(ROOT))
 from tuner.eval.cost import DEFAULT_FAILURE_COST_S, run_costs_s  # noqa: E402
 from tuner.eval.evaluate import EvaluationSettings, evaluate  # noqa: E402
 from tuner.eval.intervals import (  # noqa: E402
-    clusters_of, effective_sample_size, mean_interval, success_interval,
+    clusters_of,
+    effective_sample_size,
+    mean_interval,
+    success_interval,
 )
 from tuner.eval.profiles import order_algorithms, order_regimes, solved  # noqa: E402
 from tuner.sim.scenarios import build_suite  # noqa: E402

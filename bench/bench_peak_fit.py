@@ -39,8 +39,8 @@ import pandas as pd
 from tuner.eval.evaluate import EvaluationSettings, evaluate
 from tuner.sim.probe_card import MeterNoise
 from tuner.sim.scans import write_scan
-from tuner.sim.synthetic import ScanSpec, generate_scan
 from tuner.sim.scenarios import build_suite
+from tuner.sim.synthetic import ScanSpec, generate_scan
 
 REGIMES = ("HS-H", "HS-NH", "LS-H", "LS-NH")
 

@@ -31,11 +31,11 @@ import optuna
 import torch
 
 from search_spaces import paper_default_params
-from tuner.sim.scans import bundled_scans_dir
 from tuner.optimize.config import StudyConfig, load_scenarios, split_scenarios
+from tuner.optimize.run import run_study
 from tuner.optimize.storage import open_storage
 from tuner.optimize.study import create_or_load
-from tuner.optimize.run import run_study
+from tuner.sim.scans import bundled_scans_dir
 
 DEFAULT_STORAGE = "postgresql://postgres@127.0.0.1:5432/test"
 SCANS = ("scan_01", "scan_04", "scan_07")

@@ -23,9 +23,9 @@ import json
 import numpy as np
 
 from algorithms import make_aligner
+from tuner.eval.regimes import Regime, move_times_s
 from tuner.report.benchmark import paper_tables
 from tuner.sim.probe_card import SimulatedStage
-from tuner.eval.regimes import Regime, move_times_s
 from tuner.sim.scenarios import build_suite
 
 ALIGNERS = ("ref_coarse", "ref_coarse_fine", "cross")

@@ -28,9 +28,9 @@ import numpy as np
 
 from algorithms import make_aligner
 from algorithms.motion import MotionModel
-from tuner.sim.probe_card import SimulatedStage
 from tuner.eval.regimes import REGIMES
 from tuner.sim.physics import REALISTIC, PhysicsConfig, PiezoCard
+from tuner.sim.probe_card import SimulatedStage
 from tuner.sim.scenarios import build_suite
 
 MARGINS_V = (0.0, 2.0, 4.0, 8.0, 12.0, 16.0, 24.0, 32.0, 48.0, 64.0, 90.0, 111.0)

@@ -26,10 +26,10 @@ import optuna
 import torch
 
 from search_spaces import paper_default_params
-from tuner.sim.scans import bundled_scans_dir
 from tuner.optimize.config import StudyConfig, load_scenarios, split_scenarios
 from tuner.optimize.objective import Objective
 from tuner.optimize.study import create_or_load
+from tuner.sim.scans import bundled_scans_dir
 
 SCANS = ("scan_01", "scan_04", "scan_07")
 

@@ -26,8 +26,16 @@ from algorithms.gradient import FixGrad, VarGrad
 from algorithms.peak_fit import PeakFit
 from algorithms.raster import RefCoarse, RefCoarseFine
 from algorithms.robust_fit import RobustFit
-from search_spaces import arrays, bayesian, cost_aware_bo, cross, gradient, peak_fit, raster
-from search_spaces import robust_fit
+from search_spaces import (
+    arrays,
+    bayesian,
+    cost_aware_bo,
+    cross,
+    gradient,
+    peak_fit,
+    raster,
+    robust_fit,
+)
 from search_spaces.cross import DERIVED_PARAMS, DerivedParam
 
 SearchSpace = Callable[[optuna.trial.BaseTrial], AlignerParams]

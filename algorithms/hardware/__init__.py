@@ -9,7 +9,12 @@ extra) is imported when a :class:`GcsStage` (``driver: gcs``) is opened.
 from __future__ import annotations
 
 from algorithms.hardware.bench import (
-    AxisConfig, BenchConfig, GcsPiezoConfig, MeterConfig, PiezoConfig, read_bench,
+    AxisConfig,
+    BenchConfig,
+    GcsPiezoConfig,
+    MeterConfig,
+    PiezoConfig,
+    read_bench,
 )
 from algorithms.hardware.gcs_stage import GcsStage
 from algorithms.hardware.plan import check_plan, open_bench_stage, plan_first_moves, run_on_bench

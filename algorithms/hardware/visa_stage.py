@@ -313,7 +313,7 @@ class VisaStage:
         def parse(text: str) -> float:
             match = _READBACK.match(text)
             if match is None:
-                raise _Garbled(f"expected a voltage in brackets such as '[  24.7]'")
+                raise _Garbled("expected a voltage in brackets such as '[  24.7]'")
             value_v = float(match.group(1))
             if not -tolerance_v <= value_v <= controller_max_v + tolerance_v:
                 raise _Garbled(f"{value_v:g} V is outside the controller's 0-{controller_max_v:g} V")

@@ -242,7 +242,6 @@ def test_lean_fitting_changes_no_number_and_restores_what_it_touched(
     import contextlib
 
     import algorithms.bayesian as bayesian
-
     from algorithms import botorch_compat
 
     validate = torch.distributions.Distribution._validate_args

@@ -19,8 +19,9 @@ import json
 import re
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 from algorithms.config import dump_config
 

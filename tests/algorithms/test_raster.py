@@ -7,8 +7,8 @@ import pytest
 
 from algorithms.base import make_aligner
 from algorithms.errors import ConfigError
-from algorithms.stage import RESOLUTION_V
 from algorithms.raster import axis_grid_v, in_bounds, symmetric_offsets_v
+from algorithms.stage import RESOLUTION_V
 
 PAPER_GRID_4V = [4.0 * i for i in range(31)]
 

@@ -15,13 +15,13 @@ import yaml
 from algorithms.config import load_config, read_config
 from algorithms.errors import AligntuneError
 from tuner.cli.export import add_parser
-from tuner.eval.evaluate import EvaluationSettings, run_one
 from tuner.errors import ExportError
-from tuner.export import INDEX_FILE, export_all, export_trial
-from tuner.tracking import tags as T
+from tuner.eval.evaluate import EvaluationSettings, run_one
 from tuner.eval.regimes import SECONDS_PER_AU
+from tuner.export import INDEX_FILE, export_all, export_trial
 from tuner.sim.scans import bundled_scans_dir
 from tuner.sim.scenarios import get_scenario
+from tuner.tracking import tags as T
 
 SCENARIOS = ("scan_01_x060_y060", "scan_02_x000_y060", "scan_03_x120_y120")
 STUDY = "fix_grad-HS-H"

@@ -33,8 +33,8 @@ DEFAULT_PLAN_MOVES = 7
 
 def cmd_emulate(args: argparse.Namespace) -> int:
     """``aligntune emulate``: serve the card until Ctrl-C (or ``--duration-s``)."""
-    from tuner.sim.probe_card import MeterNoise
     from tuner.sim.emulator import CardEmulator, Fault
+    from tuner.sim.probe_card import MeterNoise
     from tuner.sim.scenarios import get_scenario
 
     try:
@@ -157,7 +157,11 @@ def cmd_align_bench(args: argparse.Namespace) -> int:
     """``aligntune align --bench``: run an exported config on the bench, print JSON."""
     from algorithms.config import read_config
     from algorithms.hardware import (
-        check_plan, open_bench_stage, plan_first_moves, read_bench, run_on_bench,
+        check_plan,
+        open_bench_stage,
+        plan_first_moves,
+        read_bench,
+        run_on_bench,
     )
     from algorithms.verdict import Verdict
     from tuner.eval.regimes import SECONDS_PER_AU

@@ -14,8 +14,8 @@ from tuner.cli.args import (
     add_tracking_options,
     add_truth_option,
     comma_list,
-    noise_pair,
     finite_non_negative_float,
+    noise_pair,
     non_negative_float,
     positive_int,
 )

@@ -17,13 +17,12 @@ from tuner.cli.args import (
     comma_list,
     finite_non_negative_float,
     noise_pair,
-    non_negative_int,
     non_negative_float,
+    non_negative_int,
     positive_int,
 )
 from tuner.errors import StudyError
 from tuner.optimize.trial_record import TrialRecord
-
 
 #: ``tune``'s meter noise: 1 % relative plus a 1 nW floor (the bundled scans' dark
 #: readings are 0.2-0.9 nW, the generated world's dark floor 0.5-2 nW).
@@ -213,8 +212,8 @@ def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
         AligntuneError: the first bad value, named in one line.
     """
     from tuner.optimize.config import load_scenarios, split_scenarios
-    from tuner.optimize.storage import check_storage
     from tuner.optimize.samplers import make_pruner, make_sampler
+    from tuner.optimize.storage import check_storage
     from tuner.tracking.uris import check_tracking_uri, resolve_tracking_uri
 
     config.validate()

@@ -27,13 +27,12 @@ def cmd_wafer(args: argparse.Namespace) -> int:
 
     from algorithms.files import atomic_write_text
     from tuner.cli.benchmark import read_config_file
+    from tuner.eval.executors import open_executor
     from tuner.eval.regimes import get_regime
     from tuner.report.wafer import write_wafer_maps
+    from tuner.sim.physics import load_physics
     from tuner.sim.wafer import WaferParams, die_map
     from tuner.wafer.campaign import DIE_COLUMNS, WaferRun, run_campaign, summarise
-
-    from tuner.eval.executors import open_executor
-    from tuner.sim.physics import load_physics
 
     _check_algorithm(args.algorithm)
     get_regime(args.regime)

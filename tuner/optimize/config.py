@@ -29,10 +29,9 @@ from tuner.eval.profiles import regime_score_bounds_au
 from tuner.eval.regimes import ComputeMode, get_regime, regime_label
 from tuner.optimize.samplers import PRUNERS, SAMPLERS, check_choice
 from tuner.optimize.storage import default_heartbeat_s
-from tuner.sim.scenarios import Scenario, build_suite
 from tuner.sim.physics import load_physics
 from tuner.sim.probe_card import MeterNoise
-
+from tuner.sim.scenarios import Scenario, build_suite
 
 OBJECTIVES = {
     ("score",): ["maximize"],

@@ -39,10 +39,9 @@ from tuner.eval.profiles import lit_runs, score_runs, solved
 from tuner.eval.regimes import get_regime
 from tuner.optimize.config import OBJECTIVES, Split, StudyConfig, training_order
 from tuner.optimize.trial_record import TrialRecord
+from tuner.sim.physics import load_physics
 from tuner.tracking import tags as T
 from tuner.tracking.names import attr_name, intermediate_metric_name, objective_metric_names
-from tuner.sim.physics import load_physics
-
 
 #: ``aligntune.failure`` tag of a trial the heartbeat failed (its worker died mid-trial).
 STALE_FAILURE = "its worker stopped beating (killed or lost) mid-trial; failed by the heartbeat"

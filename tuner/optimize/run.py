@@ -33,8 +33,8 @@ from tuner.optimize.objective import Objective
 from tuner.optimize.optuna_rdb import rdb_backend
 from tuner.optimize.samplers import make_pruner, make_sampler, process_seed
 from tuner.optimize.storage import check_storage, open_storage, parse_storage_url
-from tuner.optimize.wafer_objective import make_objective
 from tuner.optimize.study import best_trial, create_or_load, paper_default_trial, resumed_split
+from tuner.optimize.wafer_objective import make_objective
 from tuner.tracking import tags as T
 from tuner.tracking.names import objective_metric_names
 from tuner.tracking.uris import check_tracking_uri, resolve_tracking_uri

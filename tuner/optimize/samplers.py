@@ -11,7 +11,6 @@ import optuna
 
 from tuner.errors import StudyError
 
-
 SAMPLERS = ("tpe", "gp", "cmaes", "random", "nsga2")
 
 

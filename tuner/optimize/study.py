@@ -32,11 +32,11 @@ from tuner.eval.regimes import Regime, get_regime
 from tuner.optimize.config import OBJECTIVES, Split, StudyConfig, split_scenarios
 from tuner.optimize.samplers import make_pruner, make_sampler, process_seed
 from tuner.optimize.storage import open_storage
+from tuner.optimize.trial_record import TrialRecord
+from tuner.sim.physics import load_physics
 from tuner.sim.scenarios import Scenario
 from tuner.tracking import tags as T
 from tuner.tracking.uris import mask_uri
-from tuner.sim.physics import load_physics
-from tuner.optimize.trial_record import TrialRecord
 
 STUDY_ATTRS = (
     "algorithm", "regime", "objectives", "holdout_datasets", "train_datasets", "scans_dir",

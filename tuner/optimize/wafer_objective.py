@@ -26,8 +26,8 @@ from algorithms.config import plain
 from tuner.eval.cost import DEFAULT_ESCAPE_COST_S
 from tuner.optimize.config import StudyConfig
 from tuner.optimize.objective import Objective
-from tuner.wafer.campaign import WaferRun, expected_seconds_per_wafer, run_wafer
 from tuner.optimize.trial_record import TrialRecord
+from tuner.wafer.campaign import WaferRun, expected_seconds_per_wafer, run_wafer
 
 #: First wafer number of the held-out wafers (training wafers count from 0).
 HELDOUT_WAFER_BASE = 1000

@@ -27,9 +27,9 @@ from typing import Any
 
 import pandas as pd
 
+from algorithms.files import atomic_write_text
 from tuner.eval.evaluate import Evaluation, EvaluationSettings, evaluate
 from tuner.eval.executors import Executor
-from algorithms.files import atomic_write_text
 from tuner.sim.scenarios import Scenario
 
 #: Scenario whose search paths are drawn (paper Figure 8 uses a window centred
@@ -111,11 +111,9 @@ def write_outputs(
 ) -> list[Path]:
     """Write results, summary tables and figures; return the files written."""
     from tuner.eval.cost import DEFAULT_ESCAPE_COST_S, DEFAULT_FAILURE_COST_S, cost_table
-    from tuner.report.tables import cost_markdown
-
-    from tuner.report.plots import plot_data_profiles, plot_search_paths
     from tuner.eval.profiles import summary_table
-    from tuner.report.tables import paper_tables_markdown
+    from tuner.report.plots import plot_data_profiles, plot_search_paths
+    from tuner.report.tables import cost_markdown, paper_tables_markdown
 
     out_dir.mkdir(parents=True, exist_ok=True)
     results = evaluation.results

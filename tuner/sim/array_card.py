@@ -51,8 +51,8 @@ from algorithms.array_stage import ArrayGeometry, channel_u_um, feasible_pose_d
 from algorithms.errors import StageLimitError
 from algorithms.stage import RESOLUTION_V, STAGE_MAX_V, STAGE_MIN_V
 from tuner.sim.probe_card import BOUNDS_TOLERANCE_V, MeterNoise
-from tuner.sim.synthetic import BUNDLED_SPECS, clean_power_w
 from tuner.sim.scenarios import Scenario
+from tuner.sim.synthetic import BUNDLED_SPECS, clean_power_w
 
 #: Channel-frame Y range (V) of a generated landscape. A fibre with |u_k| <= baseline / 2
 #: stays within the actuators' 0-120 V whatever the tilt; the die rotation (<= 8 mrad)

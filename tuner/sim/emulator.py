@@ -136,7 +136,7 @@ class _Handler(socketserver.BaseRequestHandler):
         while not emulator.stopping.is_set() and served < emulator.max_commands:
             try:
                 chunk = sock.recv(4096)
-            except socket.timeout:
+            except TimeoutError:
                 idle_s += emulator.poll_s
                 if idle_s >= emulator.idle_timeout_s:
                     return

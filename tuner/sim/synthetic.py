@@ -19,7 +19,6 @@ from pydantic import BaseModel, ConfigDict, Field
 from algorithms.stage import STAGE_MAX_V, STAGE_MIN_V, VOLTS_PER_UM
 from tuner.sim.scans import Scan, bundled_scans_dir, write_scan
 
-
 #: One component of the input/output coupler offset, in volts.
 OffsetV = Annotated[float, Field(ge=-30.0, le=30.0)]
 

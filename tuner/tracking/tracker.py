@@ -39,10 +39,6 @@ from algorithms.errors import AligntuneError
 from tuner.errors import TrackingError
 from tuner.tracking import tags as T
 from tuner.tracking.provenance import process_identity, process_tags, provenance
-from tuner.tracking.values import chunks as _chunks
-from tuner.tracking.values import metrics as _metrics
-from tuner.tracking.values import params as _params
-from tuner.tracking.values import tags as _tags
 from tuner.tracking.uris import (
     check_tracking_uri,
     default_uri,
@@ -53,6 +49,10 @@ from tuner.tracking.uris import (
     resolve_tracking_uri,
     sqlite_path,
 )
+from tuner.tracking.values import chunks as _chunks
+from tuner.tracking.values import metrics as _metrics
+from tuner.tracking.values import params as _params
+from tuner.tracking.values import tags as _tags
 
 if TYPE_CHECKING:
     import pandas as pd

@@ -7,10 +7,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from algorithms.errors import AligntuneError
 from tuner.cli.main import main
 from tuner.eval.arrays import ARRAY_COLUMNS, ArrayProblem
 from tuner.optimize.config import StudyConfig, load_scenarios, split_scenarios
-from algorithms.errors import AligntuneError
 
 
 def test_single_stage_aligner_with_channels_is_refused(capsys: pytest.CaptureFixture) -> None:

@@ -15,8 +15,8 @@ from tuner.eval.arrays import (
     result_columns,
 )
 from tuner.eval.evaluate import RESULT_COLUMNS, EvaluationSettings, evaluate, run_one
-from tuner.eval.runs import VERDICT_COLUMNS
 from tuner.eval.regimes import get_regime
+from tuner.eval.runs import VERDICT_COLUMNS
 from tuner.sim.array_card import ArrayDieSpec, SimulatedArrayStage
 
 TWO = ArrayDieSpec(channels=2)

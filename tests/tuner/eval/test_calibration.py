@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import pytest
 
-from tuner.report.benchmark import paper_tables
 from tuner.eval.evaluate import EvaluationSettings, evaluate
+from tuner.report.benchmark import paper_tables
 from tuner.sim.scenarios import build_suite
 
 GEOMETRIC = ("ref_coarse", "ref_coarse_fine", "cross")

@@ -9,8 +9,8 @@ import pytest
 from algorithms.base import Aligner, AlignerParams
 from algorithms.stage import sample
 from tuner.eval.evaluate import RESULT_COLUMNS, EvaluationSettings, evaluate, make_tasks, run_one
-from tuner.eval.runs import VERDICT_COLUMNS
 from tuner.eval.regimes import get_regime
+from tuner.eval.runs import VERDICT_COLUMNS
 from tuner.sim.probe_card import SimulatedStage
 from tuner.sim.scenarios import Scenario, build_suite
 

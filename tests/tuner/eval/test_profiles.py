@@ -19,7 +19,6 @@ from tuner.eval.profiles import (
 )
 
 
-
 def _tiny() -> pd.DataFrame:
     """4 problems (2 scenarios x 2 seeds) x 2 algorithms in HS-H.
 

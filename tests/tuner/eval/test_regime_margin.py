@@ -9,7 +9,11 @@ import pytest
 
 from tuner.errors import UnknownRegimeError
 from tuner.eval.regimes import (
-    APPROACH_MARGIN_V, REGIMES, get_regime, regimes_json, with_margin,
+    APPROACH_MARGIN_V,
+    REGIMES,
+    get_regime,
+    regimes_json,
+    with_margin,
 )
 
 

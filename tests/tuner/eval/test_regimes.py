@@ -8,6 +8,7 @@ import math
 import pytest
 
 from algorithms.stage import Trace
+from tuner.errors import UnknownRegimeError
 from tuner.eval.regimes import (
     APPROACH_MARGIN_V,
     PAPER_REGIMES,
@@ -19,7 +20,6 @@ from tuner.eval.regimes import (
     regimes_json,
     time_trace,
 )
-from tuner.errors import UnknownRegimeError
 
 SLOW_NH = Regime("T-NH", slew_v_per_s=10.0, settle_s=0.5, hysteresis="compensated")
 SLOW_H = Regime("T-H", slew_v_per_s=10.0, settle_s=0.5, hysteresis="reset")

@@ -265,7 +265,11 @@ def test_cli_export_of_a_bad_trial_exits_2_naming_both_figures(
 
 def test_the_default_tuning_suite_is_written_once_into_the_cache(tmp_path: Path) -> None:
     from tuner.sim.world_files import (
-        DEFAULT_SUITE_SIZE, MANIFEST_NAME, default_suite_dir, ensure_tuning_suite, read_manifest,
+        DEFAULT_SUITE_SIZE,
+        MANIFEST_NAME,
+        default_suite_dir,
+        ensure_tuning_suite,
+        read_manifest,
     )
 
     folder = ensure_tuning_suite(tmp_path)

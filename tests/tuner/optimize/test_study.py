@@ -16,13 +16,13 @@ from mlflow import MlflowClient
 
 from algorithms import REGISTRY
 from search_spaces import paper_default_params
-from tuner.optimize import objective as objective_module
-from tuner.optimize import study as study_module
 from tuner.cli.main import main
 from tuner.errors import StudyError
+from tuner.optimize import objective as objective_module
+from tuner.optimize import study as study_module
 from tuner.optimize.config import StudyConfig, split_scenarios
-from tuner.sim.scenarios import build_suite
 from tuner.optimize.run import run_study
+from tuner.sim.scenarios import build_suite
 
 State = optuna.trial.TrialState
 

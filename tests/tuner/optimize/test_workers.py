@@ -16,8 +16,8 @@ import threading
 import time
 import uuid
 from collections import Counter
-from functools import lru_cache
 from collections.abc import Iterator
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -26,15 +26,15 @@ import pytest
 from mlflow import MlflowClient
 
 from search_spaces import paper_default_params
-from tuner.optimize import objective as objective_module
-from tuner.optimize import study as study_module
-from tuner.optimize import run as tuning
 from tuner.errors import StudyError
+from tuner.optimize import objective as objective_module
+from tuner.optimize import run as tuning
+from tuner.optimize import study as study_module
 from tuner.optimize.config import StudyConfig, split_scenarios
+from tuner.optimize.run import run_study
 from tuner.optimize.storage import open_storage
 from tuner.optimize.study import create_or_load
 from tuner.sim.scenarios import build_suite
-from tuner.optimize.run import run_study
 
 #: One xdist worker runs this module (``make test``: ``--dist loadgroup``): its
 #: multi-process studies share the one PostgreSQL server.
@@ -67,7 +67,7 @@ def _env(**extra: str) -> dict[str, str]:
     return {**os.environ, "PYTHONUNBUFFERED": "1", **extra}
 
 
-@lru_cache(maxsize=None)
+@cache
 def _storage(url: str) -> optuna.storages.BaseStorage:
     """One storage (one connection pool) per URL for the whole module; polls reuse it.
 

@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tuner.report.plots import algorithm_colour, plot_data_profiles, plot_search_paths
 from tuner.eval.profiles import DEFAULT_SCORE_BOUNDS_AU, PAPER_ORDER
+from tuner.report.plots import algorithm_colour, plot_data_profiles, plot_search_paths
 
 
 def _results(seed: int = 0) -> pd.DataFrame:

@@ -9,8 +9,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "eval"))
 from test_profiles import _tiny  # noqa: E402
 
-from tuner.report.benchmark import paper_tables
 from tuner.eval.profiles import summary_table
+from tuner.report.benchmark import paper_tables
 from tuner.report.tables import paper_tables_markdown
 
 

@@ -10,8 +10,6 @@ import pytest
 from algorithms import make_aligner
 from algorithms.array_stage import ChannelView, channel_u_um
 from algorithms.errors import StageLimitError
-from tuner.sim.probe_card import MeterNoise, SimulatedStage
-from tuner.sim.synthetic import BUNDLED_SPECS, clean_power_w
 from tuner.sim.array_card import (
     ArrayDie,
     ArrayDieSpec,
@@ -20,7 +18,9 @@ from tuner.sim.array_card import (
     die_from_scenario,
     make_die,
 )
+from tuner.sim.probe_card import MeterNoise, SimulatedStage
 from tuner.sim.scenarios import Scenario
+from tuner.sim.synthetic import BUNDLED_SPECS, clean_power_w
 
 
 def plane_die(rotation_rad: float, pairs=None, channels: int = 8) -> ArrayDie:

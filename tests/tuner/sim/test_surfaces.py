@@ -11,8 +11,8 @@ from scipy.interpolate import RBFInterpolator
 
 import tuner.sim.scenarios as scenarios
 import tuner.sim.surfaces as surfaces
-from tuner.sim.scans import Scan
 from tuner.errors import UnknownScenarioError
+from tuner.sim.scans import Scan
 from tuner.sim.scenarios import build_suite, get_scenario, windows
 from tuner.sim.surfaces import (
     CACHE_ENV_VAR,

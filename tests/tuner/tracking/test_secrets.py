@@ -19,9 +19,9 @@ import logging
 import os
 import re
 import uuid
-from urllib.parse import unquote
 from pathlib import Path
 from typing import Any
+from urllib.parse import unquote
 
 import optuna
 import pytest
@@ -29,16 +29,15 @@ import yaml
 from mlflow import MlflowClient
 
 from algorithms.errors import AligntuneError
-
 from tuner.cli.args import one_line
 from tuner.cli.main import main
 from tuner.export import export_all, export_trial
-from tuner.sim.scans import bundled_scans_dir
 from tuner.optimize.config import StudyConfig
+from tuner.optimize.run import run_study
 from tuner.optimize.storage import open_storage
+from tuner.sim.scans import bundled_scans_dir
 from tuner.tracking.tracker import Tracker
 from tuner.tracking.uris import check_tracking_uri, mask_uri
-from tuner.optimize.run import run_study
 
 SECRET = "hunter2"
 PG_HOST, PG_PORT = "127.0.0.1", 5432

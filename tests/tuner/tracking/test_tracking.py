@@ -14,14 +14,14 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from tuner.cli.compare import add_parser, cmd_compare, markdown_table
+from tuner.errors import TrackingError
 from tuner.tracking import provenance as tracking
 from tuner.tracking import tags as T
 from tuner.tracking import tracker as tracker_module
-from tuner.cli.compare import add_parser, cmd_compare, markdown_table
-from tuner.tracking.compare import COMPARE_COLUMNS, compare_runs
 from tuner.tracking.benchmark_run import BenchmarkRun, log_benchmark_run
+from tuner.tracking.compare import COMPARE_COLUMNS, compare_runs
 from tuner.tracking.tracker import Tracker
-from tuner.errors import TrackingError
 from tuner.tracking.uris import mask_uri, resolve_tracking_uri
 
 _REAL_GIT = tracking._git
