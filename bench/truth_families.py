@@ -78,9 +78,15 @@ def main() -> int:
         results = results.join(window_classes(args.scans, truth), on="scenario_id")
         windows = results["scenario_id"].nunique()
         print(f"\n## truth = {truth}: {windows} windows of {len(family)} scans")
+        lit_only = results[results["window_class"] == "lit"]
+        per_family = lit_only.drop_duplicates("scenario_id")["family"].value_counts()
         for regime in sorted(results["regime"].unique()):
-            print(f"\n### {regime}: success (%) per family, mean time (a.u.) and steps\n")
+            print(f"\n### {regime}: success (%) per family, mean time (a.u.) and steps, "
+                  "all windows\n")
             print(family_table(results, regime))
+            print(f"\n### {regime}: the same on lit windows only "
+                  f"({', '.join(f'{f} {n}' for f, n in sorted(per_family.items()))})\n")
+            print(family_table(lit_only, regime))
         mine = results[(results["algorithm"] == args.aligner)
                        & (results["regime"] == results["regime"].iloc[0])]
         counts = mine["window_class"].value_counts().to_dict()
