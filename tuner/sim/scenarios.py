@@ -26,6 +26,7 @@ from tuner.sim.surfaces import (
     default_cache_dir,
 )
 from tuner.sim.world import MANIFEST_NAME
+from tuner.sim.world_files import manifest_specs
 
 #: Window size and sliding step, in volts (paper 3.3.2).
 WINDOW_V = 120
@@ -133,8 +134,6 @@ def _truth_specs(directory: Path, truth: str, names: list[str]) -> tuple[dict, s
     """
     if truth not in TRUTH_SOURCES:
         raise ValueError(f"truth {truth!r} is not one of {', '.join(TRUTH_SOURCES)}")
-    from tuner.sim.world_files import manifest_specs
-
     specs = manifest_specs(directory) if truth == "generator" else None
     if specs is None:
         return {}, "scan"

@@ -1,8 +1,10 @@
 """Ground-truth surfaces (paper section 3.3.1) and their on-disk cache.
 
 A measured scan is centred on the 240 x 240 V global domain, fitted with a
-multiquadric RBF and evaluated on a 1 V grid (:func:`reconstruct`). The
-windows cut from a surface are :mod:`tuner.sim.scenarios`.
+multiquadric RBF and evaluated on a 1 V grid (:func:`reconstruct`). A scan of a
+generated world can instead take the generator's noise-free landscape of its
+die over the same grid (:func:`render_truth`). The windows cut from a surface
+are :mod:`tuner.sim.scenarios`.
 
 Kernel parametrisation. The paper's basis is ``phi(r) = sqrt(r**2 + eps**2)``
 with ``eps = 0.01`` in normalised units (coordinates divided by 240 V). SciPy's
