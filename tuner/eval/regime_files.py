@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from algorithms.base import validation_message
 from algorithms.files import atomic_write_text
@@ -66,18 +66,6 @@ class RegimeFile(BaseModel):
     seconds_per_au: float | None = Field(None, gt=0.0, le=1e6, allow_inf_nan=False)
     source: str | None = None
     calibration: dict[str, Any] | None = None
-
-    @field_validator("name")
-    @classmethod
-    def _not_builtin(cls, name: str) -> str:
-        from tuner.eval.regimes import REGIMES
-
-        if name.split("@", 1)[0] in REGIMES:
-            raise ValueError(
-                f"{name!r} is a built-in regime; expected a name of your own "
-                f"(not {', '.join(REGIMES)})"
-            )
-        return name
 
 
 def is_regime_file(name: str) -> bool:

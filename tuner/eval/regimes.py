@@ -192,6 +192,22 @@ def get_regime(name: str) -> Regime:
                   regime.hysteresis, margin_v)
 
 
+def refuse_builtin_name(data: Any, source: str) -> Any:
+    """``data`` (a :class:`~tuner.eval.regime_files.RegimeFile`) unless it takes a built-in name.
+
+    Raises:
+        RegimeFileError: the file's ``name`` is one of :data:`REGIMES` (or ``NAME@M``).
+    """
+    from tuner.errors import RegimeFileError
+
+    if data.name.split("@", 1)[0] in REGIMES:
+        raise RegimeFileError(
+            f"{source}: name={data.name!r} is a built-in regime; expected a name of your own "
+            f"(not {', '.join(REGIMES)})"
+        )
+    return data
+
+
 def regime_from_file(path: str) -> Regime:
     """The regime a regime file describes (its ``source`` is the path).
 
@@ -200,7 +216,7 @@ def regime_from_file(path: str) -> Regime:
     """
     from tuner.eval.regime_files import read_regime_file
 
-    data = read_regime_file(path)
+    data = refuse_builtin_name(read_regime_file(path), str(path))
     return Regime(data.name, data.slew_v_per_s, data.settle_s, data.hysteresis,
                   data.margin_v if data.hysteresis == "approach" else 0.0,
                   seconds_per_au=data.seconds_per_au, source=str(path))
@@ -319,7 +335,8 @@ def config_regime(name: str, provenance: Mapping[str, Any]) -> Regime:
 
     recorded = provenance.get("regime_file")
     if isinstance(recorded, Mapping) and recorded.get("name") == name and not is_regime_file(name):
-        data = parse_regime_file(dict(recorded), "the config's provenance regime_file")
+        source = "the config's provenance regime_file"
+        data = refuse_builtin_name(parse_regime_file(dict(recorded), source), source)
         return Regime(data.name, data.slew_v_per_s, data.settle_s, data.hysteresis,
                       data.margin_v if data.hysteresis == "approach" else 0.0,
                       seconds_per_au=data.seconds_per_au)

@@ -165,3 +165,4 @@ def test_a_study_on_a_regime_file_is_named_and_scored_by_its_constants(tmp_path:
     assert attr["regime_file"]["name"] == "my-prober"
     assert attr["regime_file"]["source"] == "hand-written for a test"
     assert _regime_file_attr(REGIMES["HS-H"]) == {}
+
