@@ -10,8 +10,10 @@ FORBIDDEN = ("tuner", "search_spaces", "optuna", "mlflow", "pandas", "matplotlib
 
 
 def test_algorithms_imports_none_of_the_tuning_stack() -> None:
+    # Every aligner module imported (the registry is lazy): the BO ones bring BoTorch.
     code = (
         "import json, sys, algorithms; "
+        "[algorithms.REGISTRY[name] for name in algorithms.REGISTRY]; "
         "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))"
     )
     out = subprocess.run(

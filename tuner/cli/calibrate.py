@@ -73,11 +73,13 @@ def _check_args(args: argparse.Namespace) -> None:
     if args.hysteresis == "approach" and args.margin_v is None:
         raise CliError("--hysteresis approach needs --margin-v M (the approach margin in V)")
     from tuner.eval.regime_files import parse_regime_file
+    from tuner.eval.regimes import refuse_builtin_name
 
     # The name and conversion before any move: a bad one must not cost a calibration run.
-    parse_regime_file({"name": args.name, "slew_v_per_s": 1.0, "settle_s": 0.0,
-                       "hysteresis": "compensated", "seconds_per_au": args.seconds_per_au},
-                      "calibrate --name/--seconds-per-au")
+    source = "calibrate --name/--seconds-per-au"
+    refuse_builtin_name(parse_regime_file(
+        {"name": args.name, "slew_v_per_s": 1.0, "settle_s": 0.0, "hysteresis": "compensated",
+         "seconds_per_au": args.seconds_per_au}, source), source)
 
 
 def _measure_bench(args: argparse.Namespace) -> tuple[list[Any], str, float]:
