@@ -10,7 +10,8 @@ best of the 13 observations (paper Algorithm 4 lines 1-9).
 The order of the X sweep (``seed_x_order``): the listings write its values as a
 set, ``V_x in {0, 20, ..., 120}``; ``"set_display"`` visits them in the order
 Python iterates such a set (for the paper's grid 0, 80, 100, 20, 40, 120, 60 V),
-``"listed"`` in the order of ``seed_grid_v`` (ascending by default). The paper's times for the three seeded aligners
+``"listed"`` in the order of ``seed_grid_v`` (ascending by default). The paper's
+times for the three seeded aligners
 match the set order (docs/benchmark/fidelity.md), so their defaults use it.
 The Y sweep (``seed_y_order``) is the grid less the crossing point: ``"listed"``
 in grid order (the gradient methods' paper timing), or ``"set_difference"`` in

@@ -99,7 +99,10 @@ class RobustFitParams(PeakFitParams):
         4.0, gt=0.0, le=60.0, description="Initial trust radius (V) of the solver rung."
     )
     solver_final_radius_v: float = Field(
-        0.5, gt=0.0, le=10.0, description="Final trust radius (V) of the solver (local phase, rungs)."
+        0.5,
+        gt=0.0,
+        le=10.0,
+        description="Final trust radius (V) of the solver (local phase, rungs).",
     )
     rung_solver_steps: int = Field(
         12, ge=0, le=200, description="Measurements of the solver rung (0: off; else >= 4)."

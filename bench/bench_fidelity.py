@@ -64,8 +64,10 @@ def _seed_y_descending(moves_v: np.ndarray) -> np.ndarray:
 
 #: Python's iteration order of the seed's axis values as sets (``set(grid)``, and
 #: ``set(grid) - {60}`` for the Y arm), as indices into the sorted values.
-_SET_ORDER_X = [0, 4, 5, 1, 2, 6, 3]  # {0, 20, ..., 120} built item by item: 0, 80, 100, 20, 40, 120, 60
-_FROZENSET_ORDER_X = [0, 5, 2, 4, 1, 6, 3]  # for v in {0, 20, ..., 120}: 0, 100, 40, 80, 20, 120, 60
+# {0, 20, ..., 120} built item by item: 0, 80, 100, 20, 40, 120, 60
+_SET_ORDER_X = [0, 4, 5, 1, 2, 6, 3]
+# for v in {0, 20, ..., 120}: 0, 100, 40, 80, 20, 120, 60
+_FROZENSET_ORDER_X = [0, 5, 2, 4, 1, 6, 3]
 _SET_ORDER_Y = [0, 4, 2, 3, 1, 5]  # {0, 20, 40, 80, 100, 120}: 0, 100, 40, 80, 20, 120
 
 

@@ -167,7 +167,9 @@ def main() -> None:
     if "elliptic" in sets:
         with tempfile.TemporaryDirectory() as folder:
             for spec in elliptic_specs(args.narrow_scans, args.narrow_seed):
-                write_scan(generate_scan(spec, seed=args.narrow_seed), Path(folder) / f"{spec.name}.csv")
+                write_scan(
+                    generate_scan(spec, seed=args.narrow_seed), Path(folder) / f"{spec.name}.csv"
+                )
             elliptic = build_suite(folder)
         ev = evaluate(configs, elliptic, EvaluationSettings(regimes=regimes))
         tables.append(summarise(ev.results, "elliptic"))

@@ -67,7 +67,10 @@ def bench_pairs(scenario: Scenario) -> None:
     print(f"move_to+measure, SimulatedStage (no noise): {ours_s * 1e9:8.0f} ns/pair")
     print(f"move_to+measure, SimulatedStage (noise):    {noisy_s * 1e9:8.0f} ns/pair")
     print(f"move_to+measure, RegularGridInterpolator:   {base_s * 1e9:8.0f} ns/pair (baseline)")
-    print(f"speed-up vs baseline: {base_s / ours_s:.1f}x (noise-free), {base_s / noisy_s:.1f}x (noisy)")
+    print(
+        f"speed-up vs baseline: {base_s / ours_s:.1f}x (noise-free), "
+        f"{base_s / noisy_s:.1f}x (noisy)"
+    )
 
 
 def bench_suite() -> Scenario:
@@ -85,8 +88,14 @@ def bench_suite() -> Scenario:
         memo_s = time.perf_counter() - start
     print(f"bundled suite: {len(suite)} scenarios")
     print(f"  cold (reconstruct + write cache): {cold_s * 1e3:8.1f} ms")
-    print(f"  disk cache (new process memo):    {disk_s * 1e3:8.1f} ms  ({cold_s / disk_s:.1f}x faster)")
-    print(f"  in-process memo:                  {memo_s * 1e3:8.3f} ms  ({cold_s / memo_s:.0f}x faster)")
+    print(
+        f"  disk cache (new process memo):    {disk_s * 1e3:8.1f} ms  "
+        f"({cold_s / disk_s:.1f}x faster)"
+    )
+    print(
+        f"  in-process memo:                  {memo_s * 1e3:8.3f} ms  "
+        f"({cold_s / memo_s:.0f}x faster)"
+    )
     return suite[4]
 
 

@@ -85,7 +85,9 @@ def main() -> int:
             (root / f"run-{n}").mkdir()
             seconds, n_train, n_held = trial_seconds(suites[n], root / f"run-{n}", args.trials)
             rows.append((f"8 + {n}", n_train, n_held, seconds))
-    print("| suite | training scenarios | held-out scenarios | median trial s | ratio to baseline |")
+    print(
+        "| suite | training scenarios | held-out scenarios | median trial s | ratio to baseline |"
+    )
     print("|---|---:|---:|---:|---:|")
     for label, n_train, n_held, seconds in rows:
         print(f"| {label} | {n_train} | {n_held} | {seconds:.3f} | {seconds / base_s:.2f} |")

@@ -95,7 +95,7 @@ def fit(feats, paper) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--markdown", action="store_true")
-    args = parser.parse_args()
+    parser.parse_args()  # --help, and refuses unknown arguments
     feats = mean_features()
     result = fit(feats, paper_tables())
     print(json.dumps(result["constants"], indent=2))

@@ -75,7 +75,10 @@ def render(out: Path = DEFAULT_OUT) -> Path:
         scan = read_scan(folder / f"{spec.name}.csv")
         image = plot_panel(ax, scan, spec)
         fig.colorbar(image, ax=ax, shrink=0.85, label="power (dBm)")
-    fig.suptitle("Bundled synthetic loopback scans (31 x 31 at 4 V; + = spec peak; white: 30/60/80/95 % of max, linear)")
+    fig.suptitle(
+        "Bundled synthetic loopback scans (31 x 31 at 4 V; + = spec peak; "
+        "white: 30/60/80/95 % of max, linear)"
+    )
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out

@@ -1,10 +1,11 @@
 """Export a tuned trial as a versioned aligner config with provenance.
 
 :func:`export_trial` opens an Optuna study written by :mod:`tuner.optimize.study`, picks
-its best COMPLETE trial (:func:`~tuner.optimize.study.best_trial`) (or a named one), writes the trial's full aligner
-params as an :mod:`algorithms.config` file (atomically, never over an existing
-file unless forced), and logs the file as an artifact on the trial's MLflow run
-(tags ``aligntune.exported=true``, ``aligntune.export_path``).
+its best COMPLETE trial (:func:`~tuner.optimize.study.best_trial`) (or a named one),
+writes the trial's full aligner params as an :mod:`algorithms.config` file
+(atomically, never over an existing file unless forced), and logs the file as an
+artifact on the trial's MLflow run (tags ``aligntune.exported=true``,
+``aligntune.export_path``).
 Before writing, the export gate (:mod:`tuner.optimize.gate`) runs the trial and
 the paper defaults on the same held-out scenarios, seeds and noise draws (or
 ``against``), and gives a paired verdict (``better``, ``no_evidence``, ``worse``)

@@ -265,7 +265,8 @@ class BenchConfig(_Frozen):
                 hard = self.piezo.hard_limit_controller
                 unit = self.piezo.unit
                 if not 0.0 <= controller_v <= hard:
-                    field = "hard_limit_v" if unit == "V" and self.piezo.driver == "visa" else "hard_limit"
+                    visa_volts = unit == "V" and self.piezo.driver == "visa"
+                    field = "hard_limit_v" if visa_volts else "hard_limit"
                     raise ValueError(
                         f"axes.{axis_name}.{key}={getattr(axis, key)} V maps to "
                         f"{controller_v:g} controller {unit}, outside 0-{hard:g} {unit} "
@@ -311,7 +312,11 @@ def bench_from_mapping(data: object, source: str = "<bench>") -> BenchConfig:
             f"got {type(data).__name__}"
         )
     version = data.get("schema_version", BENCH_SCHEMA_VERSION)
-    if isinstance(version, int) and not isinstance(version, bool) and version > BENCH_SCHEMA_VERSION:
+    if (
+        isinstance(version, int)
+        and not isinstance(version, bool)
+        and version > BENCH_SCHEMA_VERSION
+    ):
         raise ConfigError(
             f"{source}: schema_version {version} is newer than this aligntune understands "
             f"({BENCH_SCHEMA_VERSION}); upgrade aligntune to load it"

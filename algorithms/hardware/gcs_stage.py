@@ -1,4 +1,5 @@
-"""A :class:`~algorithms.stage.Stage` over a PI piezo controller (GCS, through PIPython) and a power meter.
+"""A :class:`~algorithms.stage.Stage` over a PI piezo controller (GCS, through PIPython)
+and a power meter.
 
 The piezo is driven with PIPython's own client: :class:`pipython.GCSDevice` over its
 TCP gateway :class:`~pipython.pidevice.interfaces.pisocket.PISocket` (no vendor

@@ -316,7 +316,9 @@ class VisaStage:
                 raise _Garbled("expected a voltage in brackets such as '[  24.7]'")
             value_v = float(match.group(1))
             if not -tolerance_v <= value_v <= controller_max_v + tolerance_v:
-                raise _Garbled(f"{value_v:g} V is outside the controller's 0-{controller_max_v:g} V")
+                raise _Garbled(
+                    f"{value_v:g} V is outside the controller's 0-{controller_max_v:g} V"
+                )
             return value_v
 
         return self._query("piezo", f"{channel}voltage?", parse)
@@ -342,7 +344,8 @@ class VisaStage:
             if abs(readback_v - controller_v) > tolerance_v:
                 raise StageFaultError(
                     f"{self._name('piezo')}: command '{channel}voltage?' answered "
-                    f"[{readback_v:6.1f}] after '{channel}voltage={controller_v:.3f}' (axis {name}); "
+                    f"[{readback_v:6.1f}] after '{channel}voltage={controller_v:.3f}' "
+                    f"(axis {name}); "
                     f"expected within {tolerance_v:g} V of the setpoint"
                 )
             readbacks.append(readback_v)

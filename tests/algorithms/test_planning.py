@@ -53,7 +53,9 @@ def test_under_approach_the_planner_is_the_exact_optimum() -> None:
     batch = np.array([(66.0, 94.0), (34.0, 66.0), (66.0, 66.0), (50.0, 80.0)])
     start = (80.0, 120.0)
     order = plan_order(batch, start, APPROACH)
-    costs = [order_cost_s(batch, perm, start, APPROACH) for perm in itertools.permutations(range(4))]
+    costs = [
+        order_cost_s(batch, perm, start, APPROACH) for perm in itertools.permutations(range(4))
+    ]
     assert order_cost_s(batch, order, start, APPROACH) == pytest.approx(min(costs), rel=1e-12)
 
 

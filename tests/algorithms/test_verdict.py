@@ -94,7 +94,9 @@ def test_no_reading_or_all_equal_readings_are_no_light() -> None:
 
 def test_stroke_edge_suggests_the_recentring_coarse_move() -> None:
     assert stroke_edge((120.0, 60.0), BOUNDS_V) == (True, 7.5, 0.0)
-    assert stroke_edge((0.2, 119.8), BOUNDS_V) == (True, pytest.approx(-7.475), pytest.approx(7.475))
+    assert stroke_edge((0.2, 119.8), BOUNDS_V) == (
+        True, pytest.approx(-7.475), pytest.approx(7.475)
+    )
     assert stroke_edge((60.0, 1.0), BOUNDS_V) == (False, 0.0, 0.0)
 
 

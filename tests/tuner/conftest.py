@@ -29,7 +29,9 @@ def scans(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def postgres() -> str:
-    """The bare PostgreSQL URL (no driver named); skip without a server, fail without one under CI."""
+    """The bare PostgreSQL URL (no driver named); skip without a server, fail without one
+    under CI.
+    """
     assert POSTGRES_URL.startswith("postgresql://"), "the point is a URL naming no driver"
     try:
         open_storage(POSTGRES_URL)

@@ -1,1 +1,3 @@
-"""The ``aligntune`` command line: one module per command group (:mod:`tuner.cli.main` is the entry)."""
+"""The ``aligntune`` command line: one module per command group
+(:mod:`tuner.cli.main` is the entry).
+"""

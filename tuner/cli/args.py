@@ -105,7 +105,9 @@ def finite_non_negative_float(text: str) -> float:
 
 
 def comma_list(text: str) -> list[str]:
-    """An argparse type: ``a, b,c`` -> ``["a", "b", "c"]`` (empty items dropped, none at all refused)."""
+    """An argparse type: ``a, b,c`` -> ``["a", "b", "c"]`` (empty items dropped, none at
+    all refused).
+    """
     items = [item.strip() for item in text.split(",") if item.strip()]
     if not items:
         raise argparse.ArgumentTypeError(f"{text!r} names nothing; expected comma-separated names")
@@ -129,7 +131,9 @@ def add_truth_option(p: argparse.ArgumentParser) -> None:
 
 
 def number_pair(text: str, convert: Callable[[str], T], expected: str) -> tuple[T, T]:
-    """Two comma-separated numbers, ``convert`` ed; else an argparse error ending in ``expected``."""
+    """Two comma-separated numbers, ``convert`` ed; else an argparse error ending in
+    ``expected``.
+    """
     try:
         first, second = (convert(p) for p in text.split(","))
     except ValueError:

@@ -1,4 +1,5 @@
-"""``aligntune emulate`` (the card on a TCP port) and ``aligntune align --bench`` (real instruments).
+"""``aligntune emulate`` (the card on a TCP port) and ``aligntune align --bench``
+(real instruments).
 
 :func:`add_parsers` registers ``emulate`` and adds ``--bench``, ``--dry-run`` and
 ``--plan-moves`` to the existing ``align`` command (``--bench`` joins the
@@ -59,7 +60,8 @@ def cmd_emulate(args: argparse.Namespace) -> int:
             "expected a free local port (--port)"
         ) from None
     try:  # the banner inside: a Ctrl-C right after a client read it still stops cleanly
-        print(f"emulating {scenario.scenario_id} at {emulator.resource} ({args.piezo} piezo controller and "
+        print(f"emulating {scenario.scenario_id} at {emulator.resource} "
+              f"({args.piezo} piezo controller and "
               f"power meter on one port); faults: {', '.join(args.fault or []) or 'none'}; "
               f"physics: {physics.name} ({args.regime}); motion: "
               f"{_latency_text(latency)}; Ctrl-C stops", flush=True)
@@ -263,8 +265,12 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_emulate)
 
 
-def add_align_options(align: argparse.ArgumentParser, where: argparse._MutuallyExclusiveGroup) -> None:
-    """Add ``--bench`` (to the ``--scan``/``--scenario`` choice), ``--dry-run`` and ``--plan-moves``."""
+def add_align_options(
+    align: argparse.ArgumentParser, where: argparse._MutuallyExclusiveGroup
+) -> None:
+    """Add ``--bench`` (to the ``--scan``/``--scenario`` choice), ``--dry-run``
+    and ``--plan-moves``.
+    """
     where.add_argument("--bench", type=Path,
                        help="bench YAML: run on VISA instruments (docs/benches/*.yaml)")
     align.add_argument("--dry-run", action="store_true",
@@ -276,7 +282,9 @@ def add_align_options(align: argparse.ArgumentParser, where: argparse._MutuallyE
                        help=f"moves checked before a bench run (default {DEFAULT_PLAN_MOVES})")
 
 
-def align_dispatch(simulated: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+def align_dispatch(
+    simulated: Callable[[argparse.Namespace], int],
+) -> Callable[[argparse.Namespace], int]:
     """The ``align`` handler: ``--bench`` runs on instruments, anything else on ``simulated``."""
 
     def dispatch(args: argparse.Namespace) -> int:

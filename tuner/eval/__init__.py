@@ -1,1 +1,3 @@
-"""From runs to numbers: timing regimes, evaluation (runs -> result rows), data profiles and scores."""
+"""From runs to numbers: timing regimes, evaluation (runs -> result rows), data profiles
+and scores.
+"""

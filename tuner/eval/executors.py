@@ -122,7 +122,8 @@ class Executor(ABC):
     ) -> Iterator[tuple[Any, Any]]:
         """The engine's part of :meth:`map_unordered` (keys already checked unique)."""
 
-    def close(self) -> None:
+    # A no-op by default on purpose: engines without resources need not override it.
+    def close(self) -> None:  # noqa: B027
         """Release the workers or the connection (a no-op by default)."""
 
     def __enter__(self) -> Executor:

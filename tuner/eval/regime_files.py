@@ -97,7 +97,11 @@ def parse_regime_file(data: object, source: str = "<regime>") -> RegimeFile:
             f"hysteresis; got {type(data).__name__}"
         )
     version = data.get("schema_version", REGIME_SCHEMA_VERSION)
-    if isinstance(version, int) and not isinstance(version, bool) and version > REGIME_SCHEMA_VERSION:
+    if (
+        isinstance(version, int)
+        and not isinstance(version, bool)
+        and version > REGIME_SCHEMA_VERSION
+    ):
         raise RegimeFileError(
             f"{source}: schema_version {version} is newer than this aligntune understands "
             f"({REGIME_SCHEMA_VERSION}); upgrade aligntune to load it"

@@ -303,7 +303,10 @@ def regimes_json() -> str:
 
 def _public(fields: dict[str, object]) -> dict[str, object]:
     """A regime's fields without the unset optional ones (a.u. conversion, source file)."""
-    return {k: v for k, v in fields.items() if not (k in ("seconds_per_au", "source") and v is None)}
+    return {
+        k: v for k, v in fields.items()
+        if not (k in ("seconds_per_au", "source") and v is None)
+    }
 
 
 def config_regime(name: str, provenance: Mapping[str, Any]) -> Regime:

@@ -55,6 +55,9 @@ def window_class(window_max_w: float, scan_peak_w: float, scan_floor_w: float) -
     """
     if window_max_w >= LIT_FRACTION * scan_peak_w:
         return "lit"
-    if window_max_w < DARK_FRACTION * scan_peak_w and window_max_w < DARK_FLOOR_FACTOR * scan_floor_w:
+    if (
+        window_max_w < DARK_FRACTION * scan_peak_w
+        and window_max_w < DARK_FLOOR_FACTOR * scan_floor_w
+    ):
         return "dark"
     return "ambiguous"

@@ -43,7 +43,9 @@ def make_sampler(name: str, seed: int, multi_objective: bool) -> optuna.samplers
         return optuna.samplers.GPSampler(seed=seed)
     if name == "cmaes":
         if multi_objective:
-            raise StudyError("sampler 'cmaes' is single-objective; expected tpe, gp, random or nsga2")
+            raise StudyError(
+                "sampler 'cmaes' is single-objective; expected tpe, gp, random or nsga2"
+            )
         return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
     if name == "nsga2":
         return optuna.samplers.NSGAIISampler(seed=seed)

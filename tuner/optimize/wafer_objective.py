@@ -122,6 +122,8 @@ class WaferObjective(Objective):
 
 def make_objective(config: StudyConfig, split: Any, tracker: Any = None,
                    parent_run_id: str | None = None) -> Objective:
-    """The study's trial function: :class:`WaferObjective` for a wafer study, else :class:`Objective`."""
+    """The study's trial function: :class:`WaferObjective` for a wafer study,
+    else :class:`Objective`.
+    """
     cls = WaferObjective if config.wafer else Objective
     return cls(config, split, tracker, parent_run_id)

@@ -46,7 +46,9 @@ def _remove_dead_stages(out_dir: Path) -> None:
 
 
 def publish(stage: Path, out_dir: Path) -> None:
-    """Move every file of ``stage`` into ``out_dir`` (replacing same names), marker first and last."""
+    """Move every file of ``stage`` into ``out_dir`` (replacing same names), marker first
+    and last.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     marker = out_dir / INCOMPLETE_MARKER
     marker.write_text("written by aligntune; files are still being moved in\n")

@@ -19,7 +19,8 @@ Layout in MLflow:
 * one run per ``aligntune benchmark`` in experiment ``benchmark``
   (:mod:`tuner.tracking.benchmark_run`).
 
-Tags read by :func:`tuner.tracking.compare.compare_runs` on a trial (falling back to its parent run):
+Tags read by :func:`tuner.tracking.compare.compare_runs` on a trial (falling back to its
+parent run):
 ``aligntune.algorithm``, ``aligntune.regime``, ``aligntune.study`` and
 ``aligntune.direction`` (``maximize``, the default, or ``minimize``).
 """
@@ -179,8 +180,10 @@ class Tracker:
                 pid = parts[2]
                 if not pid.isdigit() or process_identity(int(pid)) == ":".join(parts):
                     continue  # malformed, or still running
-                self.client.set_tag(run.info.run_id, T.FAILURE,
-                                    f"its invocation (pid {pid} on {host}) ended without closing it")
+                self.client.set_tag(
+                    run.info.run_id, T.FAILURE,
+                    f"its invocation (pid {pid} on {host}) ended without closing it",
+                )
                 self.client.set_terminated(run.info.run_id, "KILLED")
                 closed.append(run.info.run_id)
         return closed

@@ -213,4 +213,5 @@ def test_algorithms_import_without_pyvisa() -> None:
     out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
                          timeout=120, env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})
     assert out.returncode == 0, out.stderr
-    assert "pyvisa is not installed; install the extra: pip install 'aligntune[hardware]'" in out.stdout
+    expected = "pyvisa is not installed; install the extra: pip install 'aligntune[hardware]'"
+    assert expected in out.stdout

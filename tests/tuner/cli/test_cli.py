@@ -83,7 +83,8 @@ def test_malformed_csv_is_one_line_and_exit_2(
 def test_bad_arguments_are_one_line_and_exit_2(
     capsys: pytest.CaptureFixture[str], argv: list[str], needle: str, tmp_path: Path
 ) -> None:
-    code, out, err = _run(capsys, *argv, *(["--out", str(tmp_path / "o")] if argv[0] == "benchmark" else []))
+    out_option = ["--out", str(tmp_path / "o")] if argv[0] == "benchmark" else []
+    code, out, err = _run(capsys, *argv, *out_option)
     assert code == 2
     assert len(err.strip().splitlines()) == 1
     assert needle in err

@@ -328,7 +328,8 @@ def test_optuna_logs_no_traceback_for_an_interrupted_trial() -> None:
     handlers = logging.getLogger("optuna").handlers
     assert handlers
     for handler in handlers:
-        assert len([f for f in handler.filters if getattr(f, '__name__', '') == 'no_interrupt']) == 1
+        named = [f for f in handler.filters if getattr(f, '__name__', '') == 'no_interrupt']
+        assert len(named) == 1
         assert not handler.filter(interrupted) and handler.filter(plain)
 
 

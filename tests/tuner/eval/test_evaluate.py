@@ -52,7 +52,9 @@ def test_one_row_per_aligner_regime_scenario(suite: list[Scenario]) -> None:
     per_run = results.groupby(["algorithm", "scenario_id"])
     assert (per_run["steps"].nunique() == 1).all()  # one trace serves every regime
     assert (per_run["final_x"].nunique() == 1).all()
-    wide = results.pivot_table(index=["algorithm", "scenario_id"], columns="regime", values="motion_s")
+    wide = results.pivot_table(
+        index=["algorithm", "scenario_id"], columns="regime", values="motion_s"
+    )
     assert (wide["HS-H"] >= wide["HS-NH"] - 1e-12).all()
     assert (wide["LS-NH"] > wide["HS-NH"]).all()
     assert (results["success"] == (results["accuracy"] >= 0.95)).all()

@@ -124,4 +124,7 @@ def test_the_main_process_is_not_guarded() -> None:
     import tuner.eval.lifeline as lifeline
 
     lifeline.guard_spawned_child()
-    assert os.getpid() not in [p for p in lifeline._WATCHED] and os.getppid() not in lifeline._WATCHED
+    assert (
+        os.getpid() not in [p for p in lifeline._WATCHED]
+        and os.getppid() not in lifeline._WATCHED
+    )

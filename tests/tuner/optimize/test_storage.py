@@ -16,12 +16,16 @@ pytestmark = pytest.mark.filterwarnings("ignore:Heartbeat of storage:UserWarning
 
 
 def _plain_storage(url: str) -> optuna.storages.RDBStorage:
-    """Optuna's own storage, without a heartbeat: what a worker killed before its first beat leaves."""
+    """Optuna's own storage, without a heartbeat: what a worker killed before its first
+    beat leaves.
+    """
     return optuna.storages.RDBStorage(url)
 
 
 def _wait_past_grace(storage: optuna.storages.RDBStorage) -> None:
-    """Past the grace period; SQLite's CURRENT_TIMESTAMP has 1 s resolution, hence the extra 1.1 s."""
+    """Past the grace period; SQLite's CURRENT_TIMESTAMP has 1 s resolution, hence the
+    extra 1.1 s.
+    """
     time.sleep(storage.grace_period + 1.1)
 
 

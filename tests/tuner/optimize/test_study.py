@@ -56,7 +56,8 @@ def test_trial_0_runs_the_paper_defaults(tmp_path: Path, scans: Path) -> None:
     outcome = run_study(_config(tmp_path, scans), 2, tracking=False)
     trial0 = outcome.study.trials[0]
     assert trial0.user_attrs["paper_default"] is True
-    assert trial0.user_attrs["aligner_params"] == REGISTRY["fix_grad"].Params().model_dump(mode="json")
+    paper_params = REGISTRY["fix_grad"].Params().model_dump(mode="json")
+    assert trial0.user_attrs["aligner_params"] == paper_params
     assert trial0.value == trial0.user_attrs["train_score"]
     assert 0.0 <= trial0.user_attrs["heldout_score"] <= 1.0
     assert outcome.study.trials[1].user_attrs["paper_default"] is False
@@ -211,7 +212,8 @@ def test_holdout_by_name_and_bad_holdouts(scans: Path) -> None:
     [
         (["--algorithm", "simplex", "--regime", "HS-H", "--trials", "2"], "'simplex'"),
         (["--algorithm", "fix_grad", "--regime", "HS", "--trials", "2"], "'HS'"),
-        (["--algorithm", "fix_grad", "--regime", "HS-H", "--trials", "0"], "expected an integer >= 1"),
+        (["--algorithm", "fix_grad", "--regime", "HS-H", "--trials", "0"],
+         "expected an integer >= 1"),
         (["--algorithm", "fix_grad", "--regime", "HS-H", "--trials", "2", "--sampler", "anneal"],
          "'anneal'"),
         (["--algorithm", "fix_grad", "--regime", "HS-H", "--trials", "2", "--storage",

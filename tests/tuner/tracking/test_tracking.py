@@ -40,7 +40,7 @@ def store(tmp_path_factory: pytest.TempPathFactory) -> str:
     """One migrated SQLite store for the whole module (first use costs seconds)."""
     folder = tmp_path_factory.mktemp("mlflow")
     uri = f"sqlite:///{folder / 'mlflow.db'}"
-    Tracker(uri, "warmup").experiment_id
+    _ = Tracker(uri, "warmup").experiment_id
     return uri
 
 
@@ -111,7 +111,7 @@ def test_artifact_location_beside_sqlite_db(tmp_path: Path) -> None:
 
 def test_unreachable_server_fails_fast_with_masked_uri() -> None:
     with pytest.raises(TrackingError) as info:
-        Tracker("http://alice:secret@127.0.0.1:9", "x").experiment_id
+        _ = Tracker("http://alice:secret@127.0.0.1:9", "x").experiment_id
     message = str(info.value)
     assert "http://alice:***@127.0.0.1:9" in message and "secret" not in message
     assert "\n" not in message and "expected" in message
@@ -123,13 +123,13 @@ def test_unreachable_server_fails_fast_with_masked_uri() -> None:
 )
 def test_malformed_uri_raises_one_line(uri: str, fragment: str) -> None:
     with pytest.raises(TrackingError, match=fragment) as info:
-        Tracker(uri, "x").experiment_id
+        _ = Tracker(uri, "x").experiment_id
     assert "\n" not in str(info.value)
 
 
 def test_sqlite_in_missing_folder(tmp_path: Path) -> None:
     with pytest.raises(TrackingError, match="missing folder"):
-        Tracker(f"sqlite:///{tmp_path / 'no' / 'mlflow.db'}", "x").experiment_id
+        _ = Tracker(f"sqlite:///{tmp_path / 'no' / 'mlflow.db'}", "x").experiment_id
 
 
 def test_provenance_reads_version_and_commit(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -159,7 +159,7 @@ def test_git_output_or_none(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def test_tracker_is_picklable_without_client(store: str) -> None:
     tracker = Tracker(store, "pickled")
-    tracker.experiment_id
+    _ = tracker.experiment_id
     clone = pickle.loads(pickle.dumps(tracker))
     assert clone._client_obj is None
     assert clone.experiment_id == tracker.experiment_id
