@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed-stamp
 #: Every extra the demo and the tests use (the base install alone is the controller's).
 EXTRAS := tune,hardware,cluster,dashboard,dev
 
-.PHONY: demo test test-parallel test-fast mutation bench clean-venv
+.PHONY: demo test lint test-parallel test-fast mutation bench clean-venv
 
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,10 @@ demo: $(STAMP)
 #: has them (PostgreSQL tests stay in one group) for a machine with idle cores.
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+#: ruff over the whole tree (config in pyproject.toml); CI runs it before the tests.
+lint: $(STAMP)
+	$(BIN)/ruff check .
 
 test-parallel: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup

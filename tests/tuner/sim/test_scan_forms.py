@@ -1,4 +1,7 @@
-"""Tests of scans as instruments write them: units from column names, the matrix layout, convert/show."""
+"""Tests of scans as instruments write them.
+
+Units from column names, the matrix layout, ``scans convert`` and ``scans show``.
+"""
 
 from __future__ import annotations
 

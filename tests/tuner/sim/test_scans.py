@@ -1,4 +1,7 @@
-"""Tests of tuner.sim.scans (reading, validation, writing) and tuner.sim.synthetic (the generator)."""
+"""Tests of tuner.sim.scans (reading, validation, writing) and tuner.sim.synthetic.
+
+The synthetic module is the generator of the bundled scans.
+"""
 
 from __future__ import annotations
 
@@ -104,7 +107,9 @@ def test_duplicate_header_column(tmp_path: Path) -> None:
         ("10,-0.5,1e-6", ("line 4", "y '-0.5' V lies outside 0-120 V")),
     ],
 )
-def test_bad_cell_names_line_and_value(tmp_path: Path, row: str, fragments: tuple[str, ...]) -> None:
+def test_bad_cell_names_line_and_value(
+    tmp_path: Path, row: str, fragments: tuple[str, ...]
+) -> None:
     rows = grid_rows()
     path = write_csv(tmp_path, ["x,y,power", *rows[:2], row, *rows[2:]])
     expect_error(path, *fragments)
@@ -276,7 +281,8 @@ def test_bundled_files_exist_parse_and_match_the_generator(tmp_path: Path) -> No
     fresh = write_bundled_scans(tmp_path)
     assert [p.name for p in fresh] == [p.name for p in shipped]
     for new, old in zip(fresh, shipped):
-        assert new.read_bytes() == old.read_bytes(), f"{old.name} is stale: run python -m tuner.sim.synthetic"
+        stale = f"{old.name} is stale: run python -m tuner.sim.synthetic"
+        assert new.read_bytes() == old.read_bytes(), stale
 
 
 def test_ripple_modulates_power_by_its_depth() -> None:

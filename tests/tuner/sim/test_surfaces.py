@@ -1,4 +1,7 @@
-"""Tests of tuner.sim.surfaces and tuner.sim.scenarios: reconstruction, windows, cache, the suite."""
+"""Tests of tuner.sim.surfaces and tuner.sim.scenarios.
+
+Reconstruction, windows, the cache and the suite.
+"""
 
 from __future__ import annotations
 
