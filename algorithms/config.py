@@ -309,6 +309,21 @@ def _check_algorithm(algorithm: Any, source: str) -> str:
     return algorithm
 
 
+#: Parameters added after configs were first exported, with the value an exported config
+#: that lacks them ran with (so an old export keeps its path, not the new default's):
+#: the seed cross's sweep orders came with the paper's set order (docs/benchmark/fidelity.md).
+LEGACY_PARAM_VALUES: dict[str, Any] = {"seed_x_order": "listed", "seed_y_order": "listed"}
+
+
+def _with_legacy_values(algorithm: str, params: Any) -> Any:
+    """``params`` with :data:`LEGACY_PARAM_VALUES` filled in where the aligner has them."""
+    if not isinstance(params, Mapping):
+        return params
+    fields = REGISTRY[algorithm].Params.model_fields
+    legacy = {k: v for k, v in LEGACY_PARAM_VALUES.items() if k in fields and k not in params}
+    return {**params, **legacy} if legacy else params
+
+
 def config_from_mapping(data: Any, source: str = "<config>") -> ConfigFile:
     """Validate a loaded YAML document and return its :class:`ConfigFile`.
 
@@ -332,7 +347,9 @@ def config_from_mapping(data: Any, source: str = "<config>") -> ConfigFile:
     provenance = data.get("provenance") or {}
     if not isinstance(provenance, Mapping):
         raise ConfigError(f"{source}: provenance={provenance!r}: expected a mapping")
-    params = _validate_params(algorithm, data["params"], f"{source}: params")
+    params = _validate_params(
+        algorithm, _with_legacy_values(algorithm, data["params"]), f"{source}: params"
+    )
     return ConfigFile(
         schema_version=version,
         algorithm=algorithm,

@@ -266,3 +266,15 @@ def test_file_errors_name_the_path(tmp_path: Path) -> None:
     path = _file(tmp_path, yaml.safe_dump(data))
     with pytest.raises(ConfigError, match=re.escape(f"{path}: params.initial_step_v='four'")):
         load_config(path)
+
+
+def test_a_config_exported_before_the_seed_orders_keeps_its_listed_path() -> None:
+    from algorithms.config import config_from_mapping
+
+    params = make_aligner("fix_grad").params.model_dump(mode="json")
+    assert params["seed_x_order"] == "set_display"  # today's default (the paper's set order)
+    old = {k: v for k, v in params.items() if k not in ("seed_x_order", "seed_y_order")}
+    data = {"schema_version": 1, "algorithm": "fix_grad", "params": old}
+    assert config_from_mapping(data).params["seed_x_order"] == "listed"
+    data["params"] = params
+    assert config_from_mapping(data).params["seed_x_order"] == "set_display"
