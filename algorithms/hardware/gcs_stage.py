@@ -96,22 +96,6 @@ class GcsStage(VisaStage):
             raise
         return self
 
-    def _open_resource_manager(self) -> None:
-        if self._rm is not None:
-            return
-        try:
-            import pyvisa
-        except ImportError:
-            raise StageFaultError(
-                "pyvisa is not installed; install the extra: pip install 'aligntune[hardware]'"
-            ) from None
-        try:
-            self._rm = pyvisa.ResourceManager(self.bench.visa_library)
-        except (OSError, ValueError) as exc:
-            raise StageFaultError(
-                f"cannot load VISA library {self.bench.visa_library!r}: {exc}"
-            ) from None
-
     def _open_gcs(self) -> None:
         config = self._gcs_config
         try:

@@ -107,25 +107,34 @@ class VisaStage:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def _open_resource_manager(self) -> None:
+        """The VISA resource manager, made once (pyvisa is imported here: extra [hardware]).
+
+        Raises:
+            StageFaultError: pyvisa is missing, or its VISA library cannot be loaded.
+        """
+        if self._rm is not None:
+            return
+        try:
+            import pyvisa
+        except ImportError:
+            raise StageFaultError(
+                "pyvisa is not installed; install the extra: pip install 'aligntune[hardware]'"
+            ) from None
+        try:
+            self._rm = pyvisa.ResourceManager(self.bench.visa_library)
+        except (OSError, ValueError) as exc:
+            raise StageFaultError(
+                f"cannot load VISA library {self.bench.visa_library!r}: {exc}"
+            ) from None
+
     def open(self) -> VisaStage:
         """Open both instruments, configure the meter, read the start position.
 
         Raises:
             StageFaultError: an instrument cannot be opened or answers wrongly.
         """
-        if self._rm is None:
-            try:
-                import pyvisa
-            except ImportError:
-                raise StageFaultError(
-                    "pyvisa is not installed; install the extra: pip install 'aligntune[hardware]'"
-                ) from None
-            try:
-                self._rm = pyvisa.ResourceManager(self.bench.visa_library)
-            except (OSError, ValueError) as exc:
-                raise StageFaultError(
-                    f"cannot load VISA library {self.bench.visa_library!r}: {exc}"
-                ) from None
+        self._open_resource_manager()
         try:
             for role in ("piezo", "meter"):
                 self._connect(role)
