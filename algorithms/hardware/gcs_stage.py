@@ -34,7 +34,7 @@ from typing import Any
 
 from algorithms.errors import StageFaultError
 from algorithms.hardware.bench import BenchConfig, GcsPiezoConfig
-from algorithms.hardware.visa_stage import LIMIT_TOLERANCE_V, VisaStage
+from algorithms.hardware.visa_stage import VisaStage
 
 
 class GcsStage(VisaStage):
@@ -219,23 +219,14 @@ class GcsStage(VisaStage):
             if config.on_target_poll_s > 0.0:
                 self._sleep(config.on_target_poll_s)
 
-    def _restore(self) -> str:
-        """Reconnect, move back to the last good position and verify it; say how it went."""
-        good_v = self._position_v
-        where = f"({good_v[0]:.3f}, {good_v[1]:.3f}) V"
-        if not all(
-            axis.min_v - LIMIT_TOLERANCE_V <= v <= axis.max_v + LIMIT_TOLERANCE_V
-            for (_, axis), v in zip(self._axes(), good_v)
-        ):
-            return f"the start position {where} is outside the bench limits: not restored"
-        try:
-            self._close_gcs()
-            self._open_gcs()
-            self._check_servos(switch_on=self._gcs_config.servo_on)
-            self._set_and_verify(good_v)
-        except StageFaultError as exc:
-            return f"restoring the last good position {where} failed: {exc}"
-        return f"stage returned to the last good position {where} (POS? verified)"
+    #: A restored position is read back with POS? (for the restore message).
+    _READBACK = "POS?"
+
+    def _reconnect_piezo(self) -> None:
+        """Close and reopen the GCS connection, then check the servos again."""
+        self._close_gcs()
+        self._open_gcs()
+        self._check_servos(switch_on=self._gcs_config.servo_on)
 
 
 def _why(exc: BaseException) -> str:

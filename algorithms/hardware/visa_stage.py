@@ -405,11 +405,18 @@ class VisaStage:
         ):
             return f"the start position {where} is outside the bench limits: not restored"
         try:
-            self._reconnect("piezo")
+            self._reconnect_piezo()
             self._set_and_verify(good_v)
         except StageFaultError as exc:
             return f"restoring the last good position {where} failed: {exc}"
-        return f"stage returned to the last good position {where} (readback verified)"
+        return f"stage returned to the last good position {where} ({self._READBACK} verified)"
+
+    #: How a restored position is read back, for the restore's message.
+    _READBACK = "readback"
+
+    def _reconnect_piezo(self) -> None:
+        """A fresh piezo connection before the last good position is written back."""
+        self._reconnect("piezo")
 
     @property
     def max_readback_error_v(self) -> float:
