@@ -220,7 +220,7 @@ class GcsStage(VisaStage):
                 self._sleep(config.on_target_poll_s)
 
     #: A restored position is read back with POS? (for the restore message).
-    _READBACK = "POS?"
+    _READBACK_NAME = "POS?"
 
     def _reconnect_piezo(self) -> None:
         """Close and reopen the GCS connection, then check the servos again."""

@@ -409,10 +409,10 @@ class VisaStage:
             self._set_and_verify(good_v)
         except StageFaultError as exc:
             return f"restoring the last good position {where} failed: {exc}"
-        return f"stage returned to the last good position {where} ({self._READBACK} verified)"
+        return f"stage returned to the last good position {where} ({self._READBACK_NAME} verified)"
 
     #: How a restored position is read back, for the restore's message.
-    _READBACK = "readback"
+    _READBACK_NAME = "readback"
 
     def _reconnect_piezo(self) -> None:
         """A fresh piezo connection before the last good position is written back."""
