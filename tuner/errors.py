@@ -69,3 +69,7 @@ class PhysicsConfigError(ConfigError):
 
 class WorldError(AligntuneError, ValueError):
     """A bad world request (unknown family, bad size or seed, a clashing folder)."""
+
+
+class RegistryError(TrackingError, ValueError):
+    """A registered model, version or alias that is missing or badly named, or a refused registration."""

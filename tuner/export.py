@@ -78,6 +78,8 @@ class ExportResult:
         mlflow_run_id: the trial's MLflow run (None when tracking was off).
         artifact_logged: whether the file was logged on that run.
         notes: anything the user should know (skipped MLflow logging, choices made).
+        gate: the export gate's result (None when it did not run).
+        tracking_uri: the MLflow store the trial's run is logged to (None: no run).
     """
 
     path: Path
@@ -90,6 +92,7 @@ class ExportResult:
     artifact_logged: bool = False
     notes: list[str] = field(default_factory=list)
     gate: Any = None
+    tracking_uri: str | None = None
 
     def summary(self) -> str:
         """A few lines for the terminal."""
@@ -282,6 +285,7 @@ def _log_to_mlflow(result: ExportResult, study: optuna.Study, tracking_uri: str 
         result.notes.append("trial has no MLflow run (tracking was off); artifact not logged")
         return
     uri = _tracking_uri(tracking_uri, study)
+    result.tracking_uri = uri
     try:
         log_export(result.mlflow_run_id, result.path, uri)
     except Exception as exc:  # noqa: BLE001 - the file is written; MLflow is secondary

@@ -32,8 +32,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     uri = resolve_tracking_uri(args.tracking_uri)
     table = compare_runs(uri)
+    registered = "" if args.format == "csv" else champions_text(uri, args.format)
     if table.empty:
         print(f"aligntune: no tuned runs in {mask_uri(uri)}", file=sys.stderr)
+        sys.stdout.write(registered)
         return 0
     if args.format == "csv":
         sys.stdout.write(table.to_csv(index=False))
@@ -44,7 +46,22 @@ def cmd_compare(args: argparse.Namespace) -> int:
         text = table.to_string(index=False, float_format=lambda v: f"{v:.4g}")
         sys.stdout.write(text + "\n")
     sys.stdout.write(f"\n{WINNERS_CURSE}\n")
+    sys.stdout.write(registered)
     return 0
+
+
+def champions_text(uri: str, fmt: str) -> str:
+    """Which version holds ``champion`` per registered model (empty when none is registered)."""
+    from tuner.tracking.registry import champions
+    from tuner.tracking.uris import sqlite_path
+
+    path = sqlite_path(uri)
+    frame = champions(uri) if path is None or path.exists() else None
+    if frame is None or frame.empty:
+        return ""
+    text = markdown_table(frame) if fmt == "markdown" else frame.to_string(
+        index=False, float_format=lambda v: f"{v:+.4g}") + "\n"
+    return f"\nregistered models (alias champion; docs/registry.md):\n{text}"
 
 
 def markdown_table(frame: Any) -> str:

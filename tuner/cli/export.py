@@ -34,8 +34,13 @@ def cmd_export(args: argparse.Namespace) -> int:
     from tuner.export import DEFAULT_EXPORT_DIR, export_all, export_trial
     from tuner.tracking.uris import check_tracking_uri
 
+    from tuner.cli import registry
+
+    registry.check_options(args)
     if args.tracking_uri is not None:  # asked for by name: unreachable is an error, not a note
         check_tracking_uri(args.tracking_uri)
+    if args.from_registry is not None:
+        return registry.fetch(args)
     if args.all:
         if args.study_name or args.trial is not None:
             raise CliError(
@@ -63,8 +68,12 @@ def cmd_export(args: argparse.Namespace) -> int:
                               args.require)
     except GateError as exc:  # the table on stdout, then the one-line refusal (exit 2)
         print(getattr(exc, "table", ""))
+        if args.register:
+            raise registry.refused(exc) from None
         raise
     print(result.summary())
+    if args.register:
+        print(registry.register(result, args.tracking_uri))
     if result.gate is not None and result.gate.verdict == "no_evidence":
         print("aligntune: warning: gate verdict no_evidence: exported without evidence that "
               "the tuned config beats the paper default (--require better refuses this)",
@@ -225,6 +234,9 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--require", choices=("no_evidence", "better"), default="no_evidence",
                    help="weakest gate verdict exported: no_evidence (default: refuse only "
                         "'worse', warn on 'no_evidence') or better")
+    from tuner.cli import registry
+
+    registry.add_options(p)
     p.set_defaults(func=cmd_export)
 
 

@@ -48,3 +48,15 @@ OUT_DIR = "aligntune.out_dir"
 VERSION = "aligntune.version"
 GIT_COMMIT = "aligntune.git_commit"
 GIT_DIRTY = "aligntune.git_dirty"
+#: Model-registry tags of a registered version (:mod:`tuner.tracking.registry`).
+GATE_VERDICT = "aligntune.gate_verdict"
+GATE_DIFFERENCE = "aligntune.gate_difference_s_per_die"
+GATE_DIFFERENCE_LOW = "aligntune.gate_difference_ci95_low"
+GATE_DIFFERENCE_HIGH = "aligntune.gate_difference_ci95_high"
+GATE_TUNED = "aligntune.gate_tuned_s_per_die"
+GATE_DEFAULT = "aligntune.gate_default_s_per_die"
+#: Hash of what the gate ran on (scans, seeds, noise, physics, regime, failure cost).
+GATE_BASIS = "aligntune.gate_basis"
+CONFIG_SHA256 = "aligntune.config_sha256"
+#: Why the ``champion`` alias moved to this version, or did not.
+CHAMPION_DECISION = "aligntune.champion_decision"
