@@ -72,4 +72,4 @@ class WorldError(AligntuneError, ValueError):
 
 
 class RegistryError(TrackingError, ValueError):
-    """A registered model, version or alias that is missing or badly named, or a refused registration."""
+    """A registered model, version or alias that is missing or badly named."""

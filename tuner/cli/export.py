@@ -31,10 +31,9 @@ def _window(text: str) -> tuple[int, int]:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """``aligntune export``: one study (best or ``--trial``) or ``--all``."""
+    from tuner.cli import registry
     from tuner.export import DEFAULT_EXPORT_DIR, export_all, export_trial
     from tuner.tracking.uris import check_tracking_uri
-
-    from tuner.cli import registry
 
     registry.check_options(args)
     if args.tracking_uri is not None:  # asked for by name: unreachable is an error, not a note

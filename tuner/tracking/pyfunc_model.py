@@ -19,9 +19,9 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 import mlflow.pyfunc
+import pandas as pd  # loaded by mlflow.pyfunc anyway; MLflow reads predict's type hints
 
 if TYPE_CHECKING:
-    import pandas as pd
     from mlflow.models import ModelSignature
 
 #: Artifact key (and file name) of the config inside the model.
@@ -56,7 +56,7 @@ class AlignerModel(mlflow.pyfunc.PythonModel):
         physics = PhysicsConfig.model_validate(physics) if isinstance(physics, dict) else None
         self._physics = None if physics is None or physics.is_ideal else physics
 
-    def predict(self, context: Any, model_input: Any,
+    def predict(self, context: Any, model_input: pd.DataFrame,
                 params: dict[str, Any] | None = None) -> pd.DataFrame:
         """Run the aligner once per row of ``model_input`` (``scenario_id``, optional ``seed``).
 
@@ -64,8 +64,6 @@ class AlignerModel(mlflow.pyfunc.PythonModel):
             UnknownScenarioError: a scenario id that is not in the suite.
             ValueError: no ``scenario_id`` column.
         """
-        import pandas as pd
-
         from tuner.errors import UnknownScenarioError
         from tuner.eval.runs import EvaluationSettings, run_one
         from tuner.sim.scenarios import build_suite
@@ -92,7 +90,7 @@ class AlignerModel(mlflow.pyfunc.PythonModel):
 
 
 def signature() -> ModelSignature:
-    """Input ``scenario_id`` (+ optional ``seed``), output :data:`OUTPUT_COLUMNS`, param ``scans_dir``."""
+    """In: ``scenario_id`` (optional ``seed``); out: :data:`OUTPUT_COLUMNS`; param ``scans_dir``."""
     from mlflow.models import ModelSignature
     from mlflow.types.schema import ColSpec, ParamSchema, ParamSpec, Schema
 

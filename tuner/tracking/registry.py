@@ -14,11 +14,13 @@ The alias ``champion`` moves to the new version only when its gate is better
 it beats the paper default); with a champion, the new verdict must be ``better``
 too, its gate must have run on the same scans, seeds, noise, physics, regime and
 failure cost (:data:`~tuner.tracking.tags.GATE_BASIS`), and its mean paired
-difference to the paper default (``difference_s_per_die``) must be strictly
-lower than the champion's. Both differences are measured against the same paper
-default runs, so the comparison is of the two configs on the same dies; it is a
-point estimate (no interval between two tuned configs). Otherwise the champion
-stays, and the version's ``aligntune.champion_decision`` tag says why.
+difference to the paper default (``difference_s_per_die``) must be lower than
+the champion's by more than :data:`MIN_GAIN_FRACTION` of the paper default's
+expected seconds per die (a tie, or measured-compute jitter, keeps the
+champion). Both differences are measured against the same paper default runs,
+so the comparison is of the two configs on the same dies; it is a point
+estimate (no interval between two tuned configs). Otherwise the champion stays,
+and the version's ``aligntune.champion_decision`` tag says why.
 
 :func:`fetch_config` reads the config file of a version back byte for byte
 (``NAME@ALIAS``, ``NAME@VERSION``, ``models:/NAME/VERSION``, ``models:/NAME@ALIAS``);
@@ -58,6 +60,9 @@ MODEL_ARTIFACT_DIR = "registered_model"
 GATE_REPORT_FILE = "gate.json"
 GATE_TABLE_FILE = "gate.md"
 PROVENANCE_FILE = "provenance.json"
+#: Least gain over the champion that moves the alias, as a fraction of the paper
+#: default's expected s/die (0.5 %: below it two configs are taken as tied).
+MIN_GAIN_FRACTION = 0.005
 #: Order of the gate's verdicts, best first (``none``: no gate ran).
 VERDICT_RANK = ("better", "no_evidence", "worse", "none")
 _PROGRESS_BAR = "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR"
@@ -117,6 +122,7 @@ class GateSummary:
     verdict: str
     difference_s_per_die: float | None
     basis: str
+    default_s_per_die: float | None = None
 
     @classmethod
     def from_provenance(cls, record: dict[str, Any]) -> GateSummary:
@@ -127,14 +133,15 @@ class GateSummary:
         basis = {k: gate.get(k) for k in ("source", "datasets", "n_scenarios", "failure_cost_s")}
         basis.update({k: record.get(k) for k in _BASIS_KEYS})
         digest = hashlib.sha256(json.dumps(basis, sort_keys=True, default=str).encode())
+        default = gate.get("paper_default") if isinstance(gate.get("paper_default"), dict) else {}
         return cls(str(gate.get("verdict", "none")), _number(gate.get("difference_s_per_die")),
-                   digest.hexdigest()[:16])
+                   digest.hexdigest()[:16], _number(default.get("expected_s_per_die")))
 
     @classmethod
     def from_tags(cls, tags: dict[str, str]) -> GateSummary:
         """From a registered version's tags (``none`` when they are missing)."""
         return cls(tags.get(T.GATE_VERDICT, "none"), _number(tags.get(T.GATE_DIFFERENCE)),
-                   tags.get(T.GATE_BASIS, ""))
+                   tags.get(T.GATE_BASIS, ""), _number(tags.get(T.GATE_DEFAULT)))
 
 
 def _number(value: Any) -> float | None:
@@ -166,11 +173,13 @@ def champion_decision(new: GateSummary, champion: tuple[str, GateSummary] | None
     if new.basis != held.basis or new.difference_s_per_die is None:
         return False, (f"gated on other scans or settings than version {version}, so the two "
                        f"cannot be ranked; {stays}")
-    figures = (f"tuned - paper default {new.difference_s_per_die:+.3f} s/die vs version "
-               f"{version}'s {held.difference_s_per_die:+.3f}")
-    if new.difference_s_per_die < held.difference_s_per_die:
+    margin = MIN_GAIN_FRACTION * abs(new.default_s_per_die or held.default_s_per_die or 0.0)
+    figures = (f"tuned - paper default {new.difference_s_per_die:+.4f} s/die vs version "
+               f"{version}'s {held.difference_s_per_die:+.4f}")
+    if new.difference_s_per_die < held.difference_s_per_die - margin:
         return True, f"gate verdict better and {figures}"
-    return False, f"{figures}: not lower; {stays}"
+    return False, (f"{figures}: not lower by more than {margin:.4f} s/die "
+                   f"({100 * MIN_GAIN_FRACTION:g} % of the paper default's); {stays}")
 
 
 @dataclass

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shutil
 from pathlib import Path
 
 import optuna
@@ -37,9 +38,10 @@ WORSE = {"max_iterations": 1}  # worse: refused
 class Study:
     """A gated fix_grad study (2 held-out scans) whose trials have MLflow runs in SQLite."""
 
-    def __init__(self, folder: Path) -> None:
+    def __init__(self, folder: Path, empty_store: Path) -> None:
         self.folder = folder
         self.storage = f"sqlite:///{folder / 'optuna.db'}"
+        shutil.copyfile(empty_store, folder / "mlflow.db")
         self.uri = f"sqlite:///{folder / 'mlflow.db'}"
         self.client = MlflowClient(self.uri)
         self.experiment = self.client.create_experiment(
@@ -76,9 +78,17 @@ def _cli(*argv: str) -> int:
 
 
 @pytest.fixture(scope="module")
-def registered(tmp_path_factory: pytest.TempPathFactory) -> Study:
+def empty_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A migrated, empty MLflow SQLite store to copy (creating one runs every migration)."""
+    path = tmp_path_factory.mktemp("store") / "mlflow.db"
+    MlflowClient(f"sqlite:///{path}").search_experiments()
+    return path
+
+
+@pytest.fixture(scope="module")
+def registered(tmp_path_factory: pytest.TempPathFactory, empty_store: Path) -> Study:
     """An improving study exported with --register after each of three trials."""
-    study = Study(tmp_path_factory.mktemp("registry"))
+    study = Study(tmp_path_factory.mktemp("registry"), empty_store)
     study.first_run = study.add(REUSE, 5.0)
     assert study.export("v1.yaml", "--register") == 0
     study.second_run = study.add(BOTH, 4.0)
@@ -106,9 +116,9 @@ def test_two_better_exports_make_two_versions_with_champion_on_the_better(
     assert tags["2"][T.STUDY] == "fix_grad-HS-H" and tags["2"][T.TRIAL] == "1"
 
 
-def test_a_refused_gate_registers_nothing(tmp_path: Path,
+def test_a_refused_gate_registers_nothing(tmp_path: Path, empty_store: Path,
                                           capsys: pytest.CaptureFixture[str]) -> None:
-    study = Study(tmp_path)
+    study = Study(tmp_path, empty_store)
     study.add(WORSE, 1.0)
     with pytest.raises(GateError, match="nothing registered") as refused:
         study.export("worse.yaml", "--register")
@@ -163,6 +173,26 @@ print(json.dumps({"rows": frame.to_dict("records"), "torch": "torch" in sys.modu
 """
 
 
+def test_the_champion_loads_as_a_pyfunc_and_predicts_two_scenarios(registered: Study) -> None:
+    import mlflow.pyfunc
+    import pandas as pd
+
+    mlflow.set_tracking_uri(registered.uri)
+    try:
+        model = mlflow.pyfunc.load_model(f"models:/{MODEL}@champion")
+    finally:
+        mlflow.set_tracking_uri(None)
+    ids = ["scan_01_x060_y060", "scan_03_x120_y120"]
+    frame = model.predict(pd.DataFrame({"scenario_id": ids, "seed": [0, 1]}))
+    assert list(frame["scenario_id"]) == ids and list(frame["seed"]) == [0, 1]
+    assert {"final_x", "final_y", "final_power_w", "steps", "time_s", "success",
+            "verdict"} <= set(frame.columns)
+    assert (frame["steps"] > 0).all() and (frame["time_s"] > 0).all()
+    with pytest.raises(Exception, match="expected e.g."):
+        model.predict(pd.DataFrame({"scenario_id": ["scan_99_x000_y000"]}))
+
+
+@pytest.mark.slow
 def test_the_registered_pyfunc_predicts_two_scenarios_without_torch(registered: Study) -> None:
     import json
     import os
@@ -211,11 +241,13 @@ def test_register_needs_study_name_and_from_registry_needs_out(tmp_path: Path) -
 
 
 def test_champion_decision_rules() -> None:
-    better = GateSummary("better", -0.2, "b")
+    better = GateSummary("better", -0.2, "b", 2.0)
     assert champion_decision(better, None)[0]
     assert not champion_decision(GateSummary("no_evidence", -0.5, "b"), None)[0]
-    assert champion_decision(GateSummary("better", -0.3, "b"), ("1", better))[0]
-    assert not champion_decision(GateSummary("better", -0.2, "b"), ("1", better))[0]  # a tie
+    assert champion_decision(GateSummary("better", -0.3, "b", 2.0), ("1", better))[0]
+    assert not champion_decision(GateSummary("better", -0.2, "b", 2.0), ("1", better))[0]
+    tied = champion_decision(GateSummary("better", -0.205, "b", 2.0), ("1", better))
+    assert not tied[0] and "not lower by more than 0.0100 s/die" in tied[1]
     assert not champion_decision(GateSummary("better", -0.9, "other"), ("1", better))[0]
     assert champion_decision(better, ("1", GateSummary("none", None, "")))[0]
 
