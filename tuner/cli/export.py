@@ -30,7 +30,8 @@ def _window(text: str) -> tuple[int, int]:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    """``aligntune export``: one study (best or ``--trial``) or ``--all``."""
+    """``aligntune export``: one study (best or ``--trial``) or ``--all``; registry options
+    (``--register``, ``--from-registry``) in :mod:`tuner.cli.registry`."""
     from tuner.cli import registry
     from tuner.export import DEFAULT_EXPORT_DIR, export_all, export_trial
     from tuner.tracking.uris import check_tracking_uri

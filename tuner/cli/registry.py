@@ -29,6 +29,8 @@ def add_options(p: argparse.ArgumentParser) -> None:
 
 def check_options(args: argparse.Namespace) -> None:
     """Refuse ``--register``/``--from-registry`` with options they do not go with."""
+    args.register = getattr(args, "register", False)  # a Namespace built without these options
+    args.from_registry = getattr(args, "from_registry", None)
     if args.register and args.all:
         raise CliError("--register registers one study's export; expected it with "
                        "--study-name, not --all")

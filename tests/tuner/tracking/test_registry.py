@@ -261,3 +261,14 @@ def test_names_and_references() -> None:
     assert parse_ref(f"models:/{MODEL}@champion") == ModelRef(MODEL, alias="champion")
     with pytest.raises(RegistryError, match="not a number"):
         parse_ref(f"models:/{MODEL}/latest")
+
+
+def test_version_tags_never_hold_a_password() -> None:
+    from tuner.tracking.registry import version_tags
+
+    record = {"study": "s", "trial": 3, "storage": "postgresql://u:hunter2@db.example/optuna",
+              "gate": {"verdict": "better", "difference_s_per_die": -0.2,
+                       "source": "https://u:hunter2@scans.example/set"}}
+    tags = version_tags(record, "0" * 64)
+    assert "hunter2" not in repr(tags) and tags[T.STORAGE] == "postgresql://u:***@db.example/optuna"
+    assert tags[T.GATE_VERDICT] == "better" and tags[T.TRIAL] == "3"
