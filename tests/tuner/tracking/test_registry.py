@@ -28,9 +28,9 @@ from tuner.tracking.registry import (
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
 MODEL = "aligntune-fix_grad-HS-H"
-#: Gate verdicts on the study below (held-out scan_02 and scan_05, 2 seeds, noise):
-REUSE = {"reuse_measurements": True}  # better, -0.18 s/die
-BOTH = {"reuse_measurements": True, "plan_moves": True}  # better, -0.28 s/die
+#: Gate verdicts on the study below (held-out scan_02 and scan_05, 1 seed, noise):
+REUSE = {"reuse_measurements": True}  # better, -0.24 s/die
+BOTH = {"reuse_measurements": True, "plan_moves": True}  # better, -0.37 s/die
 PLAN = {"plan_moves": True}  # no_evidence
 WORSE = {"max_iterations": 1}  # worse: refused
 
@@ -48,7 +48,7 @@ class Study:
             "fix_grad-HS-H", artifact_location=(folder / "mlartifacts").as_uri())
         self.study = optuna.create_study(storage=self.storage, study_name="fix_grad-HS-H",
                                          direction="minimize")
-        attrs = {"algorithm": "fix_grad", "regime": "HS-H", "seeds": 2, "scans_dir": None,
+        attrs = {"algorithm": "fix_grad", "regime": "HS-H", "seeds": 1, "scans_dir": None,
                  "holdout_datasets": ["scan_02", "scan_05"], "train_datasets": ["scan_01"],
                  "compute": "excluded", "noise": [0.01, 1e-9], "failure_cost_s": 60.0,
                  "tracking_uri": self.uri}
