@@ -272,3 +272,16 @@ def test_version_tags_never_hold_a_password() -> None:
     tags = version_tags(record, "0" * 64)
     assert "hunter2" not in repr(tags) and tags[T.STORAGE] == "postgresql://u:***@db.example/optuna"
     assert tags[T.GATE_VERDICT] == "better" and tags[T.TRIAL] == "3"
+
+
+def test_a_trial_without_a_run_is_exported_but_not_registered(tmp_path: Path) -> None:
+    storage = f"sqlite:///{tmp_path / 'o.db'}"
+    study = optuna.create_study(storage=storage, study_name="fix_grad-HS-H")
+    study.set_user_attr("algorithm", "fix_grad")
+    study.set_user_attr("regime", "HS-H")
+    study.add_trial(optuna.trial.create_trial(value=1.0, user_attrs={"aligner_params": {}}))
+    with pytest.raises(RegistryError, match="exported, but not registered: its trial has no "
+                                            "MLflow run") as error:
+        _cli("export", "--study-name", "fix_grad-HS-H", "--storage", storage, "--out",
+             str(tmp_path / "c.yaml"), "--register")
+    assert "\n" not in str(error.value) and (tmp_path / "c.yaml").exists()
