@@ -28,9 +28,8 @@ import optuna
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tuner.cli.main import build_parser  # noqa: E402
-from tuner.cli.tune import _config  # noqa: E402
 from tuner.optimize import objective as objective_module  # noqa: E402
+from tuner.optimize.config import build_study_config  # noqa: E402
 from tuner.optimize.run import run_study  # noqa: E402
 from tuner.sim.world_files import write_tuning_suite  # noqa: E402
 
@@ -45,10 +44,8 @@ def trial_seconds(suite: Path, storage_dir: Path, trials: int) -> tuple[float, i
     Returns:
         (median seconds, training scenarios, held-out scenarios).
     """
-    argv = ["tune", "--algorithm", "fix_grad", "--regime", "HS-H", "--trials", "1",
-            "--pruner", "none", "--storage", f"sqlite:///{storage_dir / 'optuna.db'}",
-            "--no-tracking", "--quiet", "--scans", str(suite)]
-    config = _config(build_parser().parse_args(argv), "fix_grad", "HS-H", None)
+    config = build_study_config("fix_grad", "HS-H", f"sqlite:///{storage_dir / 'optuna.db'}",
+                                production=True, pruner="none", scans_dir=suite)
     run_study(config, 1, tracking=False)  # warm-up: surfaces reconstructed and cached
     outcome = run_study(config, trials, tracking=False)
     done = outcome.study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))[-trials:]

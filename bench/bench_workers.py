@@ -31,7 +31,7 @@ import optuna
 import torch
 
 from search_spaces import paper_default_params
-from tuner.optimize.config import StudyConfig, load_scenarios, split_scenarios
+from tuner.optimize.config import StudyConfig, build_study_config, load_scenarios
 from tuner.optimize.run import run_study
 from tuner.optimize.storage import open_storage
 from tuner.optimize.study import create_or_load
@@ -67,7 +67,7 @@ def _scans(folder: Path) -> Path:
 
 def _prepare(config: StudyConfig, n_trials: int) -> None:
     """Create the study and enqueue ``n_trials`` paper-default trials in all."""
-    split = split_scenarios(load_scenarios(config), config.holdout, config.seed)
+    split = config.fresh_split(load_scenarios(config))
     study = create_or_load(config, split, None)  # enqueues trial 0
     params = paper_default_params(config.algorithm)
     for _ in range(n_trials - 1):
@@ -77,8 +77,8 @@ def _prepare(config: StudyConfig, n_trials: int) -> None:
 def measure(storage: str, scans: Path, algorithm: str, n_trials: int, workers: int) -> Row:
     """Run one fresh study with ``workers`` processes; delete it afterwards."""
     name = f"bench-workers-{workers}-{uuid.uuid4().hex[:8]}"
-    config = StudyConfig(algorithm=algorithm, regime="HS-NH", storage=storage, study_name=name,
-                         scans_dir=scans, holdout=1, compute="fixed", pruner="none")
+    config = build_study_config(algorithm, "HS-NH", storage, study_name=name, scans_dir=scans,
+                                holdout=1, compute="fixed", pruner="none")
     _prepare(config, n_trials)
     try:
         outcome = run_study(config, n_trials, n_workers=workers, tracking=False)

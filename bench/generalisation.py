@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tuner.cli.main import build_parser  # noqa: E402
-from tuner.cli.tune import _config  # noqa: E402
+from tuner.cli.tune import study_config  # noqa: E402
 from tuner.eval.cost import expected_cost  # noqa: E402
 from tuner.eval.evaluate import evaluate  # noqa: E402
 from tuner.optimize.gate import study_settings  # noqa: E402
@@ -68,7 +68,7 @@ def run_one(algorithm: str, regime: str, trials: int, seed: int, world: list, fo
             "--storage", f"sqlite:///{folder / 'optuna.db'}", "--seed", str(seed),
             "--no-tracking", "--quiet", "--truth", truth, *extra]
     args = build_parser().parse_args(argv)
-    config = _config(args, algorithm, regime, None)
+    config = study_config(args, algorithm, regime, None)  # tune's flags -> build_study_config
     started = time.perf_counter()
     if trials:
         study = run_study(config, trials, tracking=False).study

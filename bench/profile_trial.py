@@ -26,7 +26,7 @@ import optuna
 import torch
 
 from search_spaces import paper_default_params
-from tuner.optimize.config import StudyConfig, load_scenarios, split_scenarios
+from tuner.optimize.config import build_study_config, load_scenarios
 from tuner.optimize.objective import Objective
 from tuner.optimize.study import create_or_load
 from tuner.sim.scans import bundled_scans_dir
@@ -56,10 +56,10 @@ def main() -> None:
     try:
         for name in SCANS:
             shutil.copy(bundled_scans_dir() / f"{name}.csv", folder / f"{name}.csv")
-        config = StudyConfig(algorithm=args.algorithm, regime="HS-NH",
-                             storage=f"journal:{folder / 'study.log'}", study_name="profile",
-                             scans_dir=folder, holdout=1, compute="fixed", pruner="none")
-        split = split_scenarios(load_scenarios(config), config.holdout, config.seed)
+        config = build_study_config(args.algorithm, "HS-NH", f"journal:{folder / 'study.log'}",
+                                    study_name="profile", scans_dir=folder, holdout=1,
+                                    compute="fixed", pruner="none")
+        split = config.fresh_split(load_scenarios(config))
         study = create_or_load(config, split, None)  # enqueues the paper-default trial 0
         objective = Objective(config, split)
         study.optimize(objective, n_trials=1)  # warm-up: imports, first-call caches

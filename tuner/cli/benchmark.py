@@ -24,6 +24,7 @@ from tuner.errors import CliError
 
 def _resolve_algorithms(names: list[str] | None, channels: int | None = None) -> list[str]:
     from algorithms import REGISTRY
+    from tuner.optimize.problems import check_stage_kinds
 
     names = names or REGISTRY.of_kind("single" if channels is None else "array")
     for name in names:
@@ -32,45 +33,13 @@ def _resolve_algorithms(names: list[str] | None, channels: int | None = None) ->
     return names
 
 
-def check_stage_kinds(names: list[str], channels: int | None) -> None:
-    """Refuse a single-stage aligner on an array of ``channels`` > 1, and an array
-    aligner without ``--channels`` (one line naming the value).
-
-    Raises:
-        CliError: the first aligner that cannot drive the requested card.
-    """
-    from algorithms import REGISTRY
-
-    arrays = REGISTRY.of_kind("array")
-    for name in names:
-        kind = REGISTRY[name].stage_kind
-        if channels is not None and channels > 1 and kind != "array":
-            raise CliError(
-                f"--channels {channels}: aligner {name!r} is single-stage; expected an array "
-                f"aligner ({', '.join(arrays)})"
-            )
-        if channels is None and kind == "array":
-            raise CliError(
-                f"aligner {name!r} drives a fiber array; give --channels N (N >= 1)"
-            )
-
-
-def array_spec(args: argparse.Namespace) -> Any:
-    """The :class:`~tuner.sim.array_card.ArrayDieSpec` of ``--channels``,
+def array_card(args: argparse.Namespace) -> Any:
+    """The :class:`~tuner.optimize.problems.ArrayCard` of ``--channels``,
     ``--die-rotation-mrad`` and ``--loopback``."""
-    from pydantic import ValidationError
+    from tuner.optimize.problems import ArrayCard
 
-    from tuner.sim.array_card import ArrayDieSpec
-
-    try:
-        return ArrayDieSpec(channels=args.channels, max_rotation_mrad=args.die_rotation_mrad,
-                            loopback=args.loopback)
-    except ValidationError as exc:
-        problem = exc.errors()[0]
-        raise CliError(
-            f"array options (--channels {args.channels}, --die-rotation-mrad "
-            f"{args.die_rotation_mrad}, --loopback {args.loopback}): {problem['msg']}"
-        ) from None
+    return ArrayCard(channels=args.channels, die_rotation_mrad=args.die_rotation_mrad,
+                     loopback=args.loopback)
 
 
 def die_seeds(text: str) -> list[int]:
@@ -172,10 +141,9 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         if args.scans is not None:
             raise CliError(f"--scans {str(args.scans)!r} does not apply with --channels; "
                            "the array card's dies are seeded (--dies)")
-        if not physics.is_ideal:
-            raise CliError(f"--physics {args.physics!r} with --channels: the array card has "
-                           "ideal physics only; expected --physics ideal")
-        scenarios = array_problems(args.dies, array_spec(args))
+        card = array_card(args)
+        card.check_card(algorithms, args.physics)  # the same checks as an array study's
+        scenarios = array_problems(args.dies, card.spec())
     else:
         scenarios = build_suite(args.scans, truth=args.truth)
     executor = open_executor(args.jobs or default_jobs(), args.scheduler)  # fails fast

@@ -22,15 +22,13 @@ from tuner.cli.args import (
     positive_int,
 )
 from tuner.errors import StudyError
+from tuner.optimize.defaults import (
+    DEFAULT_HOLDOUT_FAMILIES,
+    DEFAULT_TUNE_NOISE,
+    DEFAULT_TUNE_OBJECTIVE,
+    DEFAULT_TUNE_SEEDS,
+)
 from tuner.optimize.trial_record import TrialRecord
-
-#: ``tune``'s meter noise: 1 % relative plus a 1 nW floor (the bundled scans' dark
-#: readings are 0.2-0.9 nW, the generated world's dark floor 0.5-2 nW).
-DEFAULT_TUNE_NOISE = (0.01, 1e-9)
-#: Runs per scenario under noise (every aligner: noise makes deterministic ones vary).
-DEFAULT_TUNE_SEEDS = 2
-#: Generated families held out whole from the default tuning suite.
-DEFAULT_HOLDOUT_FAMILIES = 2
 
 
 def _fraction(text: str) -> float:
@@ -65,7 +63,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                         f"default {DEFAULT_TUNE_SEEDS})")
     p.add_argument("--n-workers", type=positive_int, default=1,
                    help="worker processes on the same storage")
-    p.add_argument("--objective", choices=["expected_s", "score"], default="expected_s",
+    p.add_argument("--objective", choices=["expected_s", "score"], default=DEFAULT_TUNE_OBJECTIVE,
                    help="expected_s (default: minimise expected seconds per die) or score "
                         "(the paper's data-profile score)")
     p.add_argument("--objectives", type=comma_list, default=None,
@@ -118,19 +116,6 @@ def _add_wafer_options(p: argparse.ArgumentParser) -> None:
                    help="with --wafer: spatial prior none, affine (default) or gp")
 
 
-def _wafer_fields(args: argparse.Namespace) -> dict[str, Any]:
-    """StudyConfig fields of ``--wafer`` (empty without it)."""
-    if not getattr(args, "wafer", False):
-        return {}
-    if args.objectives or args.objective != "expected_s":
-        given = ",".join(args.objectives) if args.objectives else args.objective
-        raise StudyError(f"--wafer with objective {given!r}: a wafer study minimises expected "
-                         "seconds per wafer; expected no --objective/--objectives")
-    return {"wafer": True, "wafer_dies": args.wafer_dies, "train_wafers": args.wafers,
-            "heldout_wafers": args.heldout_wafers, "prior": args.prior,
-            "objectives": ("expected_s_per_wafer",), "scans_dir": None}
-
-
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``tune`` and ``tune-all``."""
     p = sub.add_parser("tune", help="tune one aligner for one regime with Optuna")
@@ -149,61 +134,52 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_tune_all)
 
 
-def _physics_and_margin(args: argparse.Namespace, regime: str) -> dict[str, Any]:
-    """``physics`` and, under ``--margin-v`` or ``HS-A@M``, the regime and its score bounds."""
-    from tuner.eval.profiles import DEFAULT_SCORE_BOUNDS_AU
-    from tuner.eval.regimes import base_regime_name, get_regime, with_margin
+def study_config(args: argparse.Namespace, algorithm: str, regime: str,
+                 name: str | None) -> Any:
+    """The checked :class:`~tuner.optimize.config.StudyConfig` of ``tune``'s flags.
 
-    extra: dict[str, Any] = {"physics": args.physics}
-    if args.margin_v is not None and get_regime(regime).hysteresis == "approach":
-        regime = with_margin(regime, args.margin_v)
-    base = base_regime_name(regime)
-    if base != regime:  # an approach margin override: score with the base regime's bounds
-        extra["regime"] = get_regime(regime).name
-        extra["score_bounds_au"] = DEFAULT_SCORE_BOUNDS_AU.get(base)
-    return extra
+    Maps flags to fields (the CLI's defaults: the default tuning suite; a wafer
+    study's own objective unless ``--objective``/``--objectives`` is given) and
+    calls :func:`tuner.optimize.config.build_study_config`, which checks them all.
+    """
+    from tuner.optimize.config import build_study_config
 
-
-def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | None):
-    from tuner.optimize.config import StudyConfig
-
-    extra = _physics_and_margin(args, regime)
-    regime = extra.pop("regime", regime)
     scans = args.scans
-    if scans is None and args.channels is None:
+    if scans is None:
         from tuner.sim.world_files import default_suite_dir
 
         scans = default_suite_dir()  # written on first use (load_scenarios), after the checks
     objectives = tuple(args.objectives) if args.objectives else (args.objective,)
-    fields: dict[str, Any] = {"scans_dir": scans, "objectives": objectives,
-                              **_wafer_fields(args)}
-    return StudyConfig(
-        algorithm=algorithm, regime=regime, storage=args.storage, study_name=name,
-        sampler=args.sampler, seed=args.seed, holdout=args.holdout,
-        seeds=args.seeds, pruner=args.pruner, **fields,
-        compute=args.compute, failure_cost_s=args.failure_cost_s,
-        escape_cost_s=args.escape_cost_s,
+    if (getattr(args, "wafer", False) and not args.objectives
+            and args.objective == DEFAULT_TUNE_OBJECTIVE):
+        objectives = None  # the wafer study's objective (expected s per wafer)
+    return build_study_config(
+        algorithm, regime, args.storage, margin_v=args.margin_v, study_name=name,
+        physics=args.physics, sampler=args.sampler, seed=args.seed, seeds=args.seeds,
+        pruner=args.pruner, objectives=objectives, compute=args.compute,
+        failure_cost_s=args.failure_cost_s, escape_cost_s=args.escape_cost_s,
         min_success=args.min_success, noise=tuple(args.noise),
-        holdout_families=args.holdout_families, truth=args.truth,
-        **_array_fields(args),
         **({"heartbeat_s": args.heartbeat_s} if args.heartbeat_s is not None else {}),
-        **extra,
+        # the problem set (tuner.optimize.problems.problem_set picks the fields of its kind)
+        wafer=getattr(args, "wafer", False), scans_dir=scans, holdout=args.holdout,
+        holdout_families=args.holdout_families, truth=args.truth,
+        channels=args.channels, die_rotation_mrad=args.die_rotation_mrad,
+        loopback=args.loopback, train_dies=(args.dies[0], args.dies[-1]),
+        heldout_dies=(args.heldout_dies[0], args.heldout_dies[-1]),
+        wafer_dies=getattr(args, "wafer_dies", 50), train_wafers=getattr(args, "wafers", 2),
+        heldout_wafers=getattr(args, "heldout_wafers", 1),
+        prior=getattr(args, "prior", "affine"),
     )
 
 
-def _array_fields(args: argparse.Namespace) -> dict[str, Any]:
-    """StudyConfig fields of ``--channels`` and its options (empty without it)."""
-    if args.channels is None:
-        return {}
-    return {"channels": args.channels, "die_rotation_mrad": args.die_rotation_mrad,
-            "loopback": args.loopback, "train_dies": (args.dies[0], args.dies[-1]),
-            "heldout_dies": (args.heldout_dies[0], args.heldout_dies[-1])}
+#: The former name of :func:`study_config`.
+_config = study_config
 
 
 def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
     """Check every value :func:`tuner.optimize.run.run_study` will use, writing nothing.
 
-    Cheap checks first (names, sampler x objectives), then the tracking and
+    The study's values first (:meth:`StudyConfig.validate`), then the tracking and
     storage URIs (unreachable servers fail in seconds), then the scans and the
     hold-out. ``run_study`` checks again; this lets the CLI fail before its
     progress bar is drawn and before any study, run or database file exists.
@@ -211,22 +187,15 @@ def preflight(config: Any, tracking_uri: str | None, tracking: bool) -> None:
     Raises:
         AligntuneError: the first bad value, named in one line.
     """
-    from tuner.optimize.config import load_scenarios, split_scenarios
-    from tuner.optimize.samplers import make_pruner, make_sampler
+    from tuner.optimize.config import load_scenarios
     from tuner.optimize.storage import check_storage
     from tuner.tracking.uris import check_tracking_uri, resolve_tracking_uri
 
     config.validate()
-    multi = len(config.objectives) > 1
-    make_sampler(config.sampler, config.seed, multi)
-    make_pruner("none" if multi else config.pruner)
     if tracking:
         check_tracking_uri(resolve_tracking_uri(tracking_uri))
     check_storage(config.storage)
-    if getattr(config, "wafer", False):  # the problems are wafers: no scans to split
-        return
-    split_scenarios(load_scenarios(config), config.holdout, config.seed,
-                    config.holdout_families, config.scans_dir)
+    config.fresh_split(load_scenarios(config))
 
 
 def _run(args: argparse.Namespace, config: Any) -> None:
@@ -266,7 +235,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                 f"--margin-v {args.margin_v:g} is for an approach regime; got --regime "
                 f"{args.regime!r}, expected one of {', '.join(APPROACH_REGIMES)}"
             )
-    _run(args, _config(args, args.algorithm, args.regime, args.study_name))
+    _run(args, study_config(args, args.algorithm, args.regime, args.study_name))
     return 0
 
 

@@ -1,12 +1,14 @@
-"""What a study is asked to do: :class:`StudyConfig`, and the training / held-out split.
+"""What a study is asked to do: :class:`StudyConfig`, and :func:`build_study_config`.
 
-A study is one aligner x one regime. The split holds out whole scans (the nine
-windows of one scan are correlated), chosen with the study's seed or by name;
-on a suite with a ``manifest.yaml`` (:mod:`tuner.sim.world`) it first holds out
-whole *families* of dies (:func:`tuner.sim.world_files.split_by_family`), so the
-held-out figure measures kinds of die the tuner never saw.
+A study is one aligner x one regime x one problem set (:mod:`tuner.optimize.problems`:
+a scan suite, array dies or wafers). :class:`StudyConfig` is a pydantic model:
+building one checks the types (a bad one is a one-line :class:`StudyError`);
+:meth:`StudyConfig.validate` checks the values, against the registry, the
+regimes, the physics and each other: the one place a study's settings are
+checked. :func:`build_study_config` is what the CLI and ``bench/`` call: the
+approach-margin rule, then the model, then the checks.
 
-The dataclass defaults are the paper-faithful study (score objective, noiseless
+The model's defaults are the paper-faithful study (score objective, noiseless
 card, the bundled eight scans); ``aligntune tune``'s defaults are the production
 ones (:mod:`tuner.cli.tune`: expected seconds per die, 1 % + 1 nW noise, two
 seeds, the default tuning suite with two families held out).
@@ -15,28 +17,40 @@ seeds, the default tuning suite with two families held out).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from algorithms.errors import ConfigError
+from algorithms.errors import AligntuneError
 from tuner.errors import StudyError
 from tuner.eval.cost import DEFAULT_ESCAPE_COST_S, DEFAULT_FAILURE_COST_S
 from tuner.eval.profiles import regime_score_bounds_au
 from tuner.eval.regimes import ComputeMode, get_regime, regime_label
-from tuner.optimize.samplers import PRUNERS, SAMPLERS, check_choice
+from tuner.optimize.problems import (
+    DEFAULT_OBJECTIVES,
+    FLAT_FIELDS,
+    ArrayDies,
+    ProblemSet,
+    ScanSuite,
+    WaferSet,
+    problem_set,
+)
+from tuner.optimize.samplers import PRUNERS, SAMPLERS, check_choice, check_sampler
+from tuner.optimize.split import Split, split_scenarios, training_order
 from tuner.optimize.storage import default_heartbeat_s
 from tuner.sim.physics import load_physics
 from tuner.sim.probe_card import MeterNoise
-from tuner.sim.scenarios import Scenario, build_suite
+from tuner.sim.scenarios import Scenario
+
+__all__ = ["CONSTRAINED_SAMPLERS", "OBJECTIVES", "PRUNERS", "SAMPLERS", "ArrayDies",
+           "ScanSuite", "Split", "StudyConfig", "WaferSet", "build_study_config",
+           "load_scenarios", "split_scenarios", "training_order"]
 
 OBJECTIVES = {
     ("score",): ["maximize"],
     ("expected_s",): ["minimize"],
-    ("expected_s_per_wafer",): ["minimize"],  # wafer studies only (``wafer=True``)
+    ("expected_s_per_wafer",): ["minimize"],  # wafer studies only
     ("success", "time"): ["maximize", "minimize"],
 }
 #: Samplers that use Optuna's constraints (``Trial.set_constraint``; ``constraints_func``
@@ -44,9 +58,22 @@ OBJECTIVES = {
 CONSTRAINED_SAMPLERS = ("tpe", "nsga2", "gp")
 
 
-@dataclass(frozen=True)
-class StudyConfig:
+def _one_line(exc: ValidationError) -> AligntuneError:
+    """The first problem of a :class:`ValidationError` as one line naming the value."""
+    error = exc.errors()[0]
+    cause = (error.get("ctx") or {}).get("error")
+    if isinstance(cause, AligntuneError):  # raised by a validator: already one line
+        return cause
+    where = ".".join(str(part) for part in error["loc"]) or "study settings"
+    return StudyError(f"{where}={error.get('input')!r}: {error['msg']}")
+
+
+class StudyConfig(BaseModel):
     """Everything one ``aligntune tune`` invocation needs.
+
+    The problem fields of earlier versions are accepted flat (``channels=8,
+    train_dies=...``; ``wafer=True, wafer_dies=...``; ``scans_dir=..., holdout=...``)
+    and folded into :attr:`problems` (:func:`tuner.optimize.problems.problem_set`).
 
     Attributes:
         algorithm: registered aligner name.
@@ -54,12 +81,13 @@ class StudyConfig:
         storage: Optuna storage URL or ``journal:PATH``.
         study_name: defaults to ``<algorithm>-<regime>``.
         sampler: one of :data:`SAMPLERS`.
-        seed: seed of the sampler and of the hold-out choice.
-        scans_dir: folder of scan CSVs (None: the bundled scans).
-        holdout: number of whole scans to hold out (chosen with ``seed``), or their names.
+        seed: seed of the sampler, of the hold-out choice and of a wafer campaign.
+        problems: what the study tunes on: :class:`ScanSuite`, :class:`ArrayDies`
+            or :class:`WaferSet` (discriminated by ``kind``).
         seeds: runs per scenario (seeds 0..n-1) for stochastic aligners, and for every
             aligner under meter noise (:attr:`noise`).
-        objectives: ``("score",)`` or ``("success", "time")``.
+        objectives: ``("score",)``, ``("expected_s",)``, ``("success", "time")`` or,
+            for wafers, ``("expected_s_per_wafer",)``; default per problem kind.
         pruner: one of :data:`PRUNERS` (single objective only).
         compute: how compute time enters alignment time (see :func:`tuner.eval.regimes.time_trace`).
         report_every: scenarios between intermediate reports to the pruner.
@@ -68,14 +96,6 @@ class StudyConfig:
             stale. Default :func:`default_heartbeat_s`.
         physics: piezo physics of the simulated card: ``ideal`` (the paper's),
             ``realistic`` or a YAML file (:func:`tuner.sim.physics.load_physics`).
-        channels: fiber array of this many channels (None: single fibre,
-            the scan suite). With it the problems are seeded dies of the array card:
-            ``train_dies`` to train on, ``heldout_dies`` held out (the hold-out is
-            those dies, whatever ``holdout`` says).
-        die_rotation_mrad: with ``channels``: die rotation range (+- mrad).
-        loopback: with ``channels``: ``per_channel`` or ``pairs`` readings.
-        train_dies: with ``channels``: die seeds ``(first, last)``, inclusive.
-        heldout_dies: with ``channels``: held-out die seeds ``(first, last)``, inclusive.
         failure_cost_s: seconds charged per detected failed alignment in the
             expected seconds per die (:mod:`tuner.eval.cost`).
         escape_cost_s: seconds charged per undetected failed alignment (the
@@ -85,22 +105,9 @@ class StudyConfig:
         noise: meter noise ``(relative, absolute_w)`` on every measurement
             (:class:`tuner.sim.probe_card.MeterNoise`); ``(0, 0)`` is noiseless.
             Under noise every aligner runs ``seeds`` seeds (deterministic ones too).
-        holdout_families: on a suite with a manifest, families held out whole:
-            a count (chosen with ``seed`` among the generated families) or names.
-            Ignored (count) or refused (names) on a folder without a manifest.
-        truth: ground truth of a generated world, ``generator`` or ``scan``
-            (:func:`tuner.sim.scenarios.build_suite`).
-        wafer: tune for wafer runs: the problems are simulated wafers
-            (:func:`tuner.wafer.campaign.run_wafer`, campaign seed ``seed``),
-            training wafers ``0..train_wafers-1``, held-out wafers
-            ``1000..1000+heldout_wafers-1``; the objective is expected seconds per
-            wafer (``objectives=("expected_s_per_wafer",)``). The wafer's own die
-            noise applies (``noise`` and ``seeds`` are not used).
-        wafer_dies: with ``wafer``: dies per wafer (the first of the probe order).
-        train_wafers: with ``wafer``: training wafers.
-        heldout_wafers: with ``wafer``: held-out wafers (scored, never optimised).
-        prior: with ``wafer``: the spatial prior, ``none``, ``affine`` or ``gp``.
     """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
     algorithm: str
     regime: str
@@ -108,54 +115,79 @@ class StudyConfig:
     study_name: str | None = None
     sampler: str = "tpe"
     seed: int = 0
-    scans_dir: Path | None = None
-    holdout: int | tuple[str, ...] = 2
+    problems: ProblemSet = Field(default_factory=ScanSuite)
     seeds: int = 1
     objectives: tuple[str, ...] = ("score",)
     pruner: str = "median"
     compute: ComputeMode = "measured"
     report_every: int = 9
     score_bounds_au: tuple[float, float] | None = None
-    heartbeat_s: int = field(default_factory=default_heartbeat_s)
+    heartbeat_s: int = Field(default_factory=default_heartbeat_s)
     physics: str = "ideal"
-    channels: int | None = None
-    die_rotation_mrad: float = 5.0
-    loopback: str = "per_channel"
-    train_dies: tuple[int, int] = (0, 35)
-    heldout_dies: tuple[int, int] = (1000, 1035)
-
-    def __post_init__(self) -> None:
-        if self.channels is not None:  # the held-out dies are the hold-out
-            first, last = self.heldout_dies
-            object.__setattr__(
-                self, "holdout", tuple(f"die_{seed:04d}" for seed in range(first, last + 1))
-            )
-
-    def array_spec(self) -> object:
-        """The :class:`~tuner.sim.array_card.ArrayDieSpec` of an array study."""
-        from tuner.sim.array_card import ArrayDieSpec
-
-        return ArrayDieSpec(channels=self.channels, max_rotation_mrad=self.die_rotation_mrad,
-                            loopback=self.loopback)
     failure_cost_s: float = DEFAULT_FAILURE_COST_S
     escape_cost_s: float = DEFAULT_ESCAPE_COST_S
     min_success: float | None = None
     noise: tuple[float, float] = (0.0, 0.0)
-    holdout_families: int | tuple[str, ...] = 0
-    truth: str = "generator"
-    wafer: bool = False
-    wafer_dies: int = 50
-    train_wafers: int = 2
-    heldout_wafers: int = 1
-    prior: str = "affine"
+
+    def __init__(self, **data: Any) -> None:
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise _one_line(exc) from None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fold_flat_fields(cls, data: Any) -> Any:
+        """The flat problem keywords -> ``problems``; the problem kind's default objectives."""
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        flat = {key: data.pop(key) for key in (*FLAT_FIELDS, "wafer") if key in data}
+        if "problems" not in data:
+            data["problems"] = problem_set(**flat)
+        if data.get("objectives") is None:
+            problems = data["problems"]
+            kind = problems.get("kind") if isinstance(problems, dict) else problems.kind
+            data["objectives"] = DEFAULT_OBJECTIVES.get(kind or "scans", ("score",))
+        return data
+
+    # -- what the study's problems are -----------------------------------------------
+
+    @property
+    def scans_dir(self) -> Path | None:
+        """The scan suite's folder (None: bundled scans, or not a scan study)."""
+        return getattr(self.problems, "scans_dir", None)
+
+    @property
+    def truth(self) -> str:
+        """The scan suite's ground truth (``generator`` for arrays and wafers)."""
+        return getattr(self.problems, "truth", "generator")
+
+    @property
+    def holdout(self) -> int | tuple[str, ...]:
+        """Scans (a count or names) or dies (names) held out; none for wafers."""
+        return self.problems.holdout
+
+    @property
+    def holdout_families(self) -> int | tuple[str, ...]:
+        return getattr(self.problems, "holdout_families", 0)
+
+    def array_spec(self) -> Any:
+        """The :class:`~tuner.sim.array_card.ArrayDieSpec` of an array study."""
+        if not isinstance(self.problems, ArrayDies):
+            raise StudyError(f"study {self.name!r} tunes on {self.problems.kind}; "
+                             "expected an array study (--channels)")
+        return self.problems.spec()
 
     def wafer_settings(self) -> dict[str, Any] | None:
         """What a wafer study's trials depend on (stored in the study; None: not a wafer study)."""
-        if not self.wafer:
-            return None
-        return {"dies": self.wafer_dies, "train_wafers": self.train_wafers,
-                "heldout_wafers": self.heldout_wafers, "prior": self.prior,
-                "campaign_seed": self.seed}
+        return self.problems.wafer_settings(self.seed)
+
+    def fresh_split(self, problems: list[Any]) -> Split:
+        """The training / held-out split of a new study's problems."""
+        return self.problems.split(problems, self.seed)
+
+    # -- derived values --------------------------------------------------------------
 
     @property
     def noisy(self) -> bool:
@@ -178,240 +210,101 @@ class StudyConfig:
     def bounds_au(self) -> tuple[float, float]:
         return self.score_bounds_au or regime_score_bounds_au(get_regime(self.regime))
 
-    def validate(self) -> None:
-        """Raise a one-line error for the first bad value."""
+    # -- the checks ------------------------------------------------------------------
+
+    def validate(self) -> None:  # type: ignore[override]  # BaseModel.validate is deprecated
+        """Raise a one-line error for the first bad value (the one place they are checked)."""
         from algorithms import REGISTRY
 
         REGISTRY[self.algorithm]
         get_regime(self.regime)
-        check_choice("sampler", self.sampler, SAMPLERS)
         check_choice("pruner", self.pruner, PRUNERS)
-        if self.wafer:
-            self._validate_wafer()
-        elif tuple(self.objectives) == ("expected_s_per_wafer",):
-            raise StudyError("objective 'expected_s_per_wafer' needs a wafer study (--wafer)")
+        check_sampler(self.sampler, len(self.objectives) > 1)
+        self.problems.check(self)
         if tuple(self.objectives) not in OBJECTIVES:
             raise StudyError(
                 f"objectives {','.join(self.objectives)!r} are not supported; "
                 "expected 'expected_s', 'score' or 'success,time'"
             )
+        self._check_numbers()
+        load_physics(self.physics)  # PhysicsConfigError names the value
+        if self.min_success is not None and self.sampler not in CONSTRAINED_SAMPLERS:
+            raise StudyError(
+                f"--min-success needs a sampler that handles constraints; sampler "
+                f"{self.sampler!r} does not, expected one of {', '.join(CONSTRAINED_SAMPLERS)}"
+            )
+
+    def _check_numbers(self) -> None:
         if self.seeds < 1:
             raise StudyError(f"seeds={self.seeds}; expected an integer >= 1")
         if self.heartbeat_s < 1:
             raise StudyError(f"heartbeat_s={self.heartbeat_s}; expected an integer >= 1")
-        load_physics(self.physics)  # PhysicsConfigError names the value
-        if not (math.isfinite(self.failure_cost_s) and self.failure_cost_s >= 0.0):
-            raise StudyError(f"failure_cost_s={self.failure_cost_s!r}; expected seconds >= 0")
-        if not (math.isfinite(self.escape_cost_s) and self.escape_cost_s >= 0.0):
-            raise StudyError(f"escape_cost_s={self.escape_cost_s!r}; expected seconds >= 0")
-        if len(self.noise) != 2 or not all(math.isfinite(v) and v >= 0.0 for v in self.noise):
+        if self.report_every < 1:
+            raise StudyError(f"report_every={self.report_every}; expected an integer >= 1")
+        for label, cost in (("failure_cost_s", self.failure_cost_s),
+                            ("escape_cost_s", self.escape_cost_s)):
+            if not (math.isfinite(cost) and cost >= 0.0):
+                raise StudyError(f"{label}={cost!r}; expected seconds >= 0")
+        if not all(math.isfinite(v) and v >= 0.0 for v in self.noise):
             raise StudyError(f"noise={self.noise!r}; expected REL,ABS_W, both >= 0")
-        if self.min_success is not None:
-            if not (math.isfinite(self.min_success) and 0.0 <= self.min_success <= 1.0):
-                raise StudyError(f"min_success={self.min_success!r}; expected a fraction in [0, 1]")
-            if self.sampler not in CONSTRAINED_SAMPLERS:
-                raise StudyError(
-                    f"--min-success needs a sampler that handles constraints; sampler "
-                    f"{self.sampler!r} does not, expected one of {', '.join(CONSTRAINED_SAMPLERS)}"
-                )
-        self._validate_array()
-
-    def _validate_wafer(self) -> None:
-        from algorithms import REGISTRY
-        from tuner.sim.wafer import WaferParams, die_map
-        from tuner.wafer.predictor import PRIORS
-
-        if tuple(self.objectives) != ("expected_s_per_wafer",):
-            raise StudyError(f"objectives {','.join(self.objectives)!r} with --wafer; a wafer "
-                             "study minimises expected seconds per wafer (expected_s_per_wafer)")
-        if self.min_success is not None:
-            raise StudyError(f"--min-success {self.min_success:g} with --wafer: a wafer study "
-                             "charges failures through --failure-cost-s; expected no --min-success")
-        if self.channels is not None:
-            raise StudyError(f"--wafer with --channels {self.channels}: wafer runs are "
-                             "single-fibre; expected no --channels")
-        kind = REGISTRY[self.algorithm].stage_kind
-        if kind != "single":
-            raise StudyError(f"--wafer: aligner {self.algorithm!r} drives a {kind!r} stage; "
-                             f"expected one of {', '.join(REGISTRY.of_kind('single'))}")
-        available = len(die_map(WaferParams()))
-        if not 1 <= self.wafer_dies <= available:
-            raise StudyError(f"--wafer-dies {self.wafer_dies}; expected 1-{available} "
-                             "(the wafer's dies)")
-        if not 1 <= self.train_wafers < 1000:
-            raise StudyError(f"--wafers {self.train_wafers}; expected 1-999 training wafers")
-        if self.heldout_wafers < 0:
-            raise StudyError(f"--heldout-wafers {self.heldout_wafers}; expected an integer >= 0")
-        if self.prior not in PRIORS:
-            raise StudyError(f"--prior {self.prior!r}; expected one of {', '.join(PRIORS)}")
-
-    def _validate_array(self) -> None:
-        from algorithms import REGISTRY
-
-        kind = REGISTRY[self.algorithm].stage_kind
-        if self.channels is None:
-            if kind == "array":
-                raise StudyError(f"aligner {self.algorithm!r} drives a fiber array; "
-                                 "give --channels N (N >= 1)")
-            return
-        if self.channels > 1 and kind != "array":
-            raise StudyError(f"--channels {self.channels}: aligner {self.algorithm!r} is "
-                             f"single-stage; expected an array aligner "
-                             f"({', '.join(REGISTRY.of_kind('array'))})")
-        if not load_physics(self.physics).is_ideal:
-            raise StudyError(f"physics {self.physics!r} with --channels {self.channels}: the "
-                             "array card has ideal physics only; expected 'ideal'")
-        for label, (first, last) in (("train", self.train_dies), ("held-out", self.heldout_dies)):
-            if not 0 <= first <= last:
-                raise StudyError(f"{label} dies {first}-{last}; expected a seed range A-B "
-                                 "with 0 <= A <= B")
-        if max(self.train_dies[0], self.heldout_dies[0]) <= min(self.train_dies[1],
-                                                                 self.heldout_dies[1]):
-            raise StudyError(f"train dies {self.train_dies[0]}-{self.train_dies[1]} overlap "
-                             f"held-out dies {self.heldout_dies[0]}-{self.heldout_dies[1]}; "
-                             "expected disjoint ranges")
-        from pydantic import ValidationError
-
-        try:
-            self.array_spec()
-        except ValidationError as exc:
-            raise StudyError(f"array options (channels {self.channels}, die rotation "
-                             f"{self.die_rotation_mrad} mrad, loopback {self.loopback!r}): "
-                             f"{exc.errors()[0]['msg']}") from None
+        if self.min_success is not None and not (
+                math.isfinite(self.min_success) and 0.0 <= self.min_success <= 1.0):
+            raise StudyError(f"min_success={self.min_success!r}; expected a fraction in [0, 1]")
 
 
-@dataclass(frozen=True)
-class Split:
-    """Training and held-out scenarios, split by whole scans (and whole families)."""
-
-    train: list[Scenario]
-    heldout: list[Scenario]
-    heldout_families: list[str] = field(default_factory=list)
-
-    @property
-    def train_datasets(self) -> list[str]:
-        return sorted({s.dataset for s in self.train})
-
-    @property
-    def heldout_datasets(self) -> list[str]:
-        return sorted({s.dataset for s in self.heldout})
-
-
-def split_scenarios(
-    scenarios: Sequence[Scenario], holdout: int | Sequence[str], seed: int,
-    holdout_families: int | Sequence[str] = 0, scans_dir: Path | None = None,
-) -> Split:
-    """Hold out whole families (suites with a manifest), then whole scans.
+def build_study_config(algorithm: str, regime: str, storage: str, *,
+                       margin_v: float | None = None, production: bool = False,
+                       check: bool = True, **fields: Any) -> StudyConfig:
+    """A checked :class:`StudyConfig`: what ``aligntune tune`` and ``bench/`` build.
 
     Args:
-        scenarios: the suite.
-        holdout: scans to hold out besides the families: a count chosen with
-            ``seed``, or dataset names.
-        seed: seed of both choices.
-        holdout_families: families held out whole: a count chosen with ``seed``
-            among the generated families (never ``bundled``), or names. Needs
-            ``scans_dir`` with a ``manifest.yaml``; without one a count is ignored
-            (today's scan split) and names are refused.
-        scans_dir: the suite's folder (None: the bundled scans, no manifest).
+        algorithm: registered aligner name.
+        regime: regime name; ``HS-A@M`` (or ``margin_v``) sets an approach margin.
+        storage: Optuna storage URL or ``journal:PATH``.
+        margin_v: approach margin (V) for an approach regime (ignored for the others):
+            the regime becomes e.g. ``HS-A@24``, scored with the base regime's bounds.
+        production: start from ``aligntune tune``'s defaults (:func:`tune_defaults`)
+            instead of the model's paper-faithful ones; ``fields`` override them.
+        check: run :meth:`StudyConfig.validate` (the default).
+        **fields: any other :class:`StudyConfig` field, or the flat problem keywords.
+
+    Raises:
+        AligntuneError: the first bad value, in one line.
     """
-    manifest = _manifest(scans_dir)
-    if manifest is None:
-        if not isinstance(holdout_families, int) and holdout_families:
-            raise StudyError(
-                f"--holdout-families {','.join(holdout_families)}: "
-                f"{scans_dir or 'the bundled scans'}"
-                " has no manifest.yaml naming families; expected a folder written by "
-                "'aligntune scans generate' (or the default tuning suite)"
-            )
-        return _split_scans(scenarios, holdout, seed)
-    return _split_families(scenarios, manifest, holdout, seed, holdout_families)
+    from tuner.eval.profiles import DEFAULT_SCORE_BOUNDS_AU
+    from tuner.eval.regimes import base_regime_name, with_margin
+
+    if production:
+        fields = {**tune_defaults(wafer=bool(fields.get("wafer"))), **fields}
+    if margin_v is not None and get_regime(regime).hysteresis == "approach":
+        regime = with_margin(regime, margin_v)
+    base = base_regime_name(regime)
+    if base != regime:  # an approach margin override: score with the base regime's bounds
+        regime = get_regime(regime).name
+        fields["score_bounds_au"] = DEFAULT_SCORE_BOUNDS_AU.get(base)
+    config = StudyConfig(algorithm=algorithm, regime=regime, storage=storage, **fields)
+    if check:
+        config.validate()
+    return config
 
 
-def _manifest(scans_dir: Path | None) -> list[dict[str, Any]] | None:
-    from tuner.sim.world_files import MANIFEST_NAME, read_manifest
+def tune_defaults(wafer: bool = False) -> dict[str, Any]:
+    """``aligntune tune``'s defaults as fields (:mod:`tuner.optimize.defaults`).
 
-    if scans_dir is None or not (Path(scans_dir) / MANIFEST_NAME).is_file():
-        return None
-    return read_manifest(scans_dir)
+    Expected seconds per die (a wafer study: its own objective), 1 % + 1 nW meter
+    noise, two seeds, the default tuning suite with two generated families held out.
+    """
+    from tuner.optimize import defaults as d
+    from tuner.sim.world_files import default_suite_dir
 
-
-def _split_families(scenarios: Sequence[Scenario], manifest: list[dict[str, Any]],
-                    holdout: int | Sequence[str], seed: int,
-                    holdout_families: int | Sequence[str]) -> Split:
-    from tuner.sim.world import WorldError
-    from tuner.sim.world_files import split_by_family
-
-    present = {s.dataset for s in scenarios}
-    rows = [r for r in manifest if str(r["dataset"]) in present]
-    if isinstance(holdout_families, int):
-        generated = sorted({str(r["family"]) for r in rows} - {"bundled"})
-        if not 0 <= holdout_families < max(len(generated), 1):
-            raise StudyError(
-                f"holdout_families={holdout_families}; expected 0 to {max(len(generated) - 1, 0)} "
-                f"(the suite has {len(generated)} generated families)"
-            )
-        families = sorted(np.random.default_rng([seed, 7]).choice(
-            generated, holdout_families, replace=False)) if holdout_families else []
-    else:
-        families = list(holdout_families)
-    try:
-        split = split_by_family(rows, families, holdout, seed)
-    except WorldError as exc:
-        raise StudyError(str(exc)) from None
-    chosen = set(split.heldout)
-    return Split(train=[s for s in scenarios if s.dataset not in chosen],
-                 heldout=[s for s in scenarios if s.dataset in chosen],
-                 heldout_families=[str(f) for f in split.heldout_families])
-
-
-def _split_scans(
-    scenarios: Sequence[Scenario], holdout: int | Sequence[str], seed: int
-) -> Split:
-    """Hold out whole scans: ``holdout`` of them chosen with ``seed``, or by name."""
-    datasets = sorted({s.dataset for s in scenarios})
-    if isinstance(holdout, int):
-        if not 0 <= holdout < len(datasets):
-            raise StudyError(
-                f"holdout={holdout} scans; expected 0 to {len(datasets) - 1} "
-                f"(the suite has {len(datasets)})"
-            )
-        chosen = set(np.random.default_rng(seed).choice(datasets, holdout, replace=False))
-    else:
-        chosen = set(holdout)
-        unknown = chosen - set(datasets)
-        if unknown:
-            raise StudyError(
-                f"holdout scans {sorted(unknown)} are not in the suite; expected some of {datasets}"
-            )
-        if chosen == set(datasets):
-            raise StudyError("holdout leaves no scan to train on; hold out fewer")
-    train = [s for s in scenarios if s.dataset not in chosen]
-    heldout = [s for s in scenarios if s.dataset in chosen]
-    return Split(train=train, heldout=heldout)
-
-
-def training_order(scenarios: Sequence[Scenario], seed: int) -> list[Scenario]:
-    """A fixed shuffle, so each intermediate report covers a mix of scans."""
-    order = np.random.default_rng(seed).permutation(len(scenarios))
-    return [scenarios[i] for i in order]
+    fields: dict[str, Any] = {"noise": d.DEFAULT_TUNE_NOISE, "seeds": d.DEFAULT_TUNE_SEEDS,
+                              "holdout_families": d.DEFAULT_HOLDOUT_FAMILIES,
+                              "scans_dir": default_suite_dir()}
+    if not wafer:
+        fields["objectives"] = (d.DEFAULT_TUNE_OBJECTIVE,)
+    return fields
 
 
 def load_scenarios(config: StudyConfig) -> list[Scenario]:
-    """The suite the study tunes on (the default tuning suite is written on first use)."""
-    from tuner.sim.world_files import default_suite_dir, ensure_tuning_suite
-
-    if config.scans_dir is not None and Path(config.scans_dir) == default_suite_dir():
-        ensure_tuning_suite()
-    """The suite the study tunes on (an array study: its training and held-out dies)."""
-    if config.wafer:  # the problems are wafers (tuner.optimize.wafer_objective)
-        return []
-    if config.channels is not None:
-        from tuner.eval.arrays import array_problems
-
-        seeds = [seed for first, last in (config.train_dies, config.heldout_dies)
-                 for seed in range(first, last + 1)]
-        return array_problems(seeds, config.array_spec())  # type: ignore[return-value]
-    scenarios = build_suite(config.scans_dir, truth=config.truth)
-    if not scenarios:
-        raise ConfigError(f"no scenarios in {config.scans_dir}")
-    return scenarios
+    """The problems the study tunes on (scenarios, array dies, or none for wafers)."""
+    return config.problems.load()

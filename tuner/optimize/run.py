@@ -28,7 +28,7 @@ import pandas as pd
 
 from tuner.errors import StudyError, TrackingError
 from tuner.eval.regimes import regime_label, regime_params
-from tuner.optimize.config import Split, StudyConfig, load_scenarios, split_scenarios
+from tuner.optimize.config import Split, StudyConfig, load_scenarios
 from tuner.optimize.objective import Objective
 from tuner.optimize.optuna_rdb import rdb_backend
 from tuner.optimize.samplers import make_pruner, make_sampler, process_seed
@@ -85,8 +85,7 @@ def run_study(
     # Check everything before writing anything: bad input leaves no study, no run.
     config.validate()
     scenarios = load_scenarios(config)
-    fresh_split = Split([], []) if config.wafer else split_scenarios(
-        scenarios, config.holdout, config.seed, config.holdout_families, config.scans_dir)
+    fresh_split = config.fresh_split(scenarios)
     if tracking:
         tracking_uri = resolve_tracking_uri(tracking_uri)
         check_tracking_uri(tracking_uri)
@@ -339,7 +338,7 @@ def _close_parent(tracker: Any, run_id: str, study: optuna.Study, split: Split,
                 value = best.user_attrs.get(key)
                 if isinstance(value, (int, float)) and math.isfinite(value):
                     metrics[f"best_{key}"] = float(value)
-            if not config.wafer:  # die rows of wafers are not scenario runs to profile
+            if config.problems.scenario_runs:  # not the die rows of wafers
                 artifacts += _profile_artifacts(tracker, best, default, folder)
         if default is not None and isinstance(default.user_attrs.get("train_score"), float):
             metrics["paper_default_train_score"] = default.user_attrs["train_score"]

@@ -22,6 +22,13 @@ def check_choice(what: str, value: str, choices: Sequence[str]) -> None:
         raise StudyError(f"unknown {what} {value!r}; expected one of {', '.join(choices)}")
 
 
+def check_sampler(name: str, multi_objective: bool) -> None:
+    """Refuse an unknown sampler, and a single-objective one on several objectives."""
+    check_choice("sampler", name, SAMPLERS)
+    if name == "cmaes" and multi_objective:
+        raise StudyError("sampler 'cmaes' is single-objective; expected tpe, gp, random or nsga2")
+
+
 def process_seed(seed: int, salt: int = 0) -> int:
     """A sampler seed for a process joining an existing study.
 
@@ -36,16 +43,12 @@ def process_seed(seed: int, salt: int = 0) -> int:
 
 def make_sampler(name: str, seed: int, multi_objective: bool) -> optuna.samplers.BaseSampler:
     """The Optuna sampler called ``name``, seeded."""
-    check_choice("sampler", name, SAMPLERS)
+    check_sampler(name, multi_objective)
     if name == "tpe":
         return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
     if name == "gp":
         return optuna.samplers.GPSampler(seed=seed)
     if name == "cmaes":
-        if multi_objective:
-            raise StudyError(
-                "sampler 'cmaes' is single-objective; expected tpe, gp, random or nsga2"
-            )
         return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
     if name == "nsga2":
         return optuna.samplers.NSGAIISampler(seed=seed)

@@ -67,6 +67,7 @@ def study_attrs(config: StudyConfig, split: Split, tracking_uri: str | None) -> 
     from tuner.tracking.provenance import provenance
 
     regime = get_regime(config.regime)
+    wafer = config.wafer_settings()  # a wafer study's settings (None for the others)
     return {
         "algorithm": config.algorithm,
         "regime": config.regime,
@@ -89,7 +90,7 @@ def study_attrs(config: StudyConfig, split: Split, tracking_uri: str | None) -> 
         "noise": [float(v) for v in config.noise],
         "min_success": config.min_success,
         "holdout_families": list(split.heldout_families),
-        **({"wafer": config.wafer_settings()} if config.wafer else {}),
+        **({"wafer": wafer} if wafer else {}),
     }
 
 

@@ -23,23 +23,25 @@ import optuna
 import pandas as pd
 
 from algorithms.config import plain
+from tuner.errors import StudyError
 from tuner.eval.cost import DEFAULT_ESCAPE_COST_S
 from tuner.optimize.config import StudyConfig
 from tuner.optimize.objective import Objective
+from tuner.optimize.problems import HELDOUT_WAFER_BASE, WaferSet
 from tuner.optimize.trial_record import TrialRecord
 from tuner.wafer.campaign import WaferRun, expected_seconds_per_wafer, run_wafer
-
-#: First wafer number of the held-out wafers (training wafers count from 0).
-HELDOUT_WAFER_BASE = 1000
 
 
 def wafer_specs(config: StudyConfig, params: dict[str, Any], heldout: bool = False
                 ) -> list[WaferRun]:
     """The :class:`WaferRun` of each training (or held-out) wafer of a wafer study."""
-    wafers = (range(HELDOUT_WAFER_BASE, HELDOUT_WAFER_BASE + config.heldout_wafers) if heldout
-              else range(config.train_wafers))
+    problems = config.problems
+    if not isinstance(problems, WaferSet):
+        raise StudyError(f"study {config.name!r} tunes on {problems.kind}; expected wafers")
+    wafers = (range(HELDOUT_WAFER_BASE, HELDOUT_WAFER_BASE + problems.heldout_wafers)
+              if heldout else range(problems.train_wafers))
     return [WaferRun(config.algorithm, dict(params), config.regime, wafer, config.seed,
-                     config.prior, config.wafer_dies, compute=config.compute,
+                     problems.prior, problems.dies, compute=config.compute,
                      physics=config.physics)
             for wafer in wafers]
 
@@ -112,7 +114,7 @@ class WaferObjective(Objective):
         """The held-out wafers' figures (``heldout_*``; None when none are held out)."""
         keys = ("expected_s_per_wafer", "time_s_per_wafer", "failures_per_wafer",
                 "success_rate", "mean_steps")
-        if self.config.heldout_wafers < 1:
+        if not wafer_specs(self.config, params, heldout=True):
             return {f"heldout_{key}": None for key in keys}
         rows = [row for spec in wafer_specs(self.config, params, heldout=True)
                 for row in run_wafer(spec)]
@@ -125,5 +127,9 @@ def make_objective(config: StudyConfig, split: Any, tracker: Any = None,
     """The study's trial function: :class:`WaferObjective` for a wafer study,
     else :class:`Objective`.
     """
-    cls = WaferObjective if config.wafer else Objective
+    cls = _OBJECTIVES.get(config.problems.kind, Objective)
     return cls(config, split, tracker, parent_run_id)
+
+
+#: The trial function of each problem kind (scan suites and array dies: :class:`Objective`).
+_OBJECTIVES: dict[str, type[Objective]] = {"wafers": WaferObjective}
