@@ -38,3 +38,11 @@ class BotorchCompatError(AligntuneError, RuntimeError):
 
 class BotorchCompatWarning(UserWarning):
     """A private-API check failed: the BO aligners use BoTorch's own (slower) path instead."""
+
+
+class GarbledAnswerError(AligntuneError, ValueError):
+    """An instrument answer that does not parse or lies out of range (the VISA stage retries it)."""
+
+
+class PlanComplete(Exception):
+    """The planning stage has recorded enough moves (caught by ``plan_first_moves``)."""

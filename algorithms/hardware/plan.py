@@ -13,14 +13,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from algorithms.errors import StageLimitError
+from algorithms.errors import PlanComplete, StageLimitError
 from algorithms.hardware.bench import BenchConfig
 from algorithms.hardware.visa_stage import LIMIT_TOLERANCE_V, VisaStage, quantise_v
 from algorithms.stage import STAGE_MAX_V, STAGE_MIN_V, Trace
-
-
-class _PlanDone(Exception):
-    """The planning stage has recorded enough moves (internal)."""
 
 
 class _PlanningStage:
@@ -43,7 +39,7 @@ class _PlanningStage:
         )
         self.moves_v.append(self._position_v)
         if len(self.moves_v) >= self._n:
-            raise _PlanDone
+            raise PlanComplete
 
     def measure(self) -> float:
         return 0.0
@@ -59,7 +55,7 @@ def plan_first_moves(aligner: Any, n_moves: int = 7, seed: int = 0) -> list[tupl
     stage = _PlanningStage(n_moves)
     try:
         aligner.run(stage, seed=seed)
-    except _PlanDone:
+    except PlanComplete:
         pass
     except Exception:  # noqa: BLE001 - a dark card may upset an aligner: plan what was seen
         pass

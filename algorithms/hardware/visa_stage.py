@@ -34,7 +34,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from algorithms.errors import StageFaultError, StageLimitError
+from algorithms.errors import GarbledAnswerError, StageFaultError, StageLimitError
 from algorithms.hardware.bench import AxisConfig, BenchConfig, MeterConfig, PiezoConfig
 from algorithms.stage import RESOLUTION_V, STAGE_MIN_V
 
@@ -43,10 +43,6 @@ LIMIT_TOLERANCE_V = 1e-9
 _READBACK = re.compile(r"^\[\s*([-+]?\d+(?:\.\d*)?)\s*\]$")
 #: The instrument dialogue: DEBUG each command and answer, WARNING each retry.
 logger = logging.getLogger(__name__)
-
-
-class _Garbled(Exception):
-    """An answer that does not parse or lies out of range (internal)."""
 
 
 def quantise_v(value_v: float, low_v: float, high_v: float) -> float:
@@ -215,7 +211,7 @@ class VisaStage:
                 answer = session.read()
                 logger.debug("%s -> %r", self._name(role), answer)
                 value = parse(answer.strip())
-            except _Garbled as exc:
+            except GarbledAnswerError as exc:
                 reason = str(exc)
                 continue
             except Exception as exc:  # noqa: BLE001 - timeouts, lost connections
@@ -264,12 +260,12 @@ class VisaStage:
         meter = self.bench.meter
         power_w = _number("power")(text)
         if not math.isfinite(power_w) or power_w > meter.max_power_w:
-            raise _Garbled(
+            raise GarbledAnswerError(
                 f"power {text} W is out of range; expected 0-{meter.max_power_w:g} W"
             )
         if power_w < 0.0:
             if power_w < -meter.negative_floor_w:
-                raise _Garbled(
+                raise GarbledAnswerError(
                     f"power {text} W is negative beyond the floor -{meter.negative_floor_w:g} W"
                 )
             power_w = 0.0
@@ -322,10 +318,10 @@ class VisaStage:
         def parse(text: str) -> float:
             match = _READBACK.match(text)
             if match is None:
-                raise _Garbled("expected a voltage in brackets such as '[  24.7]'")
+                raise GarbledAnswerError("expected a voltage in brackets such as '[  24.7]'")
             value_v = float(match.group(1))
             if not -tolerance_v <= value_v <= controller_max_v + tolerance_v:
-                raise _Garbled(
+                raise GarbledAnswerError(
                     f"{value_v:g} V is outside the controller's 0-{controller_max_v:g} V"
                 )
             return value_v
@@ -434,7 +430,7 @@ def _number(what: str) -> Callable[[str], float]:
         try:
             return float(text)
         except ValueError:
-            raise _Garbled(f"expected a number ({what})") from None
+            raise GarbledAnswerError(f"expected a number ({what})") from None
 
     return parse
 
