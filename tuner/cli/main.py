@@ -9,13 +9,15 @@ expected, and exits with status 2 (no traceback).
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 from collections.abc import Sequence
 
 from algorithms.errors import AligntuneError
 from tuner.cli import bench, benchmark, calibrate, catalog, compare, export, scans, tune, wafer
 from tuner.cli.args import EXIT_USAGE, Parser, disk_problem, one_line
+from tuner.logs import configure_logging
+
+__all__ = ["LOG_LEVELS", "build_parser", "configure_logging", "main"]
 
 #: The values of ``--log-level``, quietest last.
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
@@ -33,23 +35,6 @@ def build_parser() -> argparse.ArgumentParser:
     for group in (catalog, scans, benchmark, tune, compare, export, bench, wafer, calibrate):
         group.add_parser(sub)
     return parser
-
-
-def configure_logging(level: str) -> None:
-    """Log aligntune's own records (``algorithms.*``, ``tuner.*``) at ``level`` on stderr.
-
-    Other libraries stay at WARNING. Calling it again only changes the level.
-    """
-    root = logging.getLogger()
-    if not any(getattr(handler, "aligntune", False) for handler in root.handlers):
-        handler = logging.StreamHandler(sys.stderr)
-        handler.setFormatter(logging.Formatter("aligntune: %(levelname)s: %(name)s: %(message)s"))
-        handler.aligntune = True  # type: ignore[attr-defined]
-        root.addHandler(handler)
-    if root.level == logging.NOTSET or root.level < logging.WARNING:
-        root.setLevel(logging.WARNING)
-    for name in ("algorithms", "tuner"):
-        logging.getLogger(name).setLevel(level)
 
 
 def _quiet_libraries() -> None:

@@ -168,10 +168,13 @@ def unique_by_key(
 _LOCAL_STATE: dict[str, Any] = {}
 
 
-def _init_local(setup: SetupFn, shared: Any, parent_pid: int | None = None) -> None:
+def _init_local(setup: SetupFn, shared: Any, parent_pid: int | None = None,
+                log_level: str | None = None) -> None:
     from tuner.eval.lifeline import die_with_parent
+    from tuner.logs import inherit_logging
 
     die_with_parent(parent_pid)
+    inherit_logging(log_level)  # the parent's --log-level
     limit_threads()
     _LOCAL_STATE["state"] = setup(shared)
 
@@ -203,9 +206,11 @@ class LocalExecutor(Executor):
                 yield task, run(state, task)
             return
         logger.info("%d tasks on %d local worker processes", len(tasks), self.jobs)
+        from tuner.logs import inherited_level
+
         spawn = get_context("spawn")
         with ProcessPoolExecutor(self.jobs, spawn, _init_local,
-                                 (setup, shared, os.getpid())) as pool:
+                                 (setup, shared, os.getpid(), inherited_level())) as pool:
             futures = {pool.submit(_call_local, run, task): task for task in _ordered(tasks, first)}
             for future in as_completed(futures):
                 yield futures[future], future.result()

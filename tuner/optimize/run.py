@@ -225,18 +225,24 @@ def _counting_callback(done: Any, slot: int, progress: Callable[[int, int], None
 
 def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
                  tracking_uri: str | None, parent_run_id: str | None, done: Any,
-                 verbosity: int = optuna.logging.WARNING, parent_pid: int | None = None) -> None:
+                 verbosity: int = optuna.logging.WARNING, parent_pid: int | None = None,
+                 log_level: str | None = None) -> None:
     """One worker process: load the study and run its share of trials.
 
     ``done`` is a lock-free shared array; this worker writes only
     ``done[worker_index]``, so a worker killed at any point cannot block the parent.
-    ``verbosity`` is the parent's Optuna log level (spawned processes start afresh).
+    ``verbosity`` is the parent's Optuna log level and ``log_level`` its aligntune
+    one (:func:`tuner.logs.inherited_level`; spawned processes start afresh).
     """
     import signal
 
     from tuner.eval.lifeline import die_with_parent
+    from tuner.logs import inherit_logging
 
     die_with_parent(parent_pid)  # a SIGKILLed parent leaves no worker computing
+    inherit_logging(log_level)
+    logger.info("worker %d (pid %d): %d trials of study %r", worker_index, os.getpid(),
+                n_trials, config.name)
     import torch
 
     from tuner.tracking.tracker import Tracker
@@ -267,13 +273,15 @@ def _run_workers(config: StudyConfig, n_trials: int, n_workers: int, tracking_ur
     Raises:
         StudyError: a worker exited non-zero or was killed (named with its exit code).
     """
+    from tuner.logs import inherited_level
+
     shares = [n_trials // n_workers + (i < n_trials % n_workers) for i in range(n_workers)]
     context = get_context("spawn")
     shared = context.Array("i", n_workers, lock=False)
     workers = [
         context.Process(target=_worker_main, daemon=False, name=f"aligntune-worker-{i}",
                         args=(config, share, i, tracking_uri, parent_run_id, shared,
-                              optuna.logging.get_verbosity(), os.getpid()))
+                              optuna.logging.get_verbosity(), os.getpid(), inherited_level()))
         for i, share in enumerate(shares) if share
     ]
     for worker in workers:

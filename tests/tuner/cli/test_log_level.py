@@ -58,3 +58,31 @@ def test_a_bad_level_is_one_line_and_exit_2(capsys) -> None:
     err = capsys.readouterr().err
     assert "argument --log-level: invalid choice: 'LOUD'" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_the_level_is_handed_to_spawned_processes(restore_logging) -> None:
+    from tuner.logs import inherit_logging, inherited_level
+
+    root = logging.getLogger()
+    root.handlers[:] = [h for h in root.handlers if not getattr(h, "aligntune", False)]
+    assert inherited_level() is None  # never configured: a worker leaves logging alone
+    inherit_logging(None)
+    assert not _ours()
+    configure_logging("INFO")
+    assert inherited_level() == "INFO"
+    inherit_logging("DEBUG")  # what a worker does with its parent's level
+    assert logging.getLogger("tuner").level == logging.DEBUG and len(_ours()) == 1
+
+
+@pytest.mark.slow
+def test_tune_workers_log_at_the_parents_level(restore_logging, scans, tmp_path,
+                                               capfd: pytest.CaptureFixture[str]) -> None:
+    code = main(["--log-level", "info", "tune", "--algorithm", "fix_grad", "--regime", "HS-H",
+                 "--scans", str(scans), "--holdout", "1", "--holdout-families", "0",
+                 "--noise", "0,0", "--seeds", "1", "--compute", "excluded", "--trials", "2",
+                 "--n-workers", "2", "--storage", f"journal:{tmp_path / 'study.log'}",
+                 "--no-tracking", "--quiet"])
+    err = capfd.readouterr().err
+    assert code == 0, err
+    for index in (0, 1):  # each worker's own record, written from its own process
+        assert (f"aligntune: INFO: tuner.optimize.run: worker {index} (pid " in err), err
