@@ -53,6 +53,7 @@ from algorithms.verdict import (
     Verdict,
     bracketed,
     judge_readings,
+    open_sides,
     second_peaks,
     stroke_edge,
 )
@@ -95,6 +96,13 @@ class RobustFitParams(PeakFitParams):
         8.0, gt=0.0, le=60.0,
         description="After a rung, the best reading needs readings this close (V) on all sides.",
     )
+    confirm_step_v: float = Field(
+        4.0, ge=0.0, le=60.0,
+        description=(
+            "Before judging the local phase's end bracketed, measure each open side "
+            "at this distance (V) from the best reading (0: an open side is suspect)."
+        ),
+    )
     solver_radius_v: float = Field(
         4.0, gt=0.0, le=60.0, description="Initial trust radius (V) of the solver rung."
     )
@@ -119,10 +127,26 @@ class RobustFitParams(PeakFitParams):
     rung_raster_steps: int = Field(
         25, ge=0, le=400, description="Points of the raster rung (a square grid; 0: off)."
     )
+    lobe_probes: int = Field(
+        8, ge=0, le=32,
+        description="Probes on the lobe ring around the peak found (0: no lobe check).",
+    )
+    lobe_radius_per_mode: float = Field(
+        0.55, gt=0.0, le=2.0,
+        description="Radius of the lobe ring as a fraction of the mode diameter.",
+    )
+    lobe_fraction: float = Field(
+        0.2, gt=0.0, le=1.0,
+        description="A ring probe this fraction of the best reading may be another lobe.",
+    )
+    rung_lobe_steps: int = Field(
+        16, ge=0, le=200,
+        description="Measurements of the climb on a lobe the ring found (0: off; else >= 4).",
+    )
 
     @model_validator(mode="after")
     def _solver_rungs(self) -> RobustFitParams:
-        for name in ("rung_solver_steps", "rung_wide_steps"):
+        for name in ("rung_solver_steps", "rung_wide_steps", "rung_lobe_steps"):
             steps = getattr(self, name)
             if 0 < steps < MIN_SOLVER_STEPS:
                 raise ValueError(
@@ -140,6 +164,12 @@ class RobustFitParams(PeakFitParams):
         side = math.isqrt(self.rung_raster_steps)
         return {"solver": self.rung_solver_steps, "wide": self.rung_wide_steps,
                 "raster": side * side}
+
+    def lobe_steps(self) -> int:
+        """Bound on the lobe check's measurements: ring, midpoints, climb."""
+        if self.lobe_probes == 0:
+            return 0
+        return 2 * self.lobe_probes + self.rung_lobe_steps
 
 
 def solver_search(
@@ -203,6 +233,26 @@ def raster_search(
     return taken
 
 
+def ring_points_v(
+    centre_v: tuple[float, float], radius_v: float, count: int, bounds_v: tuple[float, float],
+    observations: list[Observation], skip_v: float,
+) -> list[tuple[float, float]]:
+    """``count`` points evenly on a circle of ``radius_v`` (V) around ``centre_v``.
+
+    Points are clipped into bounds; a point within ``skip_v`` (V) of a reading or
+    of an earlier ring point is dropped (that direction is already seen).
+    """
+    points: list[tuple[float, float]] = []
+    seen = [(o[0], o[1]) for o in observations]
+    for k in range(count):
+        angle = 2.0 * math.pi * k / count
+        x = clip_v(centre_v[0] + radius_v * math.cos(angle), bounds_v)
+        y = clip_v(centre_v[1] + radius_v * math.sin(angle), bounds_v)
+        if all(math.hypot(x - q[0], y - q[1]) > skip_v for q in seen + points):
+            points.append((x, y))
+    return points
+
+
 @register
 class RobustFit(PeakFit):
     """Robust-Fit (beyond the paper): Peak-Fit, its own verdict, a recovery ladder.
@@ -225,10 +275,17 @@ class RobustFit(PeakFit):
             taken = solver_search(stage, observations, p.trust_radius_per_mode * mode_v,
                                   p.solver_final_radius_v, p.max_fit_steps)
             ended = "budget" if taken >= p.max_fit_steps else "solver"
-        label, reason = self._judge(stage, observations, ended, confirm=p.confirm_first)
+        label, reason = self._judge(stage, observations, ended, confirm=False)
+        if label == "ok" and p.confirm_first:
+            self._close_sides(stage, observations)
+            label, reason = self._judge(stage, observations, ended, confirm=True)
         rung = ""
         if label == "suspect":
             label, reason, rung = self._recover(stage, observations)
+        if label != "no_light" and self._lobe_check(stage, observations):
+            label, reason = self._judge(stage, observations, "solver", confirm=False,
+                                        second_peak=False)
+            rung = "lobe"
         x_best, y_best, _ = best_of(observations)
         stage.move_to(x_best, y_best)
         edge, move_x_um, move_y_um = stroke_edge((x_best, y_best), stage.bounds_v)
@@ -290,6 +347,59 @@ class RobustFit(PeakFit):
                 break
         return label, reason, last
 
+    def _close_sides(self, stage: Stage, observations: list[Observation]) -> int:
+        """Measure the best reading's open sides (:func:`~algorithms.verdict.open_sides`)
+        at ``confirm_step_v``; at most four measurements. Returns how many."""
+        p = self.params
+        if p.confirm_step_v == 0.0:
+            return 0
+        data = np.asarray(observations, dtype=float)
+        x0, y0, _ = best_of(observations)
+        points = []
+        for axis, sign in open_sides(data[:, :2], (x0, y0), p.confirm_radius_v, stage.bounds_v):
+            offset = sign * min(p.confirm_step_v, p.confirm_radius_v)
+            points.append((x0 + offset, y0) if axis == 0 else (x0, y0 + offset))
+        observations += self._batch(stage, points, (x0, y0))
+        return len(points)
+
+    def _lobe_check(self, stage: Stage, observations: list[Observation]) -> bool:
+        """Probe the lobe ring around the best reading; climb a separate hill it finds.
+
+        A ring probe of at least ``lobe_fraction`` of the best reading is another
+        hill when it is brighter than the best, or than the midpoint between the
+        two (measured unless a reading lies there): the flank of the same peak
+        falls monotonically towards it. The brightest such probe is climbed by
+        COBYQA (trust radius ``wide_radius_v``, at most ``rung_lobe_steps``).
+        At most :meth:`RobustFitParams.lobe_steps` measurements. Returns whether
+        a climb ran.
+        """
+        p = self.params
+        if p.lobe_probes == 0:
+            return False
+        x0, y0, best_w = best_of(observations)
+        radius_v = p.lobe_radius_per_mode * p.mode_diameter_v
+        points = ring_points_v((x0, y0), radius_v, p.lobe_probes, stage.bounds_v,
+                               observations, 0.25 * radius_v)
+        ring = self._batch(stage, points, (x0, y0))
+        observations += ring
+        for probe in sorted(ring, key=lambda o: -o[2]):
+            if probe[2] < p.lobe_fraction * best_w:
+                break
+            if probe[2] <= best_w:
+                mid_v = (0.5 * (x0 + probe[0]), 0.5 * (y0 + probe[1]))
+                near = [o for o in observations
+                        if math.hypot(o[0] - mid_v[0], o[1] - mid_v[1]) <= 0.1 * radius_v]
+                if not near:
+                    near = [sample(stage, *mid_v)]
+                    observations += near
+                if max(o[2] for o in near) >= probe[2]:
+                    continue  # the same hill's flank
+            if p.rung_lobe_steps:
+                solver_search(stage, observations, p.wide_radius_v, p.solver_final_radius_v,
+                              p.rung_lobe_steps, probe)
+            return True
+        return False
+
     def _envelope_off(
         self, stage: Stage, observations: list[Observation]
     ) -> np.ndarray | None:
@@ -317,4 +427,6 @@ class RobustFit(PeakFit):
         return peak_v
 
     def max_steps(self) -> int:
-        return super().max_steps() + sum(self.params.rung_steps().values())
+        p = self.params
+        return (super().max_steps() + (4 if p.confirm_first and p.confirm_step_v else 0)
+                + sum(p.rung_steps().values()) + p.lobe_steps())

@@ -207,28 +207,41 @@ def judge_readings(
     return ("suspect" if reason else "ok"), reason
 
 
-def bracketed(
+def open_sides(
     positions_v: np.ndarray, centre_v: tuple[float, float], radius_v: float,
     bounds_v: tuple[float, float], edge_tolerance_v: float = EDGE_TOLERANCE_V,
-) -> bool:
-    """Whether readings within ``radius_v`` surround ``centre_v`` on all four sides.
+) -> list[tuple[int, float]]:
+    """The sides of ``centre_v`` with no reading within ``radius_v``, as ``(axis, sign)``.
 
     A side counts as covered when a reading lies within ``radius_v`` along it
     (inside the 45-degree cone around that axis direction), or when
     ``centre_v`` lies on the travel limit on that side (nothing to measure there).
+    Sides in the order +x, -x, +y, -y.
     """
     low, high = bounds_v
     offsets = positions_v - np.asarray(centre_v, dtype=float)
     distance = np.hypot(offsets[:, 0], offsets[:, 1])
     near = (distance > 1e-9) & (distance <= radius_v)
+    sides = []
     for axis in (0, 1):
         along, across = offsets[:, axis], np.abs(offsets[:, 1 - axis])
         for sign, limit in ((1.0, high), (-1.0, low)):
             if abs(centre_v[axis] - limit) <= edge_tolerance_v:
                 continue
             if not np.any(near & (sign * along > 0.0) & (across <= sign * along)):
-                return False
-    return True
+                sides.append((axis, sign))
+    return sides
+
+
+def bracketed(
+    positions_v: np.ndarray, centre_v: tuple[float, float], radius_v: float,
+    bounds_v: tuple[float, float], edge_tolerance_v: float = EDGE_TOLERANCE_V,
+) -> bool:
+    """Whether readings within ``radius_v`` surround ``centre_v`` on all four sides.
+
+    See :func:`open_sides` for when a side counts as covered.
+    """
+    return not open_sides(positions_v, centre_v, radius_v, bounds_v, edge_tolerance_v)
 
 
 def assess(
