@@ -16,7 +16,9 @@ Beyond the paper: the production aligner, built from what wins where it wins.
    ``envelope_tol_v`` from the best reading (``fit_disagrees``: ripple), or
    (``confirm_first``, and always after a rung) the best reading is not
    bracketed by readings within ``confirm_radius_v`` on all four sides
-   (``unconfirmed_max``).
+   (``unconfirmed_max``). Before that last check the open sides are measured
+   once, ``confirm_step_v`` from the best reading: the run goes up the ladder
+   only when one of them is brighter.
 4. **Recovery ladder** while the verdict is ``suspect``: ``solver`` (COBYQA from
    the best reading, or the envelope's peak, with a trust radius of
    ``solver_radius_v``, at most ``rung_solver_steps`` measurements), then
@@ -26,6 +28,13 @@ Beyond the paper: the production aligner, built from what wins where it wins.
    reading, at most ``rung_raster_steps`` points). A rung with 0 steps is off.
    Each rung is judged again; the first ``ok`` ends the ladder, and the
    verdict's ``rung`` names the rung that ended the run.
+5. **Lobe ring** (unless ``no_light``): ``lobe_probes`` probes on a circle of
+   ``lobe_radius_per_mode`` mode diameters around the best reading, where a
+   lobe the first light never touched would stand. A probe of at least
+   ``lobe_fraction`` of the best that is brighter than the best, or than the
+   midpoint between them, is on another hill: COBYQA climbs it (trust radius
+   ``wide_radius_v``, at most ``rung_lobe_steps``; rung ``lobe``), or, with the
+   climb off, the verdict is ``suspect`` (``second_lobe``).
 
 The run ends with a move to the best measured point.
 """
@@ -282,10 +291,15 @@ class RobustFit(PeakFit):
         rung = ""
         if label == "suspect":
             label, reason, rung = self._recover(stage, observations)
-        if label != "no_light" and self._lobe_check(stage, observations):
-            label, reason = self._judge(stage, observations, "solver", confirm=False,
+        probe = self._lobe_probe(stage, observations) if label != "no_light" else None
+        if probe is not None and p.rung_lobe_steps:
+            solver_search(stage, observations, p.wide_radius_v, p.solver_final_radius_v,
+                          p.rung_lobe_steps, probe)
+            label, reason = self._judge(stage, observations, "lobe", confirm=False,
                                         second_peak=False)
             rung = "lobe"
+        elif probe is not None:
+            label, reason = "suspect", "second_lobe"
         x_best, y_best, _ = best_of(observations)
         stage.move_to(x_best, y_best)
         edge, move_x_um, move_y_um = stroke_edge((x_best, y_best), stage.bounds_v)
@@ -362,20 +376,20 @@ class RobustFit(PeakFit):
         observations += self._batch(stage, points, (x0, y0))
         return len(points)
 
-    def _lobe_check(self, stage: Stage, observations: list[Observation]) -> bool:
-        """Probe the lobe ring around the best reading; climb a separate hill it finds.
+    def _lobe_probe(
+        self, stage: Stage, observations: list[Observation]
+    ) -> Observation | None:
+        """Probe the lobe ring around the best reading; the probe on a separate hill, if any.
 
-        A ring probe of at least ``lobe_fraction`` of the best reading is another
-        hill when it is brighter than the best, or than the midpoint between the
-        two (measured unless a reading lies there): the flank of the same peak
-        falls monotonically towards it. The brightest such probe is climbed by
-        COBYQA (trust radius ``wide_radius_v``, at most ``rung_lobe_steps``).
-        At most :meth:`RobustFitParams.lobe_steps` measurements. Returns whether
-        a climb ran.
+        A ring probe of at least ``lobe_fraction`` of the best reading is on
+        another hill when it is brighter than the best, or than the midpoint
+        between the two (measured unless a reading lies there): the flank of the
+        same peak falls monotonically towards it. Brightest probe first; at most
+        ``2 * lobe_probes`` measurements (ring and midpoints).
         """
         p = self.params
         if p.lobe_probes == 0:
-            return False
+            return None
         x0, y0, best_w = best_of(observations)
         radius_v = p.lobe_radius_per_mode * p.mode_diameter_v
         points = ring_points_v((x0, y0), radius_v, p.lobe_probes, stage.bounds_v,
@@ -385,20 +399,17 @@ class RobustFit(PeakFit):
         for probe in sorted(ring, key=lambda o: -o[2]):
             if probe[2] < p.lobe_fraction * best_w:
                 break
-            if probe[2] <= best_w:
-                mid_v = (0.5 * (x0 + probe[0]), 0.5 * (y0 + probe[1]))
-                near = [o for o in observations
-                        if math.hypot(o[0] - mid_v[0], o[1] - mid_v[1]) <= 0.1 * radius_v]
-                if not near:
-                    near = [sample(stage, *mid_v)]
-                    observations += near
-                if max(o[2] for o in near) >= probe[2]:
-                    continue  # the same hill's flank
-            if p.rung_lobe_steps:
-                solver_search(stage, observations, p.wide_radius_v, p.solver_final_radius_v,
-                              p.rung_lobe_steps, probe)
-            return True
-        return False
+            if probe[2] > best_w:
+                return probe
+            mid_v = (0.5 * (x0 + probe[0]), 0.5 * (y0 + probe[1]))
+            near = [o for o in observations
+                    if math.hypot(o[0] - mid_v[0], o[1] - mid_v[1]) <= 0.1 * radius_v]
+            if not near:
+                near = [sample(stage, *mid_v)]
+                observations += near
+            if max(o[2] for o in near) < probe[2]:
+                return probe
+        return None
 
     def _envelope_off(
         self, stage: Stage, observations: list[Observation]

@@ -32,7 +32,7 @@ class Verdict:
         verdict: ``ok``, ``suspect`` or ``no_light``.
         reason: why it is not ``ok`` (a short snake_case phrase such as
             ``not_local_max``, ``brighter_reading_elsewhere``, ``budget_exhausted``,
-            ``fit_disagrees``, ``error``); empty when ``ok``.
+            ``fit_disagrees``, ``second_lobe``, ``error``); empty when ``ok``.
         at_stroke_edge: the position found lies on the 0 V or 120 V limit of an axis.
         coarse_move_x_um: suggested coarse-stage move along X in micrometres for a
             prober that has one (0 when the optimum is inside the stroke).

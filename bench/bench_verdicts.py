@@ -11,14 +11,14 @@ Prints, per aligner x regime:
   lit windows, success on them (%), undetected failures (failed and verdict ``ok``,
   % of lit), dark windows and the share reported ``no_light`` (%), the same for
   ambiguous windows, mean time (a.u.) over every window and over lit windows;
-- the verdict confusion matrix on lit windows (success x verdict) and the
-  suspect reasons.
+- the verdict confusion matrix on lit windows (success x verdict), the
+  suspect reasons and how many runs each recovery rung ended.
 
 Usage::
 
     PYTHONPATH=. python bench/bench_verdicts.py [--scans DIR] [--regimes HS-H,HS-NH]
         [--algorithms robust_fit,peak_fit,fix_grad] [--params '{"peak_fit": {...}}']
-        [--rows OUT.csv]
+        [--rows OUT.csv] [--compute measured|excluded]
 
 Compute time is measured, so a.u. figures vary a little on a shared machine.
 """
@@ -59,7 +59,8 @@ def scan_classes(scans_dir: Path) -> dict[str, tuple[float, float]]:
 
 
 def run_rows(
-    scans_dir: Path, algorithms: list[str], regimes: list[str], params: dict[str, Any]
+    scans_dir: Path, algorithms: list[str], regimes: list[str], params: dict[str, Any],
+    compute: str = "measured",
 ) -> pd.DataFrame:
     """One row per aligner x regime x window: truth class, success, verdict, time."""
     suite = build_suite(scans_dir)
@@ -85,7 +86,7 @@ def run_rows(
                     "success": accuracy >= SUCCESS_RATIO,
                     "verdict": verdict.verdict, "verdict_reason": verdict.reason,
                     "rung": verdict.rung, "at_stroke_edge": verdict.at_stroke_edge,
-                    "time_au": time_trace(trace, regime).time_au,
+                    "time_au": time_trace(trace, regime, compute).time_au,
                 })
     return pd.DataFrame(rows)
 
@@ -127,10 +128,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--regimes", default="HS-H,HS-NH")
     parser.add_argument("--params", default="{}", help="JSON {aligner: {param: value}}")
     parser.add_argument("--rows", type=Path, default=None, help="write every row to this CSV")
+    parser.add_argument("--compute", choices=("measured", "excluded"), default="measured",
+                        help="charge the measured compute time, or none (motion only)")
     args = parser.parse_args(argv)
     scans_dir = args.scans or bundled_scans_dir()
     rows = run_rows(scans_dir, args.algorithms.split(","), args.regimes.split(","),
-                    json.loads(args.params))
+                    json.loads(args.params), args.compute)
     if args.rows is not None:
         rows.to_csv(args.rows, index=False)
     pd.set_option("display.width", 200)
@@ -140,7 +143,9 @@ def main(argv: list[str] | None = None) -> int:
         print("confusion (lit windows):")
         print(confusion(group).to_string())
         reasons = group[group.verdict == "suspect"].verdict_reason.value_counts()
-        print("suspect reasons:", dict(reasons))
+        print("suspect reasons:", {k: int(v) for k, v in reasons.items()})
+        rungs = group[group.rung.fillna("") != ""].rung.value_counts()
+        print(f"rungs (of {len(group)} runs):", {k: int(v) for k, v in rungs.items()})
         lit_fail = group[(group.window_class == "lit") & ~group.success]
         if len(lit_fail):
             print("lit failures:", ", ".join(

@@ -29,6 +29,10 @@ def suggest_robust_fit(trial: optuna.trial.BaseTrial) -> RobustFit.Params:
     - ``solver_final_radius_v`` 0.1-2 V (log; 0.5).
     - ``envelope_tol_v`` 2-30 V (log; 6) and ``flank_fraction`` 0.4-0.9 (0.7): the
       ripple check.
+    - ``confirm_step_v`` 1-10 V (log; 4): where the open sides are measured.
+    - ``lobe_probes`` 0-12 (8), ``lobe_radius_per_mode`` 0.3-1 (0.55),
+      ``lobe_fraction`` 0.1-0.5 (log; 0.2) and ``rung_lobe_steps`` 4-30 (16): the
+      lobe ring and its climb.
     """
     values: dict[str, Any] = suggest_peak_fit(trial).model_dump()
     values["confirm_first"] = trial.suggest_categorical("confirm_first", [True, False])
@@ -43,6 +47,11 @@ def suggest_robust_fit(trial: optuna.trial.BaseTrial) -> RobustFit.Params:
     values["rung_solver_steps"] = trial.suggest_int("rung_solver_steps", 4, 30)
     values["rung_wide_steps"] = trial.suggest_int("rung_wide_steps", 4, 40)
     values["rung_raster_steps"] = trial.suggest_int("rung_raster_steps", 0, 49)
+    values["confirm_step_v"] = trial.suggest_float("confirm_step_v", 1.0, 10.0, log=True)
+    values["lobe_probes"] = trial.suggest_int("lobe_probes", 0, 12)
+    values["lobe_radius_per_mode"] = trial.suggest_float("lobe_radius_per_mode", 0.3, 1.0)
+    values["lobe_fraction"] = trial.suggest_float("lobe_fraction", 0.1, 0.5, log=True)
+    values["rung_lobe_steps"] = trial.suggest_int("rung_lobe_steps", 4, 30)
     return RobustFit.Params(**values)
 
 

@@ -9,7 +9,7 @@ import pytest
 from algorithms.base import make_aligner
 from algorithms.config import dump_config, parse_config
 from algorithms.errors import ConfigError
-from algorithms.robust_fit import RobustFit, raster_search, solver_search
+from algorithms.robust_fit import RobustFit, raster_search, ring_points_v, solver_search
 from algorithms.stage import Observation, TracingStage, sample
 from tests.algorithms.conftest import GaussianStage, Lobe
 from tests.algorithms.test_verdict import PlateauStage, dark_stage
@@ -130,3 +130,67 @@ def test_a_rippled_top_sends_the_solver_to_the_envelope_peak() -> None:
     stage = Rippled([Lobe(60.0, 60.0, sigma_v=25.0)])
     trace = make_aligner("robust_fit").run(stage, seed=0)
     assert stage.true_power_w(*trace.final_v) >= 0.95 * stage.true_power_w(60.0, 60.0)
+
+
+def _wrong_lobe_stage() -> GaussianStage:
+    """The cross lands on a dimmer lobe; the brighter one (60 V away, off the cross) is unseen."""
+    return GaussianStage([Lobe(90.0, 95.0, sigma_v=17.0, peak_w=5e-5),
+                          Lobe(45.0, 55.0, sigma_v=14.0, peak_w=3.5e-5)])
+
+
+def test_peak_fit_and_robust_fit_without_the_ring_stay_on_the_dimmer_lobe() -> None:
+    for name, params in (("peak_fit", {}), ("robust_fit", {"lobe_probes": 0})):
+        stage = _wrong_lobe_stage()
+        trace = make_aligner(name, params).run(stage, seed=0)
+        assert stage.accuracy() < 0.75 and trace.verdict.verdict == "ok"  # undetected
+
+
+def test_the_lobe_ring_reports_a_brighter_lobe_suspect_when_it_may_not_climb() -> None:
+    stage = _wrong_lobe_stage()
+    trace = make_aligner("robust_fit", {"rung_lobe_steps": 0}).run(stage, seed=0)
+    assert (trace.verdict.verdict, trace.verdict.reason) == ("suspect", "second_lobe")
+    assert stage.accuracy() < 0.95  # the best probe, on the brighter lobe's flank
+
+
+def test_the_lobe_ring_finds_and_climbs_the_brighter_lobe() -> None:
+    stage = _wrong_lobe_stage()
+    trace = make_aligner("robust_fit").run(stage, seed=0)
+    assert (trace.verdict.verdict, trace.verdict.rung) == ("ok", "lobe")
+    assert stage.accuracy() >= 0.99
+
+
+def test_the_flank_of_a_wide_peak_is_not_taken_for_a_lobe() -> None:
+    stage = GaussianStage([Lobe(60.0, 60.0, sigma_v=40.0)])  # ring probes read ~46 %
+    trace = make_aligner("robust_fit").run(stage, seed=0)
+    assert (trace.verdict.verdict, trace.verdict.rung) == ("ok", "")
+    assert stage.accuracy() >= 0.99
+
+
+@pytest.mark.parametrize("params", [{}, {"lobe_probes": 12, "rung_lobe_steps": 5},
+                                    {"lobe_probes": 5, "rung_lobe_steps": 0}])
+def test_the_lobe_check_takes_at_most_its_steps(params: dict) -> None:
+    without = make_aligner("robust_fit", {**params, "lobe_probes": 0})
+    base = without.run(_wrong_lobe_stage())
+    aligner = make_aligner("robust_fit", params)
+    trace = aligner.run(_wrong_lobe_stage())
+    assert 0 < trace.steps - base.steps <= aligner.params.lobe_steps()
+    assert trace.steps <= aligner.max_steps()
+    assert aligner.params.lobe_steps() == 2 * aligner.params.lobe_probes + (
+        aligner.params.rung_lobe_steps)
+
+
+def test_ring_points_are_in_bounds_and_skip_measured_directions() -> None:
+    seen: list[Observation] = [(60.0, 60.0, 1.0), (110.0, 60.0, 0.5)]
+    points = ring_points_v((60.0, 60.0), 50.0, 8, (0.0, 120.0), seen, 12.5)
+    assert len(points) == 7  # the +x probe lies on a reading
+    assert all(0.0 <= x <= 120.0 and 0.0 <= y <= 120.0 for x, y in points)
+    assert (10.0, 60.0) in [(round(x, 6), round(y, 6)) for x, y in points]
+
+
+def test_open_sides_are_measured_once_at_the_confirm_step() -> None:
+    aligner = make_aligner("robust_fit")
+    stage = TracingStage(GaussianStage([Lobe(60.0, 60.0)]))
+    seen = [sample(stage, 60.0, 60.0), sample(stage, 64.0, 60.0)]
+    assert aligner._close_sides(stage, seen) == 3  # +x is covered
+    assert {(round(o[0]), round(o[1])) for o in seen[2:]} == {(56, 60), (60, 64), (60, 56)}
+    assert aligner._close_sides(stage, seen) == 0
