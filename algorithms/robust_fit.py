@@ -285,12 +285,18 @@ class RobustFit(PeakFit):
                                   p.solver_final_radius_v, p.max_fit_steps)
             ended = "budget" if taken >= p.max_fit_steps else "solver"
         label, reason = self._judge(stage, observations, ended, confirm=False)
+        peaks_apart = True  # a second peak may be another hill
+        if reason == "second_peak" and not self._second_hills(stage, observations):
+            peaks_apart = False
+            label, reason = self._judge(stage, observations, ended, confirm=False,
+                                        second_peak=False)
         if label == "ok" and p.confirm_first:
             self._close_sides(stage, observations)
-            label, reason = self._judge(stage, observations, ended, confirm=True)
+            label, reason = self._judge(stage, observations, ended, confirm=True,
+                                        second_peak=peaks_apart)
         rung = ""
         if label == "suspect":
-            label, reason, rung = self._recover(stage, observations)
+            label, reason, rung = self._recover(stage, observations, peaks_apart)
         probe = self._lobe_probe(stage, observations) if label != "no_light" else None
         if probe is not None and p.rung_lobe_steps:
             solver_search(stage, observations, p.wide_radius_v, p.solver_final_radius_v,
@@ -326,18 +332,23 @@ class RobustFit(PeakFit):
                               p.light_ratio, known, second_peak)
 
     def _recover(
-        self, stage: Stage, observations: list[Observation]
+        self, stage: Stage, observations: list[Observation], second_peak: bool = True
     ) -> tuple[str, str, str]:
         """Climb the ladder until a rung's verdict is ``ok``; label, reason and last rung.
 
         With a second peak among the readings (:func:`~algorithms.verdict.second_peaks`)
-        the local solver rung is skipped (when the wide rung is on) and the wide
-        rung starts on that peak.
+        on another hill (the midpoint to it is dimmer; none when ``second_peak`` is
+        off) the local solver rung is skipped (when the wide rung is on) and the
+        wide rung starts on that peak; without one, second peaks are not suspect.
         """
         p = self.params
         data = np.asarray(observations, dtype=float)
         best = data[int(np.argmax(data[:, 2]))]
-        peaks = second_peaks(data[:, :2], data[:, 2], (best[0], best[1]))
+        peaks = np.asarray([
+            i for i in second_peaks(data[:, :2], data[:, 2], (best[0], best[1]))[:3]
+            if second_peak and self._other_hill(stage, observations, (best[0], best[1]),
+                                                observations[int(i)])], dtype=int)
+        second_peak = bool(peaks.size)
         label, reason, last, climbed = "suspect", "", "", False
         for rung, steps in p.rung_steps().items():
             if steps == 0 or (rung == "solver" and peaks.size and p.rung_wide_steps):
@@ -355,8 +366,9 @@ class RobustFit(PeakFit):
                 start = None if envelope_v is None else (envelope_v[0], envelope_v[1])
                 solver_search(stage, observations, p.solver_radius_v, p.solver_final_radius_v,
                               steps, start)
-            label, reason = self._judge(stage, observations, rung, confirm=True,
-                                        second_peak=not climbed)
+            # "rung": the envelope is not judged again (the solver rung started on its peak).
+            label, reason = self._judge(stage, observations, "rung", confirm=True,
+                                        second_peak=second_peak and not climbed)
             if label != "suspect":
                 break
         return label, reason, last
@@ -399,17 +411,36 @@ class RobustFit(PeakFit):
         for probe in sorted(ring, key=lambda o: -o[2]):
             if probe[2] < p.lobe_fraction * best_w:
                 break
-            if probe[2] > best_w:
-                return probe
-            mid_v = (0.5 * (x0 + probe[0]), 0.5 * (y0 + probe[1]))
-            near = [o for o in observations
-                    if math.hypot(o[0] - mid_v[0], o[1] - mid_v[1]) <= 0.1 * radius_v]
-            if not near:
-                near = [sample(stage, *mid_v)]
-                observations += near
-            if max(o[2] for o in near) < probe[2]:
+            if probe[2] > best_w or self._other_hill(stage, observations, (x0, y0), probe):
                 return probe
         return None
+
+    def _second_hills(self, stage: Stage, observations: list[Observation]) -> bool:
+        """Whether one of the (at most three) second peaks among the readings is another hill."""
+        data = np.asarray(observations, dtype=float)
+        x0, y0, _ = best_of(observations)
+        peaks = second_peaks(data[:, :2], data[:, 2], (x0, y0))
+        return any(self._other_hill(stage, observations, (x0, y0), observations[int(i)])
+                   for i in peaks[:3])
+
+    @staticmethod
+    def _other_hill(
+        stage: Stage, observations: list[Observation], centre_v: tuple[float, float],
+        probe: Observation,
+    ) -> bool:
+        """Whether ``probe`` stands on another hill than ``centre_v``: the midpoint is dimmer.
+
+        The midpoint is measured (appended to ``observations``) unless a reading
+        lies within a tenth of the distance from it: at most one measurement.
+        """
+        mid_v = (0.5 * (centre_v[0] + probe[0]), 0.5 * (centre_v[1] + probe[1]))
+        tolerance_v = 0.1 * math.hypot(probe[0] - centre_v[0], probe[1] - centre_v[1])
+        near = [o for o in observations
+                if math.hypot(o[0] - mid_v[0], o[1] - mid_v[1]) <= tolerance_v]
+        if not near:
+            near = [sample(stage, *mid_v)]
+            observations += near
+        return max(o[2] for o in near) < probe[2]
 
     def _envelope_off(
         self, stage: Stage, observations: list[Observation]
@@ -439,5 +470,5 @@ class RobustFit(PeakFit):
 
     def max_steps(self) -> int:
         p = self.params
-        return (super().max_steps() + (4 if p.confirm_first and p.confirm_step_v else 0)
+        return (super().max_steps() + 6 + (4 if p.confirm_first and p.confirm_step_v else 0)
                 + sum(p.rung_steps().values()) + p.lobe_steps())
