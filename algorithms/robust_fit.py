@@ -69,6 +69,10 @@ from algorithms.verdict import (
 
 #: COBYQA's first model needs 2n + 1 = 5 points, the start (already measured) included.
 MIN_SOLVER_STEPS = 4
+#: At most this many second peaks are tested for another hill (one midpoint each) ...
+SECOND_HILLS = 3
+#: ... once before the ladder and once at its start.
+SECOND_HILL_STEPS = 2 * SECOND_HILLS
 #: The ladder's rungs, in the order they run.
 RUNGS: tuple[str, ...] = ("solver", "wide", "raster")
 #: Smallest power (W) taken for log power (a noiseless dark stage reads 0 W).
@@ -296,7 +300,7 @@ class RobustFit(PeakFit):
                                         second_peak=peaks_apart)
         rung = ""
         if label == "suspect":
-            label, reason, rung = self._recover(stage, observations, peaks_apart)
+            label, reason, rung = self._recover(stage, observations, reason, peaks_apart)
         probe = self._lobe_probe(stage, observations) if label != "no_light" else None
         if probe is not None and p.rung_lobe_steps:
             solver_search(stage, observations, p.wide_radius_v, p.solver_final_radius_v,
@@ -332,7 +336,8 @@ class RobustFit(PeakFit):
                               p.light_ratio, known, second_peak)
 
     def _recover(
-        self, stage: Stage, observations: list[Observation], second_peak: bool = True
+        self, stage: Stage, observations: list[Observation], reason: str,
+        second_peak: bool = True,
     ) -> tuple[str, str, str]:
         """Climb the ladder until a rung's verdict is ``ok``; label, reason and last rung.
 
@@ -345,11 +350,12 @@ class RobustFit(PeakFit):
         data = np.asarray(observations, dtype=float)
         best = data[int(np.argmax(data[:, 2]))]
         peaks = np.asarray([
-            i for i in second_peaks(data[:, :2], data[:, 2], (best[0], best[1]))[:3]
-            if second_peak and self._other_hill(stage, observations, (best[0], best[1]),
-                                                observations[int(i)])], dtype=int)
-        second_peak = bool(peaks.size)
-        label, reason, last, climbed = "suspect", "", "", False
+            i for i in second_peaks(data[:, :2], data[:, 2], (best[0], best[1]))[:SECOND_HILLS]
+            if second_peak and p.rung_wide_steps
+            and self._other_hill(stage, observations, (best[0], best[1]), observations[int(i)])
+        ], dtype=int)
+        second_peak = second_peak and (bool(peaks.size) or not p.rung_wide_steps)
+        label, last, climbed = "suspect", "", False
         for rung, steps in p.rung_steps().items():
             if steps == 0 or (rung == "solver" and peaks.size and p.rung_wide_steps):
                 continue
@@ -421,7 +427,7 @@ class RobustFit(PeakFit):
         x0, y0, _ = best_of(observations)
         peaks = second_peaks(data[:, :2], data[:, 2], (x0, y0))
         return any(self._other_hill(stage, observations, (x0, y0), observations[int(i)])
-                   for i in peaks[:3])
+                   for i in peaks[:SECOND_HILLS])
 
     @staticmethod
     def _other_hill(
@@ -470,5 +476,6 @@ class RobustFit(PeakFit):
 
     def max_steps(self) -> int:
         p = self.params
-        return (super().max_steps() + 6 + (4 if p.confirm_first and p.confirm_step_v else 0)
+        confirm_steps = 4 if p.confirm_first and p.confirm_step_v else 0
+        return (super().max_steps() + SECOND_HILL_STEPS + confirm_steps
                 + sum(p.rung_steps().values()) + p.lobe_steps())

@@ -9,13 +9,20 @@ import pytest
 from algorithms.base import make_aligner
 from algorithms.config import dump_config, parse_config
 from algorithms.errors import ConfigError
-from algorithms.robust_fit import RobustFit, raster_search, ring_points_v, solver_search
+from algorithms.robust_fit import (
+    SECOND_HILL_STEPS,
+    RobustFit,
+    raster_search,
+    ring_points_v,
+    solver_search,
+)
 from algorithms.stage import Observation, TracingStage, sample
 from tests.algorithms.conftest import GaussianStage, Lobe
 from tests.algorithms.test_verdict import PlateauStage, dark_stage
 
-#: Every rung off: Robust-Fit then walks Peak-Fit's path, measurement for measurement.
-NO_LADDER = {"rung_solver_steps": 0, "rung_wide_steps": 0, "rung_raster_steps": 0}
+#: Every rung and the lobe ring off: Robust-Fit then walks Peak-Fit's path, measurement for measurement.
+NO_LADDER = {"rung_solver_steps": 0, "rung_wide_steps": 0, "rung_raster_steps": 0,
+             "lobe_probes": 0}
 
 
 def test_a_clean_gaussian_is_ok_on_the_optimum(gaussian_stage_factory) -> None:
@@ -46,9 +53,10 @@ def test_without_rungs_the_path_is_peak_fits() -> None:
 ])
 def test_the_ladder_takes_at_most_its_rungs_steps_on_a_plateau(rungs: dict) -> None:
     base = make_aligner("peak_fit").run(PlateauStage())
-    aligner = make_aligner("robust_fit", rungs)
+    aligner = make_aligner("robust_fit", {**rungs, "lobe_probes": 0})
     trace = aligner.run(PlateauStage())
-    bound = sum(aligner.params.rung_steps().values())
+    # The rungs, and one midpoint per second peak tested for another hill.
+    bound = sum(aligner.params.rung_steps().values()) + SECOND_HILL_STEPS
     assert 0 < trace.steps - base.steps <= bound
     assert trace.steps <= aligner.max_steps()
     assert trace.verdict.verdict == "suspect"  # a plateau stays undetermined
@@ -194,3 +202,14 @@ def test_open_sides_are_measured_once_at_the_confirm_step() -> None:
     assert aligner._close_sides(stage, seen) == 3  # +x is covered
     assert {(round(o[0]), round(o[1])) for o in seen[2:]} == {(56, 60), (60, 64), (60, 56)}
     assert aligner._close_sides(stage, seen) == 0
+
+
+def test_a_second_peak_is_another_hill_only_past_a_dimmer_midpoint() -> None:
+    two = TracingStage(GaussianStage([Lobe(30.0, 60.0, sigma_v=10.0),
+                                      Lobe(90.0, 60.0, sigma_v=10.0, peak_w=4e-5)]))
+    seen = [sample(two, 30.0, 60.0)]
+    assert RobustFit._other_hill(two, seen, (30.0, 60.0), sample(two, 90.0, 60.0))
+    assert len(seen) == 2  # the midpoint was measured once
+    wide = TracingStage(GaussianStage([Lobe(30.0, 60.0, sigma_v=40.0)]))
+    seen = [sample(wide, 30.0, 60.0)]
+    assert not RobustFit._other_hill(wide, seen, (30.0, 60.0), sample(wide, 90.0, 60.0))
