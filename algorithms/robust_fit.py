@@ -402,8 +402,9 @@ class RobustFit(PeakFit):
         A ring probe of at least ``lobe_fraction`` of the best reading is on
         another hill when it is brighter than the best, or than the midpoint
         between the two (measured unless a reading lies there): the flank of the
-        same peak falls monotonically towards it. Brightest probe first; at most
-        ``2 * lobe_probes`` measurements (ring and midpoints).
+        same peak falls monotonically towards it. Brightest probe first; a
+        midpoint brighter than the best is returned too (the run was not on the
+        top). At most ``2 * lobe_probes`` measurements (ring and midpoints).
         """
         p = self.params
         if p.lobe_probes == 0:
@@ -419,6 +420,8 @@ class RobustFit(PeakFit):
                 break
             if probe[2] > best_w or self._other_hill(stage, observations, (x0, y0), probe):
                 return probe
+            if best_of(observations)[2] > best_w:  # the midpoint outshines the peak found
+                return best_of(observations)
         return None
 
     def _second_hills(self, stage: Stage, observations: list[Observation]) -> bool:
