@@ -12,13 +12,16 @@ Prints, per aligner x regime:
   % of lit), dark windows and the share reported ``no_light`` (%), the same for
   ambiguous windows, mean time (a.u.) over every window and over lit windows;
 - the verdict confusion matrix on lit windows (success x verdict), the
-  suspect reasons and how many runs each recovery rung ended.
+  suspect reasons and how many runs each recovery rung ended;
+- then per aligner x regime the expected seconds per die
+  (:func:`tuner.eval.cost.expected_cost`: 60 s a detected failure, 600 s an
+  undetected one).
 
 Usage::
 
     PYTHONPATH=. python bench/bench_verdicts.py [--scans DIR] [--regimes HS-H,HS-NH]
         [--algorithms robust_fit,peak_fit,fix_grad] [--params '{"peak_fit": {...}}']
-        [--rows OUT.csv] [--compute measured|excluded]
+        [--rows OUT.csv] [--compute measured|excluded] [--from-rows OUT.csv]
 
 Compute time is measured, so a.u. figures vary a little on a shared machine.
 """
@@ -35,8 +38,9 @@ from typing import Any
 import pandas as pd
 
 from algorithms.base import make_aligner
+from tuner.eval.cost import expected_cost
 from tuner.eval.evaluate import SUCCESS_RATIO
-from tuner.eval.regimes import get_regime, time_trace
+from tuner.eval.regimes import SECONDS_PER_AU, get_regime, time_trace
 from tuner.eval.windows import scan_floor_w, window_class
 from tuner.sim.probe_card import SimulatedStage
 from tuner.sim.scans import bundled_scans_dir, list_scan_files, read_scan
@@ -121,6 +125,30 @@ def confusion(rows: pd.DataFrame) -> pd.DataFrame:
     return table.reindex(columns=["ok", "suspect", "no_light"], fill_value=0)
 
 
+def cost_table(rows: pd.DataFrame) -> pd.DataFrame:
+    """Per aligner x regime: lit success, failures (undetected), dark ``no_light``, expected s/die.
+
+    Expected seconds per die is :func:`tuner.eval.cost.expected_cost` at its
+    defaults (60 s per detected failure, 600 s per undetected one).
+    """
+    out = []
+    for (name, regime), group in rows.groupby(["algorithm", "regime"], sort=False):
+        priced = group.assign(time_s=group.time_au * SECONDS_PER_AU)
+        cost = expected_cost(priced)
+        lit = group[group.window_class == "lit"]
+        dark = group[group.window_class == "dark"]
+        out.append({
+            "algorithm": name, "regime": regime,
+            "success_lit_pct": 100.0 * lit.success.mean(),
+            "failures": int((~lit.success).sum()),
+            "undetected": int((~lit.success & (lit.verdict == "ok")).sum()),
+            "dark_no_light": f"{int((dark.verdict == 'no_light').sum())} / {len(dark)}",
+            "mean_steps": group.steps.mean(), "mean_au": group.time_au.mean(),
+            "expected_s_per_die": cost["expected_s_per_die"],
+        })
+    return pd.DataFrame(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scans", type=Path, default=None, help="scan folder (default: bundled)")
@@ -130,11 +158,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rows", type=Path, default=None, help="write every row to this CSV")
     parser.add_argument("--compute", choices=("measured", "excluded"), default="measured",
                         help="charge the measured compute time, or none (motion only)")
+    parser.add_argument("--from-rows", type=Path, default=None,
+                        help="print the tables of a --rows CSV instead of running")
     args = parser.parse_args(argv)
     scans_dir = args.scans or bundled_scans_dir()
-    rows = run_rows(scans_dir, args.algorithms.split(","), args.regimes.split(","),
-                    json.loads(args.params), args.compute)
-    if args.rows is not None:
+    if args.from_rows is not None:
+        rows = pd.read_csv(args.from_rows, keep_default_na=False)
+        rows["success"] = rows.success.astype(str) == "True"
+        for column in ("steps", "accuracy", "time_au"):
+            rows[column] = pd.to_numeric(rows[column])
+    else:
+        rows = run_rows(scans_dir, args.algorithms.split(","), args.regimes.split(","),
+                        json.loads(args.params), args.compute)
+    if args.rows is not None and args.from_rows is None:
         rows.to_csv(args.rows, index=False)
     pd.set_option("display.width", 200)
     for (name, regime), group in rows.groupby(["algorithm", "regime"], sort=False):
@@ -150,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
         if len(lit_fail):
             print("lit failures:", ", ".join(
                 f"{r.scenario_id}({r.accuracy:.2f},{r.verdict})" for r in lit_fail.itertuples()))
+    print("\n## expected cost (lit and dark windows)")
+    print(cost_table(rows).to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     return 0
 
 
