@@ -213,3 +213,11 @@ def test_a_second_peak_is_another_hill_only_past_a_dimmer_midpoint() -> None:
     wide = TracingStage(GaussianStage([Lobe(30.0, 60.0, sigma_v=40.0)]))
     seen = [sample(wide, 30.0, 60.0)]
     assert not RobustFit._other_hill(wide, seen, (30.0, 60.0), sample(wide, 90.0, 60.0))
+
+
+def test_a_ring_midpoint_brighter_than_the_peak_found_is_returned_for_a_climb() -> None:
+    stage = TracingStage(GaussianStage([Lobe(86.5, 60.0, sigma_v=12.0)]))
+    seen: list[Observation] = [(60.0, 60.0, 1e-5)]  # the peak found, dimmer than the lobe
+    probe = make_aligner("robust_fit")._lobe_probe(stage, seen)
+    assert probe is not None and probe[2] > 1e-5
+    assert abs(probe[0] - 86.5) < 0.2 and abs(probe[1] - 60.0) < 0.2  # the +x midpoint
