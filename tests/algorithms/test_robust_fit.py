@@ -20,7 +20,7 @@ from algorithms.stage import Observation, TracingStage, sample
 from tests.algorithms.conftest import GaussianStage, Lobe
 from tests.algorithms.test_verdict import PlateauStage, dark_stage
 
-#: Every rung and the lobe ring off: Robust-Fit then walks Peak-Fit's path, measurement for measurement.
+#: Every rung and the lobe ring off: Robust-Fit walks Peak-Fit's path, point for point.
 NO_LADDER = {"rung_solver_steps": 0, "rung_wide_steps": 0, "rung_raster_steps": 0,
              "lobe_probes": 0}
 
