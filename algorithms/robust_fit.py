@@ -16,7 +16,9 @@ Beyond the paper: the production aligner, built from what wins where it wins.
    ``envelope_tol_v`` from the best reading (``fit_disagrees``: ripple), or
    (``confirm_first``, and always after a rung) the best reading is not
    bracketed by readings within ``confirm_radius_v`` on all four sides
-   (``unconfirmed_max``).
+   (``unconfirmed_max``). Before that last check the open sides are measured
+   once, ``confirm_step_v`` from the best reading: the run goes up the ladder
+   only when one of them is brighter.
 4. **Recovery ladder** while the verdict is ``suspect``: ``solver`` (COBYQA from
    the best reading, or the envelope's peak, with a trust radius of
    ``solver_radius_v``, at most ``rung_solver_steps`` measurements), then
@@ -26,6 +28,13 @@ Beyond the paper: the production aligner, built from what wins where it wins.
    reading, at most ``rung_raster_steps`` points). A rung with 0 steps is off.
    Each rung is judged again; the first ``ok`` ends the ladder, and the
    verdict's ``rung`` names the rung that ended the run.
+5. **Lobe ring** (unless ``no_light``): ``lobe_probes`` probes on a circle of
+   ``lobe_radius_per_mode`` mode diameters around the best reading, where a
+   lobe the first light never touched would stand. A probe of at least
+   ``lobe_fraction`` of the best that is brighter than the best, or than the
+   midpoint between them, is on another hill: COBYQA climbs it (trust radius
+   ``wide_radius_v``, at most ``rung_lobe_steps``; rung ``lobe``), or, with the
+   climb off, the verdict is ``suspect`` (``second_lobe``).
 
 The run ends with a move to the best measured point.
 """
@@ -37,7 +46,6 @@ from typing import Literal
 
 import numpy as np
 from pydantic import Field, model_validator
-from scipy.optimize import Bounds, minimize
 
 from algorithms.base import register
 from algorithms.hints import SearchHint
@@ -47,22 +55,29 @@ from algorithms.peak_fit import (
     fit_is_trusted,
     fit_log_quadratic,
 )
-from algorithms.stage import Observation, Stage, best_of, clip_v, sample
+from algorithms.robust_search import (  # re-exported: the rungs' search primitives
+    MIN_SOLVER_STEPS,
+    raster_search,
+    ring_points_v,
+    solver_search,
+)
+from algorithms.stage import Observation, Stage, best_of, sample
 from algorithms.verdict import (
     LIGHT_RATIO,
     Verdict,
     bracketed,
     judge_readings,
+    open_sides,
     second_peaks,
     stroke_edge,
 )
 
-#: COBYQA's first model needs 2n + 1 = 5 points, the start (already measured) included.
-MIN_SOLVER_STEPS = 4
+#: At most this many second peaks are tested for another hill (one midpoint each) ...
+SECOND_HILLS = 3
+#: ... once before the ladder and once at its start.
+SECOND_HILL_STEPS = 2 * SECOND_HILLS
 #: The ladder's rungs, in the order they run.
 RUNGS: tuple[str, ...] = ("solver", "wide", "raster")
-#: Smallest power (W) taken for log power (a noiseless dark stage reads 0 W).
-_MIN_POWER_W = 1e-15
 
 
 class RobustFitParams(PeakFitParams):
@@ -95,6 +110,13 @@ class RobustFitParams(PeakFitParams):
         8.0, gt=0.0, le=60.0,
         description="After a rung, the best reading needs readings this close (V) on all sides.",
     )
+    confirm_step_v: float = Field(
+        4.0, ge=0.0, le=60.0,
+        description=(
+            "Before judging the local phase's end bracketed, measure each open side "
+            "at this distance (V) from the best reading (0: an open side is suspect)."
+        ),
+    )
     solver_radius_v: float = Field(
         4.0, gt=0.0, le=60.0, description="Initial trust radius (V) of the solver rung."
     )
@@ -119,10 +141,26 @@ class RobustFitParams(PeakFitParams):
     rung_raster_steps: int = Field(
         25, ge=0, le=400, description="Points of the raster rung (a square grid; 0: off)."
     )
+    lobe_probes: int = Field(
+        8, ge=0, le=32,
+        description="Probes on the lobe ring around the peak found (0: no lobe check).",
+    )
+    lobe_radius_per_mode: float = Field(
+        0.55, gt=0.0, le=2.0,
+        description="Radius of the lobe ring as a fraction of the mode diameter.",
+    )
+    lobe_fraction: float = Field(
+        0.2, gt=0.0, le=1.0,
+        description="A ring probe this fraction of the best reading may be another lobe.",
+    )
+    rung_lobe_steps: int = Field(
+        16, ge=0, le=200,
+        description="Measurements of the climb on a lobe the ring found (0: off; else >= 4).",
+    )
 
     @model_validator(mode="after")
     def _solver_rungs(self) -> RobustFitParams:
-        for name in ("rung_solver_steps", "rung_wide_steps"):
+        for name in ("rung_solver_steps", "rung_wide_steps", "rung_lobe_steps"):
             steps = getattr(self, name)
             if 0 < steps < MIN_SOLVER_STEPS:
                 raise ValueError(
@@ -141,66 +179,11 @@ class RobustFitParams(PeakFitParams):
         return {"solver": self.rung_solver_steps, "wide": self.rung_wide_steps,
                 "raster": side * side}
 
-
-def solver_search(
-    stage: Stage, observations: list[Observation], radius_v: float, final_radius_v: float,
-    steps: int, start: Observation | tuple[float, float] | None = None,
-) -> int:
-    """COBYQA on minus log power from ``start``; at most ``steps`` measurements.
-
-    The start (default: the best observation) is not measured again when it is an
-    observation (a bare ``(x, y)`` in volts is measured first); every point the
-    solver asks for is measured (clipped into bounds) and appended to
-    ``observations``. Returns the number of measurements taken.
-    """
-    if steps < MIN_SOLVER_STEPS:
-        return 0
-    low, high = stage.bounds_v
-    start = start if start is not None else best_of(observations)
-    taken = 0
-
-    def minus_log_power(point: np.ndarray) -> float:
-        nonlocal taken
-        if len(start) == 3 and abs(point[0] - start[0]) < 1e-9 and abs(point[1] - start[1]) < 1e-9:
-            return -math.log(max(start[2], _MIN_POWER_W))
-        new = sample(stage, float(point[0]), float(point[1]))
-        observations.append(new)
-        taken += 1
-        return -math.log(max(new[2], _MIN_POWER_W))
-
-    radius_v = min(radius_v, 0.45 * (high - low))
-    minimize(
-        minus_log_power,
-        np.array([clip_v(start[0], (low, high)), clip_v(start[1], (low, high))]),
-        method="COBYQA",
-        bounds=Bounds([low, low], [high, high]),
-        options={"maxfev": steps + 1 if len(start) == 3 else steps,
-                 "initial_tr_radius": radius_v,
-                 "final_tr_radius": min(final_radius_v, radius_v)},
-    )
-    return taken
-
-
-def raster_search(
-    stage: Stage, observations: list[Observation], spacing_v: float, side: int
-) -> int:
-    """A ``side`` x ``side`` grid of ``spacing_v`` (V) centred on the best observation.
-
-    Points are clipped into bounds; points already measured are skipped.
-    Returns the number of measurements taken.
-    """
-    bounds = stage.bounds_v
-    x0, y0, _ = best_of(observations)
-    offsets = (np.arange(side) - 0.5 * (side - 1)) * spacing_v
-    taken = 0
-    for dy in offsets:  # rows in y, x increasing: one reset per row under hysteresis
-        for dx in offsets:
-            x, y = clip_v(x0 + dx, bounds), clip_v(y0 + dy, bounds)
-            if any(abs(x - o[0]) < 0.05 and abs(y - o[1]) < 0.05 for o in observations):
-                continue
-            observations.append(sample(stage, x, y))
-            taken += 1
-    return taken
+    def lobe_steps(self) -> int:
+        """Bound on the lobe check's measurements: ring, midpoints, climb."""
+        if self.lobe_probes == 0:
+            return 0
+        return 2 * self.lobe_probes + self.rung_lobe_steps
 
 
 @register
@@ -225,10 +208,28 @@ class RobustFit(PeakFit):
             taken = solver_search(stage, observations, p.trust_radius_per_mode * mode_v,
                                   p.solver_final_radius_v, p.max_fit_steps)
             ended = "budget" if taken >= p.max_fit_steps else "solver"
-        label, reason = self._judge(stage, observations, ended, confirm=p.confirm_first)
+        label, reason = self._judge(stage, observations, ended, confirm=False)
+        peaks_apart = True  # a second peak may be another hill
+        if reason == "second_peak" and not self._second_hills(stage, observations):
+            peaks_apart = False
+            label, reason = self._judge(stage, observations, ended, confirm=False,
+                                        second_peak=False)
+        if label == "ok" and p.confirm_first:
+            self._close_sides(stage, observations)
+            label, reason = self._judge(stage, observations, ended, confirm=True,
+                                        second_peak=peaks_apart)
         rung = ""
         if label == "suspect":
-            label, reason, rung = self._recover(stage, observations)
+            label, reason, rung = self._recover(stage, observations, reason, peaks_apart)
+        probe = self._lobe_probe(stage, observations) if label != "no_light" else None
+        if probe is not None and p.rung_lobe_steps:
+            solver_search(stage, observations, p.wide_radius_v, p.solver_final_radius_v,
+                          p.rung_lobe_steps, probe)
+            label, reason = self._judge(stage, observations, "lobe", confirm=False,
+                                        second_peak=False)
+            rung = "lobe"
+        elif probe is not None:
+            label, reason = "suspect", "second_lobe"
         x_best, y_best, _ = best_of(observations)
         stage.move_to(x_best, y_best)
         edge, move_x_um, move_y_um = stroke_edge((x_best, y_best), stage.bounds_v)
@@ -255,19 +256,26 @@ class RobustFit(PeakFit):
                               p.light_ratio, known, second_peak)
 
     def _recover(
-        self, stage: Stage, observations: list[Observation]
+        self, stage: Stage, observations: list[Observation], reason: str,
+        second_peak: bool = True,
     ) -> tuple[str, str, str]:
         """Climb the ladder until a rung's verdict is ``ok``; label, reason and last rung.
 
         With a second peak among the readings (:func:`~algorithms.verdict.second_peaks`)
-        the local solver rung is skipped (when the wide rung is on) and the wide
-        rung starts on that peak.
+        on another hill (the midpoint to it is dimmer; none when ``second_peak`` is
+        off) the local solver rung is skipped (when the wide rung is on) and the
+        wide rung starts on that peak; without one, second peaks are not suspect.
         """
         p = self.params
         data = np.asarray(observations, dtype=float)
         best = data[int(np.argmax(data[:, 2]))]
-        peaks = second_peaks(data[:, :2], data[:, 2], (best[0], best[1]))
-        label, reason, last, climbed = "suspect", "", "", False
+        peaks = np.asarray([
+            i for i in second_peaks(data[:, :2], data[:, 2], (best[0], best[1]))[:SECOND_HILLS]
+            if second_peak and p.rung_wide_steps
+            and self._other_hill(stage, observations, (best[0], best[1]), observations[int(i)])
+        ], dtype=int)
+        second_peak = second_peak and (bool(peaks.size) or not p.rung_wide_steps)
+        label, last, climbed = "suspect", "", False
         for rung, steps in p.rung_steps().items():
             if steps == 0 or (rung == "solver" and peaks.size and p.rung_wide_steps):
                 continue
@@ -284,11 +292,84 @@ class RobustFit(PeakFit):
                 start = None if envelope_v is None else (envelope_v[0], envelope_v[1])
                 solver_search(stage, observations, p.solver_radius_v, p.solver_final_radius_v,
                               steps, start)
-            label, reason = self._judge(stage, observations, rung, confirm=True,
-                                        second_peak=not climbed)
+            # "rung": the envelope is not judged again (the solver rung started on its peak).
+            label, reason = self._judge(stage, observations, "rung", confirm=True,
+                                        second_peak=second_peak and not climbed)
             if label != "suspect":
                 break
         return label, reason, last
+
+    def _close_sides(self, stage: Stage, observations: list[Observation]) -> int:
+        """Measure the best reading's open sides (:func:`~algorithms.verdict.open_sides`)
+        at ``confirm_step_v``; at most four measurements. Returns how many."""
+        p = self.params
+        if p.confirm_step_v == 0.0:
+            return 0
+        data = np.asarray(observations, dtype=float)
+        x0, y0, _ = best_of(observations)
+        points = []
+        for axis, sign in open_sides(data[:, :2], (x0, y0), p.confirm_radius_v, stage.bounds_v):
+            offset = sign * min(p.confirm_step_v, p.confirm_radius_v)
+            points.append((x0 + offset, y0) if axis == 0 else (x0, y0 + offset))
+        observations += self._batch(stage, points, (x0, y0))
+        return len(points)
+
+    def _lobe_probe(
+        self, stage: Stage, observations: list[Observation]
+    ) -> Observation | None:
+        """Probe the lobe ring around the best reading; the probe on a separate hill, if any.
+
+        A ring probe of at least ``lobe_fraction`` of the best reading is on
+        another hill when it is brighter than the best, or than the midpoint
+        between the two (measured unless a reading lies there): the flank of the
+        same peak falls monotonically towards it. Brightest probe first; a
+        midpoint brighter than the best is returned too (the run was not on the
+        top). At most ``2 * lobe_probes`` measurements (ring and midpoints).
+        """
+        p = self.params
+        if p.lobe_probes == 0:
+            return None
+        x0, y0, best_w = best_of(observations)
+        radius_v = p.lobe_radius_per_mode * p.mode_diameter_v
+        points = ring_points_v((x0, y0), radius_v, p.lobe_probes, stage.bounds_v,
+                               observations, 0.25 * radius_v)
+        ring = self._batch(stage, points, (x0, y0))
+        observations += ring
+        for probe in sorted(ring, key=lambda o: -o[2]):
+            if probe[2] < p.lobe_fraction * best_w:
+                break
+            if probe[2] > best_w or self._other_hill(stage, observations, (x0, y0), probe):
+                return probe
+            if best_of(observations)[2] > best_w:  # the midpoint outshines the peak found
+                return best_of(observations)
+        return None
+
+    def _second_hills(self, stage: Stage, observations: list[Observation]) -> bool:
+        """Whether one of the (at most three) second peaks among the readings is another hill."""
+        data = np.asarray(observations, dtype=float)
+        x0, y0, _ = best_of(observations)
+        peaks = second_peaks(data[:, :2], data[:, 2], (x0, y0))
+        return any(self._other_hill(stage, observations, (x0, y0), observations[int(i)])
+                   for i in peaks[:SECOND_HILLS])
+
+    @staticmethod
+    def _other_hill(
+        stage: Stage, observations: list[Observation], centre_v: tuple[float, float],
+        probe: Observation,
+    ) -> bool:
+        """Whether ``probe`` stands on another hill than ``centre_v``: the midpoint is dimmer.
+
+        The midpoint is measured (appended to ``observations``) unless a reading
+        lies within a tenth of the distance from it: at most one measurement.
+        """
+        mid_v = (0.5 * (centre_v[0] + probe[0]), 0.5 * (centre_v[1] + probe[1]))
+        tolerance_v = 0.1 * math.hypot(probe[0] - centre_v[0], probe[1] - centre_v[1])
+        near = [o for o in observations
+                if math.hypot(o[0] - mid_v[0], o[1] - mid_v[1]) <= tolerance_v]
+        if not near:
+            near = [sample(stage, *mid_v)]
+            observations += near
+        return max(o[2] for o in near) < probe[2]
 
     def _envelope_off(
         self, stage: Stage, observations: list[Observation]
@@ -317,4 +398,7 @@ class RobustFit(PeakFit):
         return peak_v
 
     def max_steps(self) -> int:
-        return super().max_steps() + sum(self.params.rung_steps().values())
+        p = self.params
+        confirm_steps = 4 if p.confirm_first and p.confirm_step_v else 0
+        return (super().max_steps() + SECOND_HILL_STEPS + confirm_steps
+                + sum(p.rung_steps().values()) + p.lobe_steps())
