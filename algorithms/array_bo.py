@@ -14,7 +14,7 @@ fitted to a scalarised objective of every channel's reading:
 The references ``ref_k`` are recomputed from all readings before every fit,
 so the targets of earlier points move as better readings arrive. Expected
 Improvement is maximised on a 3-D candidate grid (exact GP posterior, the same
-formulae as :mod:`algorithms.bayesian`'s grid strategy), skipping infeasible
+formulae as :mod:`algorithms.bo_surrogate`'s grid strategy), skipping infeasible
 poses and the candidate nearest each reading; the run stops after
 ``patience`` iterations without improvement and moves to the best reading.
 """
@@ -27,7 +27,6 @@ from typing import Literal
 
 import numpy as np
 import torch
-from botorch.acquisition.analytic import _ei_helper
 from botorch.exceptions.errors import ModelFittingError
 from botorch.exceptions.warnings import InputDataWarning, OptimizationWarning
 from botorch.fit import fit_gpytorch_mll
@@ -40,7 +39,8 @@ from scipy.stats import qmc
 from algorithms.array_aligners import ArrayAligner, ArraySampler, array_cross_seed, mean_log_score
 from algorithms.array_stage import ArrayStage
 from algorithms.base import register
-from algorithms.bayesian import DTYPE, lean_fitting
+from algorithms.bo_surrogate import DTYPE
+from algorithms.botorch_compat import ei_helper, lean_fitting
 from algorithms.cross import CrossSeedParams
 
 _LOG_FLOOR_REL = 1e-4
@@ -90,7 +90,7 @@ class _Surrogate3D:
         self._state = {n: v.detach().clone() for n, v in model.named_parameters()}
         mean, var = _mean_variance(model, self._grid)
         sigma = var.sqrt().squeeze(-1)
-        return sigma * _ei_helper((mean.squeeze(-1) - train_y.max()) / sigma)
+        return sigma * ei_helper((mean.squeeze(-1) - train_y.max()) / sigma)
 
 
 @torch.no_grad()

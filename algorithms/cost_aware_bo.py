@@ -2,7 +2,7 @@
 
 Beyond the paper. The loop is Local BO's (cross-scan seed, then BoTorch's
 ``SingleTaskGP`` in a box around the seed's best, through the same
-:class:`~algorithms.bayesian.Surrogate`), but each grid candidate ``t`` is
+:class:`~algorithms.bo_surrogate.Surrogate`), but each grid candidate ``t`` is
 valued by
 
     EI(t) / cost_s(p -> t)

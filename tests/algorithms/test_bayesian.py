@@ -202,15 +202,16 @@ def test_skip_measured_masks_the_observed_grid_points(skip_measured) -> None:
 @pytest.mark.parametrize("backend", ["closed_form", "botorch"])
 def test_refit_every_skips_hyperparameter_fits_between_refits(backend, monkeypatch) -> None:
     import algorithms.bayesian as bayesian
+    import algorithms.bo_surrogate as bo_surrogate
 
     calls: list[int] = []
-    real_fit = bayesian.fit_gpytorch_mll
+    real_fit = bo_surrogate.fit_gpytorch_mll
 
     def counting_fit(*args, **kwargs):
         calls.append(1)
         return real_fit(*args, **kwargs)
 
-    monkeypatch.setattr(bayesian, "fit_gpytorch_mll", counting_fit)
+    monkeypatch.setattr(bo_surrogate, "fit_gpytorch_mll", counting_fit)
     counts = {}
     for every in (1, 3):
         calls.clear()
@@ -241,7 +242,7 @@ def test_lean_fitting_changes_no_number_and_restores_what_it_touched(
 ) -> None:
     import contextlib
 
-    import algorithms.bayesian as bayesian
+    import algorithms.bo_surrogate as bo_surrogate
     from algorithms import botorch_compat
 
     validate = torch.distributions.Distribution._validate_args
@@ -250,7 +251,7 @@ def test_lean_fitting_changes_no_number_and_restores_what_it_touched(
     lean = make_aligner(name, params).run(gaussian_stage_factory(40.0, 70.0), seed=3)
     assert torch.distributions.Distribution._validate_args == validate
     assert botorch_compat.current_threadpool_limits() is limits
-    monkeypatch.setattr(bayesian, "lean_fitting", contextlib.nullcontext)
+    monkeypatch.setattr(bo_surrogate, "lean_fitting", contextlib.nullcontext)
     plain = make_aligner(name, params).run(gaussian_stage_factory(40.0, 70.0), seed=3)
     assert lean.moves_v == plain.moves_v and lean.powers_w == plain.powers_w
 

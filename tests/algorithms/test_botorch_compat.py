@@ -71,12 +71,12 @@ def _closed_form_forbidden(*args, **kwargs):
 def test_a_failed_check_falls_back_to_botorch_with_one_warning(
     failing_check, monkeypatch, gaussian_stage_factory, name
 ) -> None:
-    from algorithms import bayesian, gp
+    from algorithms import bo_surrogate, gp
     from algorithms.base import make_aligner
     from algorithms.errors import BotorchCompatWarning
 
     monkeypatch.setattr(gp, "fit", _closed_form_forbidden)
-    monkeypatch.setattr(bayesian, "ei_helper", _closed_form_forbidden)
+    monkeypatch.setattr(bo_surrogate, "ei_helper", _closed_form_forbidden)
     with pytest.warns(BotorchCompatWarning) as records:
         first = make_aligner(name, {"max_iterations": 6})
         second = make_aligner(name, {"max_iterations": 6})
