@@ -11,13 +11,22 @@ settling time ``t_settle`` (s) and whether a move that lowers x or y costs a res
   (``a``: the target less the margin on each lowering axis, clamped at 0 V);
 
 so its latency is linear in the unknowns: ``latency_i = d_i / v + n_i t_settle``.
-:func:`fit_motion` fits ``1 / v`` and ``t_settle`` by least squares: a robust
-first pass (:func:`scipy.optimize.least_squares` with the ``soft_l1`` loss) finds
-the outliers (residuals beyond :data:`OUTLIER_MADS` robust standard deviations: a
-garbage-collector pause, a retried query), then ordinary least squares on the
-rest gives the constants and their 95 % intervals (Student's t on the residual
-variance). Without a strategy given, ``compensated`` and ``reset`` are both fitted
-and the one with the smaller residual sum of squares is kept.
+:func:`fit_motion` fits ``1 / v`` and ``t_settle`` by least squares on the moves
+that were not delayed. What delays a move (a garbage-collector pause, a retried
+query, a late wake-up of a loaded machine, in the client or the controller) only
+ever adds time, and on a busy computer it can touch most moves, so a fit of the
+mean (or of the median) carries the typical delay into the settle. The fit
+starts from the lower envelope of the latencies instead (quantile regression at
+:data:`ENVELOPE_QUANTILE`, a linear programme), then alternates ordinary least
+squares on the inliers with a new inlier set (residuals within
+:data:`OUTLIER_MADS` robust standard deviations of the inliers' fit) until the
+set stops changing: the undelayed moves, a tight cluster on the envelope, stay;
+the delayed ones are outliers. With symmetric noise the set grows back to every
+move but the far ones, as a trimmed fit. The final least squares gives the
+constants and their 95 % intervals (Student's t on the residual variance).
+Without a strategy given, ``compensated`` and ``reset`` are both fitted and the
+one whose latencies lie closest to a lower envelope (the smaller pinball loss of
+the envelope fit) is kept.
 
 :func:`calibration_pattern` designs the moves: along each axis in turn (the other
 held mid-range), up from a base by lengths spread geometrically over the travel
@@ -38,6 +47,10 @@ from tuner.errors import CalibrationError
 
 #: Residuals beyond this many robust standard deviations (1.4826 MAD) are outliers.
 OUTLIER_MADS = 5.0
+#: Quantile of the latencies the first fit follows (their lower envelope).
+ENVELOPE_QUANTILE = 0.05
+#: Most rounds of refitting the inliers before the set is taken as it is.
+MAX_INLIER_ROUNDS = 25
 #: Smallest robust residual scale (s): below it, timer resolution is the noise.
 MIN_RESIDUAL_SCALE_S = 2e-4
 #: Fewest moves a fit accepts (two unknowns and an interval need more than two).
@@ -84,6 +97,8 @@ class MotionFit:
         predicted_s: every move's fitted latency (s).
         outlier: which moves were left out.
         alternatives: residual RMS (s) of each strategy tried, when one was chosen.
+        envelope_loss_s: pinball loss (s) of the lower-envelope fit; the strategy with
+            the smallest is chosen.
     """
 
     hysteresis: str
@@ -100,6 +115,7 @@ class MotionFit:
     predicted_s: np.ndarray = field(repr=False)
     outlier: np.ndarray = field(repr=False)
     alternatives: dict[str, float] = field(default_factory=dict)
+    envelope_loss_s: float = 0.0
 
     def record(self) -> dict[str, object]:
         """Plain values for a regime file's ``calibration`` block."""
@@ -125,10 +141,10 @@ class MotionFit:
              f"{self.settle_ci95_s[0]:13.5g} - {self.settle_ci95_s[1]:<11.5g}"),
             f"hysteresis {self.hysteresis}"
             + (f" (margin {self.margin_v:g} V)" if self.hysteresis == "approach" else "")
-            + (" chosen by residual RMS: " + ", ".join(
-                f"{k} {v * 1e3:.3g} ms" for k, v in self.alternatives.items())
+            + (" chosen by the lower-envelope fit (residual RMS: " + ", ".join(
+                f"{k} {v * 1e3:.3g} ms" for k, v in self.alternatives.items()) + ")"
                if self.alternatives else " (given)"),
-            (f"moves {self.n_moves}, outliers left out {self.n_outliers}, "
+            (f"moves {self.n_moves}, delayed or outlying moves left out {self.n_outliers}, "
              f"residual RMS {self.rms_residual_s * 1e3:.3g} ms"),
         ]
         return "\n".join(lines)
@@ -205,7 +221,7 @@ def fit_motion(
             failures.append(f"{strategy}: {exc}")
     if not fits:
         raise CalibrationError("; ".join(failures))
-    best = min(fits, key=lambda f: f.rss_s2 / max(1, f.n_moves - f.n_outliers))
+    best = min(fits, key=lambda f: f.envelope_loss_s)
     alternatives = {f.hysteresis: f.rms_residual_s for f in fits}
     return MotionFit(**{**best.__dict__, "alternatives": alternatives})
 
@@ -221,14 +237,8 @@ def _fit_one(
             "the timed moves all have the same length; expected moves of several lengths "
             "to separate the slew rate from the settling time"
         )
-    start, *_ = np.linalg.lstsq(design, latency_s, rcond=None)
-    scale_s = max(_robust_scale(latency_s - design @ start), MIN_RESIDUAL_SCALE_S)
-    robust = optimize.least_squares(lambda p: design @ p - latency_s, start,
-                                    loss="soft_l1", f_scale=scale_s)
-    residual_s = latency_s - design @ robust.x
-    outlier = np.abs(residual_s) > OUTLIER_MADS * max(_robust_scale(residual_s),
-                                                      MIN_RESIDUAL_SCALE_S)
-    inlier = ~outlier
+    inlier, envelope_loss_s = undelayed_moves(design, latency_s)
+    outlier = ~inlier
     coef, cov, rss = _ols(design[inlier], latency_s[inlier])
     dof = int(inlier.sum()) - 2
     half = stats.t.ppf(0.975, dof) * np.sqrt(np.diag(cov))
@@ -248,7 +258,67 @@ def _fit_one(
         n_moves=len(latency_s), n_outliers=int(outlier.sum()),
         rms_residual_s=float(math.sqrt(rss / inlier.sum())), rss_s2=float(rss),
         residuals_s=latency_s - predicted_s, predicted_s=predicted_s, outlier=outlier,
+        envelope_loss_s=envelope_loss_s,
     )
+
+
+def undelayed_moves(design: np.ndarray, latency_s: np.ndarray) -> tuple[np.ndarray, float]:
+    """Which moves the fit keeps: the envelope's cluster, refitted to a fixed point.
+
+    Args:
+        design: ``(n, 2)`` path lengths (V) and settles of each move.
+        latency_s: ``(n,)`` measured latencies (s).
+
+    Returns:
+        A boolean mask of the inliers (at least three moves, of two lengths or more),
+        and the envelope's pinball loss (s), how far the moves lie from any lower envelope.
+    """
+    coef = quantile_fit(design, latency_s, ENVELOPE_QUANTILE)
+    residual_s = latency_s - design @ coef
+    loss_s = float(np.sum(np.maximum(ENVELOPE_QUANTILE * residual_s,
+                                     (ENVELOPE_QUANTILE - 1.0) * residual_s)))
+    inlier = _enough(residual_s <= 1e-12, residual_s, design)  # on or below the envelope
+    for _ in range(MAX_INLIER_ROUNDS):
+        scale_s = max(_robust_scale(residual_s[inlier]), MIN_RESIDUAL_SCALE_S)
+        new = _enough(np.abs(residual_s) <= OUTLIER_MADS * scale_s, residual_s, design)
+        if np.array_equal(new, inlier):
+            break
+        inlier = new
+        coef, *_ = np.linalg.lstsq(design[inlier], latency_s[inlier], rcond=None)
+        residual_s = latency_s - design @ coef
+    return inlier, loss_s
+
+
+def _enough(inlier: np.ndarray, residual_s: np.ndarray, design: np.ndarray) -> np.ndarray:
+    """``inlier`` grown by the next-lowest residuals until it can be fitted with an interval."""
+    inlier = inlier.copy()
+    for index in np.argsort(np.abs(residual_s)):
+        if inlier.sum() >= 3 and np.linalg.matrix_rank(design[inlier]) == 2:
+            break
+        inlier[index] = True
+    return inlier
+
+
+def quantile_fit(design: np.ndarray, y: np.ndarray, quantile: float) -> np.ndarray:
+    """Linear quantile regression with non-negative coefficients (the pinball loss
+    minimised exactly, as a linear programme).
+
+    Args:
+        design: ``(n, p)`` regressors.
+        y: ``(n,)`` observations.
+        quantile: in (0, 1); small values follow the lower envelope of ``y``.
+
+    Returns:
+        The ``p`` coefficients, each >= 0.
+    """
+    n, p = design.shape
+    cost = np.concatenate([np.zeros(p), np.full(n, quantile), np.full(n, 1.0 - quantile)])
+    equality = np.hstack([design, np.eye(n), -np.eye(n)])
+    bounds = [(0.0, None)] * (p + 2 * n)  # seconds per volt and per settle are not negative
+    result = optimize.linprog(cost, A_eq=equality, b_eq=y, bounds=bounds, method="highs")
+    if not result.success:  # an LP this small and always feasible; fall back to least squares
+        return np.linalg.lstsq(design, y, rcond=None)[0]
+    return result.x[:p]
 
 
 def _robust_scale(residual_s: np.ndarray) -> float:

@@ -111,3 +111,24 @@ def test_pattern_stays_in_bounds_ends_at_start_and_is_bounded() -> None:
         calibration_pattern(x_range, y_range, start, n_lengths=MAX_PATTERN_MOVES, repeats=1)
     with pytest.raises(CalibrationError, match="empty"):
         calibration_pattern((5.0, 5.0), y_range, start)
+
+
+def test_delays_on_most_moves_stay_out_of_the_settle() -> None:
+    """A loaded machine delays most moves (delays only add): the fit follows the undelayed ones."""
+    model = MotionModel(800.0, 0.02, "compensated")
+    samples = _samples(model, PATTERN, 1e-4, seed=5)
+    rng = np.random.default_rng(5)
+    delayed = rng.random(len(samples)) < 0.8
+    delays_s = np.where(delayed, rng.exponential(0.015, len(samples)), 0.0)
+    samples = [MoveSample(s.from_v, s.to_v, s.latency_s + d) for s, d in zip(samples, delays_s)]
+    fit = fit_motion(samples)
+    assert fit.hysteresis == "compensated"
+    assert fit.slew_v_per_s == pytest.approx(800.0, rel=0.01)
+    assert fit.settle_s == pytest.approx(0.02, abs=5e-4)
+    kept = ~fit.outlier
+    assert kept.sum() >= 3 and not np.any(kept & (delays_s > 0.003))
+    # the mean of these latencies is far off: what a least-squares fit of all moves gives
+    design = np.column_stack(path_terms(np.array([s.from_v for s in samples]),
+                                        np.array([s.to_v for s in samples]), "compensated"))
+    plain = np.linalg.lstsq(design, [s.latency_s for s in samples], rcond=None)[0]
+    assert plain[1] - 0.02 > 5e-3
