@@ -111,8 +111,17 @@ def _lhs_longest_order(moves_v: np.ndarray, n_design: int = 8) -> np.ndarray:
     return out
 
 
+def _lhs_sorted_x(moves_v: np.ndarray, n_design: int = 8) -> np.ndarray:
+    """Global BO's Latin-hypercube points measured in ascending x (then y), not as drawn."""
+    out = moves_v.copy()
+    design = moves_v[:n_design]
+    out[:n_design] = design[np.lexsort((design[:, 1], design[:, 0]))]
+    return out
+
+
 HYPOTHESES: dict[str, PathTransform] = {
     "lhs_longest_order": _lhs_longest_order,
+    "lhs_sorted_x": _lhs_sorted_x,
     "seed_y_set_order": _seed_y_set_order,
     "seed_x_set_order": _seed_x_set_order,
     "seed_both_set_order": _seed_both_set_order,
@@ -125,6 +134,7 @@ SEEDED = ("local_bo", "var_grad", "fix_grad")
 #: Transforms that only make sense for some aligners (others keep their path).
 APPLIES_TO: dict[str, tuple[str, ...]] = {
     "lhs_longest_order": ("global_bo",),
+    "lhs_sorted_x": ("global_bo",),
     **{name: SEEDED for name in ("seed_y_descending", "seed_y_set_order", "seed_x_set_order",
                                  "seed_both_set_order", "seed_x_frozenset_order")},
 }
