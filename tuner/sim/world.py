@@ -235,18 +235,35 @@ def _two_lobe(rng: np.random.Generator, knobs: dict[str, Any]) -> None:
     """
     radius_v = 0.5 * knobs["mfd_um"] * VOLTS_PER_UM / math.sqrt(2.0)
     distance_v = float(rng.uniform(1.6, 2.2)) * radius_v
-    for _ in range(1000):  # an angle that keeps the lobe inside (always exists: docstring)
+    for _ in range(1000):  # a random angle that keeps the lobe inside, when one exists
         angle = float(rng.uniform(-math.pi, math.pi))
         dx_v, dy_v = distance_v * math.cos(angle), distance_v * math.sin(angle)
         if 6.0 <= knobs["peak_x_v"] + dx_v <= 114.0 and 6.0 <= knobs["peak_y_v"] + dy_v <= 114.0:
             break
     else:
-        raise WorldError(f"no lobe direction keeps a {distance_v:.1f} V lobe inside the raster")
+        dx_v, dy_v = _lobe_toward_farthest_corner_v(
+            knobs["peak_x_v"], knobs["peak_y_v"], distance_v)
     knobs["secondary_lobe"] = SecondaryLobe(
         amplitude_rel=float(rng.uniform(0.4, 0.9)), dx_v=dx_v, dy_v=dy_v,
         radius_v=float(rng.uniform(0.5, 0.9)) * radius_v,
     )
     knobs.update(ellipticity=float(rng.uniform(1.0, 1.15)), ripple_depth=0.0)
+
+
+def _lobe_toward_farthest_corner_v(
+    peak_x_v: float, peak_y_v: float, distance_v: float,
+) -> tuple[float, float]:
+    """The lobe's offset (V) toward the farthest corner of the 6-114 V box, shortened to fit.
+
+    A wide mode (MFD 15 um: 42 V radius, so up to 93 V away) near the centre has no
+    direction that keeps its lobe inside; the farthest corner is at least 76 V away
+    (the peak lies in 30-90 V), so the shortened lobe still sits >= 1.77 radii off.
+    """
+    corner_x_v = 6.0 if peak_x_v > 60.0 else 114.0
+    corner_y_v = 6.0 if peak_y_v > 60.0 else 114.0
+    reach_v = math.hypot(corner_x_v - peak_x_v, corner_y_v - peak_y_v)
+    scale = min(distance_v, 0.98 * reach_v) / reach_v
+    return scale * (corner_x_v - peak_x_v), scale * (corner_y_v - peak_y_v)
 
 
 def _higher_order(rng: np.random.Generator, knobs: dict[str, Any]) -> None:

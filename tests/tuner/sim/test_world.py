@@ -226,6 +226,35 @@ def test_two_lobe_scans_have_two_maxima_at_the_peak_and_the_lobe() -> None:
         assert math.dist(maxima[0][:2], maxima[1][:2]) >= 1.6 * spec.loopback_radius_v * 0.8
 
 
+@pytest.mark.parametrize("peak_v", [(60.0, 60.0), (31.0, 89.0), (88.0, 32.0)])
+def test_a_wide_two_lobe_mode_near_the_centre_still_gets_a_lobe_inside(peak_v) -> None:
+    """MFD 15 um (42 V radius): a 2.2-radii lobe (93 V) fits no direction from the centre."""
+    from tuner.sim.world import VOLTS_PER_UM, _two_lobe
+
+    knobs = {"mfd_um": 15.0, "peak_x_v": peak_v[0], "peak_y_v": peak_v[1]}
+    radius_v = 0.5 * 15.0 * VOLTS_PER_UM / math.sqrt(2.0)
+    for seed in range(20):
+        trial = dict(knobs)
+        _two_lobe(np.random.default_rng(seed), trial)
+        lobe = trial["secondary_lobe"]
+        x_v, y_v = peak_v[0] + lobe.dx_v, peak_v[1] + lobe.dy_v
+        assert 6.0 <= x_v <= 114.0 and 6.0 <= y_v <= 114.0, seed
+        assert 1.6 * radius_v <= math.hypot(lobe.dx_v, lobe.dy_v) <= 2.2 * radius_v, seed
+
+
+def test_world_seed_8675309_draws_every_spec() -> None:
+    """The seed that hit the old 'no lobe direction' error: all 45 specs draw, lobes inside."""
+    from tuner.sim.world import resolve_families
+
+    families = resolve_families(None)
+    for index in range(45):
+        family = families[index % len(families)]
+        spec = family.sample(np.random.default_rng([8675309, index, 0]))
+        if spec.secondary_lobe is not None:
+            assert 6.0 <= spec.peak_x_v + spec.secondary_lobe.dx_v <= 114.0
+            assert 6.0 <= spec.peak_y_v + spec.secondary_lobe.dy_v <= 114.0
+
+
 def test_higher_order_scans_have_two_equal_maxima_around_a_saddle() -> None:
     """Maxima at u = +-r sqrt(s/2), s = 1 - (1 - f)/(f e); centre (1 - f) x fundamental."""
     for scan, spec in family_world("higher_order"):
