@@ -28,6 +28,7 @@ from tuner.eval.cost import DEFAULT_ESCAPE_COST_S, DEFAULT_FAILURE_COST_S
 from tuner.eval.profiles import regime_score_bounds_au
 from tuner.eval.regimes import ComputeMode, get_regime, regime_label
 from tuner.optimize.samplers import PRUNERS, SAMPLERS, check_choice
+from tuner.optimize.speed import SpeedSettings
 from tuner.optimize.storage import default_heartbeat_s
 from tuner.sim.physics import load_physics
 from tuner.sim.probe_card import MeterNoise
@@ -100,6 +101,8 @@ class StudyConfig:
         train_wafers: with ``wafer``: training wafers.
         heldout_wafers: with ``wafer``: held-out wafers (scored, never optimised).
         prior: with ``wafer``: the spatial prior, ``none``, ``affine`` or ``gp``.
+        speed: bound pruning, run caps and held-out policy
+            (:class:`tuner.optimize.speed.SpeedSettings`; off by default).
     """
 
     algorithm: str
@@ -148,6 +151,7 @@ class StudyConfig:
     train_wafers: int = 2
     heldout_wafers: int = 1
     prior: str = "affine"
+    speed: SpeedSettings = field(default_factory=SpeedSettings)
 
     def wafer_settings(self) -> dict[str, Any] | None:
         """What a wafer study's trials depend on (stored in the study; None: not a wafer study)."""

@@ -6,7 +6,12 @@ its objective: expected seconds per die (:mod:`tuner.eval.cost`, minimised; the
 production default of ``aligntune tune``), the data-profile score of
 :mod:`tuner.eval.profiles` (maximised, paper-faithful) or (success, time); every
 trial records all of them, with intervals. The held-out scenarios are scored
-too and recorded beside it, never optimised. With ``min_success`` the trial
+too and recorded beside it, never optimised (under the held-out policy ``best``
+of :class:`~tuner.optimize.speed.SpeedSettings`, only for the paper default and
+the trials that are the best so far when their training ends). With the speed
+settings on, a config is first cut to the run caps (:mod:`search_spaces.caps`)
+and an expected-seconds trial is pruned as soon as its lower bound exceeds the
+best complete trial (:mod:`tuner.optimize.speed`). With ``min_success`` the trial
 sets an Optuna constraint (``Trial.set_constraint``): ``min_success`` minus the
 success rate's lower bound, feasible when <= 0. Intermediate scores are
 reported every ``report_every`` scenarios, on a fixed shuffled order, so the
@@ -38,6 +43,16 @@ from tuner.eval.evaluate import EvaluationSettings, run_one
 from tuner.eval.profiles import lit_runs, score_runs, solved
 from tuner.eval.regimes import get_regime
 from tuner.optimize.config import OBJECTIVES, Split, StudyConfig, training_order
+from tuner.optimize.speed import (
+    BOUND_ATTR,
+    CAPS_ATTR,
+    HELDOUT_SKIPPED_ATTR,
+    BoundVerdict,
+    best_complete,
+    bound_verdict,
+    needs_heldout,
+    scored_cost_sum_s,
+)
 from tuner.optimize.trial_record import TrialRecord
 from tuner.sim.physics import load_physics
 from tuner.tracking import tags as T
@@ -129,8 +144,9 @@ class Objective:
         from search_spaces import suggest
 
         params = suggest(self.config.algorithm, trial)
-        aligner = make_aligner(self.config.algorithm, params.model_dump())
         enqueued = TrialRecord.from_trial(trial)  # trial 0 is enqueued as the paper default
+        params = self._capped(trial, params, enqueued.is_paper_default)
+        aligner = make_aligner(self.config.algorithm, params.model_dump())
         TrialRecord(aligner_params=params.model_dump(mode="json"),
                     paper_default=enqueued.is_paper_default).write(trial)
         state = "FAIL"
@@ -139,7 +155,8 @@ class Objective:
             rows = self._run_training(trial, aligner, done)
             metrics = trial_metrics(rows, self.config.bounds_au, self.config.failure_cost_s,
                                     self.config.escape_cost_s)
-            metrics.update(self._heldout_metrics(aligner))
+            metrics.update(self._heldout_if_needed(trial, aligner, metrics,
+                                                   enqueued.is_paper_default))
             TrialRecord(metrics={attr_name(key): plain(value, finite=True)
                                  for key, value in metrics.items()}).write(trial)
             self._constrain(trial, rows)
@@ -152,19 +169,78 @@ class Objective:
         finally:
             self._log(trial, pd.DataFrame(done), state, params.model_dump(mode="json"))
 
+    def _capped(self, trial: optuna.Trial, params: Any, paper_default: bool) -> Any:
+        """``params`` cut to the run caps (:mod:`search_spaces.caps`); the paper default never is.
+
+        Raises:
+            optuna.TrialPruned: a config no cut can bring within the caps.
+        """
+        if not self.config.speed.run_caps or paper_default:
+            return params
+        from search_spaces.caps import cap_params, run_caps
+
+        regime = self._regimes[0]
+        params, cuts = cap_params(self.config.algorithm, params,
+                                  run_caps(self.config.failure_cost_s, regime.settle_s))
+        if cuts:
+            trial.set_user_attr(CAPS_ATTR, cuts)
+        if any(capped < 0 for _, capped in cuts.values()):
+            raise optuna.TrialPruned(f"the run caps cannot bound this config: {cuts}")
+        return params
+
+    def _bound_check(self) -> bool:
+        """Bound pruning applies: single expected-seconds objective and the setting on."""
+        return self.config.speed.bound_pruning and tuple(self.config.objectives) == ("expected_s",)
+
     def _run_training(self, trial: optuna.Trial, aligner: Any,
                       rows: list[dict[str, Any]]) -> pd.DataFrame:
         """Run the training scenarios in order, appending to ``rows``; report and prune."""
         seeds = self.config.run_seeds(aligner.stochastic)
         single = len(self.config.objectives) == 1
+        bounded = self._bound_check()
+        planned, cost_sum_s = len(self._train) * len(seeds), 0.0
+        best = best_complete(getattr(trial, "study", None)) if bounded else None
         for index, scenario in enumerate(self._train, start=1):
+            start = len(rows)
             for seed in seeds:
                 rows += run_one(aligner, scenario, seed, self._settings, self._regimes).rows
-            if single and index % self.config.report_every == 0 and index < len(self._train):
+            reporting = single and index % self.config.report_every == 0 and index < len(
+                self._train)
+            if reporting:
                 trial.report(self._partial_value(pd.DataFrame(rows)), step=index)
                 if trial.should_prune():
                     raise optuna.TrialPruned(f"pruned after {index} scenarios")
+            if bounded and index < len(self._train):
+                if reporting:  # another worker may have completed a better trial since
+                    best = best_complete(getattr(trial, "study", None))
+                cost_sum_s += scored_cost_sum_s(rows[start:], self.config.failure_cost_s,
+                                                self.config.escape_cost_s)
+                verdict = bound_verdict(cost_sum_s, planned, best, index, len(self._train))
+                if verdict.prune:
+                    self._prune_by_bound(trial, verdict, rows, reported=reporting)
         return pd.DataFrame(rows)
+
+    def _prune_by_bound(self, trial: optuna.Trial, verdict: BoundVerdict,
+                        rows: list[dict[str, Any]], reported: bool) -> None:
+        """Record why (:data:`BOUND_ATTR`) and the partial value, then prune."""
+        trial.set_user_attr(BOUND_ATTR, verdict.attr())
+        if not reported:  # the sampler ranks a pruned trial by its last report
+            trial.report(self._partial_value(pd.DataFrame(rows)), step=verdict.step)
+        raise optuna.TrialPruned(verdict.reason())
+
+    def _heldout_if_needed(self, trial: optuna.Trial, aligner: Any, metrics: dict[str, float],
+                           paper_default: bool) -> dict[str, Any]:
+        """The held-out figures, or None ones and :data:`HELDOUT_SKIPPED_ATTR` (policy ``best``)."""
+        objectives = tuple(self.config.objectives)
+        if self.config.speed.heldout == "every" or len(objectives) > 1:  # a front: no one best
+            return self._heldout_metrics(aligner)
+        minimize = objectives != ("score",)
+        value = metrics["expected_s_per_die"] if minimize else metrics["score"]
+        best = best_complete(getattr(trial, "study", None))
+        if best is None or needs_heldout(self.config.speed, value, paper_default, best, minimize):
+            return self._heldout_metrics(aligner)
+        trial.set_user_attr(HELDOUT_SKIPPED_ATTR, f"trial {best[1]} was better when training ended")
+        return self._heldout_metrics(aligner, skip=True)
 
     def _partial_value(self, partial: pd.DataFrame) -> float:
         """The objective on the scenarios run so far (what the pruner compares)."""
@@ -184,8 +260,8 @@ class Objective:
         TrialRecord(min_success_violation=float(value)).write(trial)
         trial.set_constraint("min_success", value)
 
-    def _heldout_metrics(self, aligner: Any) -> dict[str, float]:
-        if not self.split.heldout:
+    def _heldout_metrics(self, aligner: Any, skip: bool = False) -> dict[str, float]:
+        if not self.split.heldout or skip:
             return {"heldout_score": None, "heldout_success_rate": None,
                     "heldout_median_time_s": None, "heldout_expected_s_per_die": None}
         seeds = self.config.run_seeds(aligner.stochastic)
