@@ -31,6 +31,8 @@ DEFAULT_TUNE_NOISE = (0.01, 1e-9)
 DEFAULT_TUNE_SEEDS = 2
 #: Generated families held out whole from the default tuning suite.
 DEFAULT_HOLDOUT_FAMILIES = 2
+#: Where ``tune-all`` writes its campaign summary (and reads it back to resume).
+DEFAULT_SUMMARY = "runs/tune-all-summary.json"
 
 
 def _fraction(text: str) -> float:
@@ -40,15 +42,35 @@ def _fraction(text: str) -> float:
     return value
 
 
+def _seconds(text: str) -> float:
+    value = finite_non_negative_float(text)
+    if value <= 0.0:
+        raise argparse.ArgumentTypeError(f"got {text}; expected seconds > 0")
+    return value
+
+
+def _workers(text: str) -> int | str:
+    return "auto" if text.strip() == "auto" else positive_int(text)
+
+
+def speed_settings(args: argparse.Namespace) -> Any:
+    """The study's :class:`~tuner.optimize.speed.SpeedSettings` from ``tune``'s flags."""
+    from tuner.optimize.speed import SpeedSettings
+
+    return SpeedSettings(bound_pruning=not args.no_bound_pruning, run_caps=not args.no_run_caps,
+                         heldout="every" if args.heldout_every_trial else "best")
+
+
 def _holdout(text: str) -> int | tuple[str, ...]:
     if text.strip().lstrip("-").isdigit():
         return int(text)
     return tuple(name.strip() for name in text.split(",") if name.strip())
 
 
-def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--trials", type=positive_int, required=True,
-                   help="new trials to run in this invocation (over all workers)")
+def _add_common(p: argparse.ArgumentParser,
+                trials_help: str = "new trials to run in this invocation (over all workers)",
+                ) -> None:
+    p.add_argument("--trials", type=positive_int, required=True, help=trials_help)
     p.add_argument("--storage", default=DEFAULT_STORAGE,
                    help=f"Optuna storage URL or journal:PATH (default {DEFAULT_STORAGE})")
     p.add_argument("--sampler", default="tpe", help="tpe, gp, cmaes, random or nsga2")
@@ -63,8 +85,18 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=positive_int, default=DEFAULT_TUNE_SEEDS,
                    help="runs per scenario (every aligner under noise, else stochastic ones; "
                         f"default {DEFAULT_TUNE_SEEDS})")
-    p.add_argument("--n-workers", type=positive_int, default=1,
-                   help="worker processes on the same storage")
+    p.add_argument("--n-workers", type=_workers, default="auto",
+                   help="worker processes on the same storage, or auto (default): one per "
+                        "core, at most one per 5 trials; 1 makes a fresh study reproducible")
+    p.add_argument("--no-bound-pruning", action="store_true",
+                   help="do not prune an expected-seconds trial whose lower bound already "
+                        "exceeds the best trial (docs/tuning.md)")
+    p.add_argument("--no-run-caps", action="store_true",
+                   help="do not cut configs whose worst-case run costs more than a failure "
+                        "(search_spaces/caps.py)")
+    p.add_argument("--heldout-every-trial", action="store_true",
+                   help="score the held-out scans on every trial, not only on the paper "
+                        "default and each new best")
     p.add_argument("--objective", choices=["expected_s", "score"], default="expected_s",
                    help="expected_s (default: minimise expected seconds per die) or score "
                         "(the paper's data-profile score)")
@@ -145,7 +177,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tune-all", help="tune every aligner x regime")
     p.add_argument("--algorithms", type=comma_list, help="comma-separated (default: all)")
     p.add_argument("--regimes", type=comma_list, help="comma-separated (default: the paper's four)")
-    _add_common(p)
+    _add_common(p, "finished (complete or pruned) trials each study should hold; a rerun "
+                   "tops every study up to it")
+    p.add_argument("--timeout-s", type=_seconds, default=None,
+                   help="seconds each study may spend, over all runs of the campaign "
+                        "(default: no limit)")
+    p.add_argument("--summary", type=Path, default=Path(DEFAULT_SUMMARY),
+                   help=f"the campaign's summary, JSON, with its table as .md beside it "
+                        f"(default {DEFAULT_SUMMARY}); a rerun resumes from it")
+    p.add_argument("--no-gate", action="store_true",
+                   help="leave the export gate's verdict out of the summary (saves one "
+                        "held-out evaluation of the best and the paper default per study)")
     p.set_defaults(func=cmd_tune_all)
 
 
@@ -185,7 +227,7 @@ def _config(args: argparse.Namespace, algorithm: str, regime: str, name: str | N
         escape_cost_s=args.escape_cost_s,
         min_success=args.min_success, noise=tuple(args.noise),
         holdout_families=args.holdout_families, truth=args.truth,
-        **_array_fields(args),
+        **_array_fields(args), speed=speed_settings(args),
         **({"heartbeat_s": args.heartbeat_s} if args.heartbeat_s is not None else {}),
         **extra,
     )
@@ -235,7 +277,7 @@ def _run(args: argparse.Namespace, config: Any) -> None:
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)  # the bar and the report say it all
 
-    from tuner.optimize.run import drop_interrupt_tracebacks, run_study
+    from tuner.optimize.run import drop_interrupt_tracebacks, resolve_workers, run_study
 
     drop_interrupt_tracebacks()
 
@@ -247,7 +289,8 @@ def _run(args: argparse.Namespace, config: Any) -> None:
             bar.update(done - bar.n)
 
         try:
-            outcome = run_study(config, args.trials, args.n_workers, args.tracking_uri,
+            workers = resolve_workers(args.n_workers, args.trials)
+            outcome = run_study(config, args.trials, workers, args.tracking_uri,
                                 tracking=not args.no_tracking, progress=progress)
         except KeyboardInterrupt:
             bar.close()
@@ -290,9 +333,9 @@ def cmd_tune_all(args: argparse.Namespace) -> int:
     configs = [_config(args, name, regime, None) for name in algorithms for regime in regimes]
     for config in configs:  # every study's values, before the first one starts
         preflight(config, args.tracking_uri, not args.no_tracking)
-    for config in configs:
-        _run(args, config)
-    return 0
+    from tuner.cli.campaign import run_campaign
+
+    return run_campaign(args, configs, report)
 
 
 def _fmt(value: Any, spec: str) -> str:

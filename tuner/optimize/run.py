@@ -41,6 +41,33 @@ from tuner.tracking.uris import check_tracking_uri, resolve_tracking_uri
 
 logger = logging.getLogger(__name__)
 
+#: ``--n-workers auto`` starts a worker per this many trials at most (a spawned worker
+#: imports the stack again: a few seconds it must win back).
+MIN_TRIALS_PER_WORKER = 5
+
+
+def available_cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def resolve_workers(n_workers: int | str, n_trials: int, cores: int | None = None) -> int:
+    """Worker processes for ``n_workers`` (an int, or ``"auto"``) and ``n_trials`` trials.
+
+    ``auto``: one per core, at most one per :data:`MIN_TRIALS_PER_WORKER` trials, at
+    least one. Every storage ``run_study`` accepts is shared by processes (SQLite,
+    journal files, database servers; in-memory SQLite is refused), so ``auto`` never
+    has to fall back for the storage's sake. Several workers seed their samplers
+    per process: a fresh study is reproducible with one worker only.
+    """
+    if n_workers != "auto":
+        return int(n_workers)
+    cores = available_cores() if cores is None else cores
+    return max(1, min(cores, n_trials // MIN_TRIALS_PER_WORKER))
+
 
 @dataclass
 class StudyOutcome:
@@ -62,6 +89,7 @@ def run_study(
     tracking_uri: str | None = None,
     tracking: bool = True,
     progress: Callable[[int, int], None] | None = None,
+    timeout_s: float | None = None,
 ) -> StudyOutcome:
     """Add ``n_trials`` trials to the study of ``config``.
 
@@ -72,6 +100,8 @@ def run_study(
         tracking_uri: MLflow tracking URI (None: ``sqlite:///runs/mlflow.db``).
         tracking: False disables MLflow logging.
         progress: called with (trials finished, trials asked) as they finish.
+        timeout_s: stop starting trials after this many seconds (Optuna's ``timeout``,
+            in each worker; None: run all ``n_trials``).
 
     Raises:
         StudyError: bad settings, storage or tracking.
@@ -120,6 +150,7 @@ def run_study(
                 "escape_cost_s": config.escape_cost_s,
                 "noise": ",".join(f"{v:g}" for v in config.noise),
                 "min_success": config.min_success if config.min_success is not None else "none",
+                **config.speed.as_params(),
                 "train_datasets": ",".join(split.train_datasets),
                 **_wafer_params(config), **regime_params([config.regime]),
             },
@@ -132,10 +163,11 @@ def run_study(
             objective = make_objective(config, split, tracker, parent_run_id)
             record_stale_trials(study, objective)
             callback = _counting_callback(done, 0, progress, n_trials)
-            study.optimize(objective, n_trials=n_trials, callbacks=[callback], catch=())
+            study.optimize(objective, n_trials=n_trials, timeout=timeout_s,
+                           callbacks=[callback], catch=())
         else:
             _run_workers(config, n_trials, n_workers, tracking_uri if tracking else None,
-                         parent_run_id, done, progress)
+                         parent_run_id, done, progress, timeout_s)
     except KeyboardInterrupt:
         status = "KILLED"
         raise
@@ -226,7 +258,8 @@ def _counting_callback(done: Any, slot: int, progress: Callable[[int, int], None
 
 def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
                  tracking_uri: str | None, parent_run_id: str | None, done: Any,
-                 verbosity: int = optuna.logging.WARNING, parent_pid: int | None = None) -> None:
+                 verbosity: int = optuna.logging.WARNING, parent_pid: int | None = None,
+                 timeout_s: float | None = None) -> None:
     """One worker process: load the study and run its share of trials.
 
     ``done`` is a lock-free shared array; this worker writes only
@@ -244,6 +277,8 @@ def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
 
     torch.set_num_threads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    signal.signal(signal.SIGTERM, _interrupt)  # the parent's Ctrl-C: fail the running trial
+    drop_interrupt_tracebacks()
     optuna.logging.set_verbosity(verbosity)
     multi = len(config.objectives) > 1
     study = optuna.load_study(
@@ -256,13 +291,23 @@ def _worker_main(config: StudyConfig, n_trials: int, worker_index: int,
     tracker = Tracker(tracking_uri, config.name) if tracking_uri else None
     objective = make_objective(config, split, tracker, parent_run_id)
     record_stale_trials(study, objective)
-    study.optimize(objective, n_trials=n_trials,
-                   callbacks=[_counting_callback(done, worker_index, None, n_trials)], catch=())
+    try:
+        study.optimize(objective, n_trials=n_trials, timeout=timeout_s,
+                       callbacks=[_counting_callback(done, worker_index, None, n_trials)],
+                       catch=())
+    except KeyboardInterrupt:  # SIGTERM from the parent: Optuna failed the running trial
+        return
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    """SIGTERM in a worker: raise KeyboardInterrupt, so Optuna fails the running trial."""
+    raise KeyboardInterrupt
 
 
 def _run_workers(config: StudyConfig, n_trials: int, n_workers: int, tracking_uri: str | None,
                  parent_run_id: str | None, done: list[int],
-                 progress: Callable[[int, int], None] | None) -> None:
+                 progress: Callable[[int, int], None] | None,
+                 timeout_s: float | None = None) -> None:
     """Run ``n_trials`` over ``n_workers`` spawned processes; ``done`` gets their counts.
 
     Raises:
@@ -274,7 +319,7 @@ def _run_workers(config: StudyConfig, n_trials: int, n_workers: int, tracking_ur
     workers = [
         context.Process(target=_worker_main, daemon=False, name=f"aligntune-worker-{i}",
                         args=(config, share, i, tracking_uri, parent_run_id, shared,
-                              optuna.logging.get_verbosity(), os.getpid()))
+                              optuna.logging.get_verbosity(), os.getpid(), timeout_s))
         for i, share in enumerate(shares) if share
     ]
     for worker in workers:

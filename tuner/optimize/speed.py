@@ -140,10 +140,11 @@ def best_complete(study: optuna.Study | None) -> tuple[float, int] | None:
     """``(value, number)`` of the study's best complete (feasible) trial, or None."""
     if study is None or len(study.directions) != 1:
         return None
-    from tuner.optimize.study import best_trial
-
-    trial = best_trial(study)
-    if trial is None or trial.value is None:
+    try:  # as tuner.optimize.study.best_trial: the best feasible one under --min-success
+        trial = study.best_trial
+    except ValueError:  # no complete trial, or none feasible
+        return None
+    if trial.value is None:
         return None
     return float(trial.value), int(trial.number)
 
