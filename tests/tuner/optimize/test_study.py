@@ -247,7 +247,7 @@ def test_ctrl_c_keeps_completed_trials_and_the_same_command_resumes(
     storage = f"sqlite:///{tmp_path}/optuna.db"
     command = [sys.executable, "-m", "tuner.cli", "tune", "--algorithm", "local_bo",
                "--regime", "HS-NH", "--trials", "50", "--storage", storage, "--scans", str(scans),
-               "--holdout", "1", "--no-tracking", "--quiet"]
+               "--holdout", "1", "--no-tracking", "--quiet", "--n-workers", "1"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(command, cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True,
                             preexec_fn=interruptible)

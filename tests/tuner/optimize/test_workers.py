@@ -231,6 +231,8 @@ def test_sigkilled_worker_its_trial_fails_and_the_same_command_resumes(
     tracking = f"sqlite:///{tmp_path}/mlflow.db"
     env = _env(ALIGNTUNE_HEARTBEAT_S="1")
     command = _command(study_name, postgres, scans, tracking, 20, "local_bo")
+    at = command.index("tune") + 1
+    command[at:at] = ["--n-workers", "1"]  # one process: one trial is RUNNING when killed
     proc = subprocess.Popen(command, cwd=tmp_path, env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
