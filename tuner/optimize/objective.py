@@ -43,15 +43,16 @@ from tuner.eval.evaluate import EvaluationSettings, run_one
 from tuner.eval.profiles import lit_runs, score_runs, solved
 from tuner.eval.regimes import get_regime
 from tuner.optimize.config import OBJECTIVES, Split, StudyConfig, training_order
+from tuner.optimize.samplers import PRUNER_STARTUP_TRIALS
 from tuner.optimize.speed import (
     BOUND_ATTR,
     CAPS_ATTR,
     HELDOUT_SKIPPED_ATTR,
     BoundVerdict,
+    RunningBound,
     best_complete,
     bound_verdict,
     needs_heldout,
-    scored_cost_sum_s,
 )
 from tuner.optimize.trial_record import TrialRecord
 from tuner.sim.physics import load_physics
@@ -145,13 +146,13 @@ class Objective:
 
         params = suggest(self.config.algorithm, trial)
         enqueued = TrialRecord.from_trial(trial)  # trial 0 is enqueued as the paper default
-        params = self._capped(trial, params, enqueued.is_paper_default)
-        aligner = make_aligner(self.config.algorithm, params.model_dump())
-        TrialRecord(aligner_params=params.model_dump(mode="json"),
-                    paper_default=enqueued.is_paper_default).write(trial)
         state = "FAIL"
         done: list[dict[str, Any]] = []  # filled as scenarios finish: a pruned trial keeps them
         try:
+            params = self._capped(trial, params, enqueued.is_paper_default)
+            aligner = make_aligner(self.config.algorithm, params.model_dump())
+            TrialRecord(aligner_params=params.model_dump(mode="json"),
+                        paper_default=enqueued.is_paper_default).write(trial)
             rows = self._run_training(trial, aligner, done)
             metrics = trial_metrics(rows, self.config.bounds_au, self.config.failure_cost_s,
                                     self.config.escape_cost_s)
@@ -198,8 +199,9 @@ class Objective:
         seeds = self.config.run_seeds(aligner.stochastic)
         single = len(self.config.objectives) == 1
         bounded = self._bound_check()
-        planned, cost_sum_s = len(self._train) * len(seeds), 0.0
-        best = best_complete(getattr(trial, "study", None)) if bounded else None
+        bound = RunningBound(len(self._train) * len(seeds), self.config.failure_cost_s,
+                             self.config.escape_cost_s)
+        best = self._bound_target(trial) if bounded else None
         for index, scenario in enumerate(self._train, start=1):
             start = len(rows)
             for seed in seeds:
@@ -212,13 +214,29 @@ class Objective:
                     raise optuna.TrialPruned(f"pruned after {index} scenarios")
             if bounded and index < len(self._train):
                 if reporting:  # another worker may have completed a better trial since
-                    best = best_complete(getattr(trial, "study", None))
-                cost_sum_s += scored_cost_sum_s(rows[start:], self.config.failure_cost_s,
-                                                self.config.escape_cost_s)
-                verdict = bound_verdict(cost_sum_s, planned, best, index, len(self._train))
+                    best = self._bound_target(trial)
+                bound.add(rows[start:])
+                cost_sum_s = bound.cost_sum_s(best[0] if best else None)
+                verdict = bound_verdict(cost_sum_s, bound.planned_runs, best, index,
+                                        len(self._train))
                 if verdict.prune:
                     self._prune_by_bound(trial, verdict, rows, reported=reporting)
         return pd.DataFrame(rows)
+
+    def _bound_target(self, trial: optuna.Trial) -> tuple[float, int] | None:
+        """The best complete trial to beat, once the pruner's startup trials are complete.
+
+        The median pruner counts complete trials only; pruning by the bound before it has
+        its startup trials would keep it off (a study of pruned trials never starts it).
+        """
+        study = getattr(trial, "study", None)
+        if study is None:
+            return None
+        startup = PRUNER_STARTUP_TRIALS.get(self.config.pruner, 0)
+        if startup and len(study.get_trials(deepcopy=False, states=(
+                optuna.trial.TrialState.COMPLETE,))) < startup:
+            return None
+        return best_complete(study)
 
     def _prune_by_bound(self, trial: optuna.Trial, verdict: BoundVerdict,
                         rows: list[dict[str, Any]], reported: bool) -> None:

@@ -52,11 +52,16 @@ def make_sampler(name: str, seed: int, multi_objective: bool) -> optuna.samplers
     return optuna.samplers.RandomSampler(seed=seed)
 
 
+#: Complete trials each pruner waits for before it prunes.
+PRUNER_STARTUP_TRIALS = {"median": 5, "halving": 0, "none": 0}
+
+
 def make_pruner(name: str) -> optuna.pruners.BasePruner:
     """The pruner called ``name``: the median rule waits for 5 complete trials."""
     check_choice("pruner", name, PRUNERS)
     if name == "median":
-        return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=0)
+        return optuna.pruners.MedianPruner(n_startup_trials=PRUNER_STARTUP_TRIALS["median"],
+                                           n_warmup_steps=0)
     if name == "halving":
         return optuna.pruners.SuccessiveHalvingPruner()
     return optuna.pruners.NopPruner()

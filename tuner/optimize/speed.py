@@ -130,10 +130,55 @@ def bound_verdict(cost_sum_s: float, planned_runs: int, best: tuple[float, int] 
 
 def scored_cost_sum_s(rows: list[dict[str, Any]], failure_cost_s: float,
                       escape_cost_s: float) -> float:
-    """Summed cost (s) of the scored runs among ``rows`` (one scenario's, typically)."""
+    """Summed cost (s) of the scored runs among ``rows`` (the rule of :mod:`tuner.eval.cost`)."""
     if not rows:
         return 0.0
     return float(np.sum(run_costs_s(pd.DataFrame(rows), failure_cost_s, escape_cost_s)))
+
+
+def _surely_right(row: dict[str, Any]) -> bool:
+    """A run that cannot be a failure: solved on a lit window (cheap, no frame)."""
+    return (row.get("success") is True or row.get("success") == 1) and not row.get("error") and (
+        row.get("window_class", "lit") == "lit")
+
+
+def _upper_cost_s(row: dict[str, Any], extra_s: float) -> float:
+    """At least the run's priced cost: its time, plus ``extra_s`` unless surely right."""
+    time_s = row.get("time_s")
+    time_s = float(time_s) if time_s is not None and math.isfinite(float(time_s)) else 0.0
+    return max(time_s, 0.0) + (0.0 if _surely_right(row) else extra_s)
+
+
+class RunningBound:
+    """The bound of the module docstring, kept as runs finish, priced exactly only when needed.
+
+    Each run first adds a cheap upper estimate of its cost (its time, plus the larger
+    of the failure and escape costs unless it surely succeeded); the exact pricing
+    (:func:`scored_cost_sum_s`, a frame per batch) runs only when the estimate says
+    the bound might exceed the best value, so a trial far from the best pays nothing.
+    """
+
+    def __init__(self, planned_runs: int, failure_cost_s: float, escape_cost_s: float) -> None:
+        self.planned_runs = planned_runs
+        self._costs = (failure_cost_s, escape_cost_s)
+        self._exact_s = 0.0
+        self._pending: list[dict[str, Any]] = []
+        self._pending_upper_s = 0.0
+
+    def add(self, rows: list[dict[str, Any]]) -> None:
+        """Runs just finished."""
+        extra_s = max(self._costs)
+        self._pending += rows
+        self._pending_upper_s += sum(_upper_cost_s(row, extra_s) for row in rows)
+
+    def cost_sum_s(self, best_s: float | None) -> float:
+        """The scored runs' summed cost, exact when it could exceed ``best_s`` x planned runs."""
+        upper = self._exact_s + self._pending_upper_s
+        if best_s is not None and math.isfinite(best_s) and upper <= best_s * self.planned_runs:
+            return self._exact_s  # a lower bound too: no prune is possible yet
+        self._exact_s += scored_cost_sum_s(self._pending, *self._costs)
+        self._pending, self._pending_upper_s = [], 0.0
+        return self._exact_s
 
 
 def best_complete(study: optuna.Study | None) -> tuple[float, int] | None:

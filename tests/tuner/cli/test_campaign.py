@@ -170,3 +170,28 @@ def test_progress_lines_are_throttled(caplog: pytest.LogCaptureFixture) -> None:
 ])
 def test_auto_workers(workers: int | str, trials: int, cores: int, expected: int) -> None:
     assert resolve_workers(workers, trials, cores) == expected
+
+
+@pytest.mark.slow
+def test_tune_all_end_to_end_resumes_from_its_summary(
+    scans: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from tuner.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    argv = ["tune-all", "--algorithms", "fix_grad", "--regimes", "HS-H", "--scans", str(scans),
+            "--holdout", "1", "--holdout-families", "0", "--compute", "fixed", "--no-tracking",
+            "--storage", f"sqlite:///{tmp_path}/o.db", "--summary", str(tmp_path / "s.json"),
+            "--timeout-s", "600"]
+    assert main([*argv, "--trials", "2"]) == 0
+    first = capsys.readouterr().out
+    assert "| fix_grad-HS-H | done (trials) | 2 |" in first
+    assert "campaign: 1 studies" in first
+    assert main([*argv, "--trials", "3"]) == 0  # tops the study up by one trial
+    out = capsys.readouterr().out
+    assert "study fix_grad-HS-H: 1 new trials" in out
+    saved = read_summary(tmp_path / "s.json")["fix_grad-HS-H"]
+    assert (saved.state, saved.trials) == ("done", 3)
+    assert saved.gate in ("better", "no_evidence", "worse")
+    assert (tmp_path / "s.md").read_text().splitlines()[2].startswith("| fix_grad-HS-H | done")

@@ -229,3 +229,40 @@ def test_a_capped_trial_records_the_cut(monkeypatch: pytest.MonkeyPatch) -> None
     cut = trial.user_attrs[CAPS_ATTR]["max_iterations"]
     assert cut[0] == 500 and 0 < cut[1] < 500
     assert trial.user_attrs["aligner_params"]["max_iterations"] == cut[1]
+
+
+def test_the_running_bound_prices_exactly_when_it_could_prune() -> None:
+    from tuner.optimize.speed import RunningBound, scored_cost_sum_s
+
+    ok = {"time_s": 1.0, "success": True, "error": "", "verdict": "ok", "window_class": "lit"}
+    escape = {**ok, "success": False}                 # said ok, failed: 1 + 600 s
+    dark = {**ok, "window_class": "dark", "verdict": "no_light"}  # right on a dark window: 1 s
+    ambiguous = {**ok, "time_s": 50.0, "window_class": "ambiguous"}  # not priced
+    rows = [ok, escape, dark, ambiguous]
+    exact = scored_cost_sum_s(rows, 60.0, 600.0)
+    assert exact == pytest.approx(603.0)
+    far = RunningBound(10, 60.0, 600.0)
+    far.add(rows)
+    assert far.cost_sum_s(best_s=1000.0) == 0.0  # cannot reach 10 x 1000 s: not priced yet
+    assert far.cost_sum_s(best_s=50.0) == pytest.approx(exact)  # could: priced exactly
+    assert far.cost_sum_s(best_s=None) == pytest.approx(exact)
+
+
+def test_bound_pruning_waits_for_the_median_pruners_startup_trials(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The median rule counts complete trials only: the bound must not starve it."""
+    calls: list[str] = []
+    scale = [1.0]
+    monkeypatch.setattr(objective_module, "run_one", _stub(calls, scale))
+    config = StudyConfig(algorithm="fix_grad", regime="HS-H", storage="unused",
+                         objectives=("expected_s",), report_every=100, pruner="median",
+                         speed=SpeedSettings(bound_pruning=True))
+    study = optuna.create_study(direction="minimize")
+    objective = Objective(config, Split([SimpleNamespace(dataset=n) for n in TRAIN], []))
+    for value in (1.0, 3.0, 3.0, 3.0, 3.0, 3.0):
+        scale[0] = value
+        study.optimize(objective, n_trials=1)
+    states = [t.state for t in study.trials]
+    assert states[:5] == [optuna.trial.TrialState.COMPLETE] * 5  # the median's five
+    assert states[5] == optuna.trial.TrialState.PRUNED
