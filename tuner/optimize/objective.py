@@ -216,7 +216,9 @@ class Objective:
                 if reporting:  # another worker may have completed a better trial since
                     best = self._bound_target(trial)
                 bound.add(rows[start:])
-                cost_sum_s = bound.cost_sum_s(best[0] if best else None)
+                if best is None:  # nothing to beat yet: no pricing, no prune
+                    continue
+                cost_sum_s = bound.cost_sum_s(best[0])
                 verdict = bound_verdict(cost_sum_s, bound.planned_runs, best, index,
                                         len(self._train))
                 if verdict.prune:

@@ -171,10 +171,10 @@ class RunningBound:
         self._pending += rows
         self._pending_upper_s += sum(_upper_cost_s(row, extra_s) for row in rows)
 
-    def cost_sum_s(self, best_s: float | None) -> float:
+    def cost_sum_s(self, best_s: float) -> float:
         """The scored runs' summed cost, exact when it could exceed ``best_s`` x planned runs."""
         upper = self._exact_s + self._pending_upper_s
-        if best_s is not None and math.isfinite(best_s) and upper <= best_s * self.planned_runs:
+        if not math.isfinite(best_s) or upper <= best_s * self.planned_runs:
             return self._exact_s  # a lower bound too: no prune is possible yet
         self._exact_s += scored_cost_sum_s(self._pending, *self._costs)
         self._pending, self._pending_upper_s = [], 0.0

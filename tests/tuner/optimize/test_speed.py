@@ -245,7 +245,7 @@ def test_the_running_bound_prices_exactly_when_it_could_prune() -> None:
     far.add(rows)
     assert far.cost_sum_s(best_s=1000.0) == 0.0  # cannot reach 10 x 1000 s: not priced yet
     assert far.cost_sum_s(best_s=50.0) == pytest.approx(exact)  # could: priced exactly
-    assert far.cost_sum_s(best_s=None) == pytest.approx(exact)
+    assert far.cost_sum_s(best_s=math.nan) == pytest.approx(exact)  # priced once, kept
 
 
 def test_bound_pruning_waits_for_the_median_pruners_startup_trials(
