@@ -218,8 +218,7 @@ class Objective:
                 bound.add(rows[start:])
                 if best is None:  # nothing to beat yet: no pricing, no prune
                     continue
-                cost_sum_s = bound.cost_sum_s(best[0])
-                verdict = bound_verdict(cost_sum_s, bound.planned_runs, best, index,
+                verdict = bound_verdict(bound.cost_sum_s, bound.planned_runs, best, index,
                                         len(self._train))
                 if verdict.prune:
                     self._prune_by_bound(trial, verdict, rows, reported=reporting)

@@ -27,11 +27,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import optuna
-import pandas as pd
-
-from tuner.eval.cost import run_costs_s
 
 #: Trial user attr of a trial pruned by its bound: ``{bound_s, best_s, best_trial, step, of}``.
 BOUND_ATTR = "pruned_by_bound"
@@ -128,57 +124,52 @@ def bound_verdict(cost_sum_s: float, planned_runs: int, best: tuple[float, int] 
     return BoundVerdict(bound > best[0], bound, float(best[0]), int(best[1]), step, of)
 
 
-def scored_cost_sum_s(rows: list[dict[str, Any]], failure_cost_s: float,
-                      escape_cost_s: float) -> float:
-    """Summed cost (s) of the scored runs among ``rows`` (the rule of :mod:`tuner.eval.cost`)."""
-    if not rows:
-        return 0.0
-    return float(np.sum(run_costs_s(pd.DataFrame(rows), failure_cost_s, escape_cost_s)))
+_TRUE = ("true", "1", "1.0", "yes")
 
 
-def _surely_right(row: dict[str, Any]) -> bool:
-    """A run that cannot be a failure: solved on a lit window (cheap, no frame)."""
-    return (row.get("success") is True or row.get("success") == 1) and not row.get("error") and (
-        row.get("window_class", "lit") == "lit")
+def row_cost_s(row: dict[str, Any], failure_cost_s: float, escape_cost_s: float) -> float | None:
+    """One run's priced cost from its result row (None: an ambiguous window, not scored).
 
-
-def _upper_cost_s(row: dict[str, Any], extra_s: float) -> float:
-    """At least the run's priced cost: its time, plus ``extra_s`` unless surely right."""
-    time_s = row.get("time_s")
-    time_s = float(time_s) if time_s is not None and math.isfinite(float(time_s)) else 0.0
-    return max(time_s, 0.0) + (0.0 if _surely_right(row) else extra_s)
+    The rule of :func:`tuner.eval.cost.run_status` and :func:`tuner.eval.cost.priced_costs_s`
+    on one row, without a frame: a row without ``window_class`` is lit, one without
+    ``verdict`` prices a failure as detected (``tests/tuner/optimize/test_speed.py``
+    checks it against :func:`tuner.eval.cost.run_costs_s`).
+    """
+    window = str(row.get("window_class", "lit"))
+    if window not in ("lit", "dark"):
+        return None
+    verdict = str(row.get("verdict", "suspect"))
+    success = row.get("success")
+    ok = success is True or (not isinstance(success, bool) and str(success).strip().lower()
+                             in _TRUE)
+    error = row.get("error")
+    errored = error is not None and not (isinstance(error, float) and math.isnan(error)) and (
+        str(error).strip() != "")
+    right = verdict == "no_light" if window == "dark" else (ok and not errored)
+    try:
+        time_s = float(row.get("time_s"))
+    except (TypeError, ValueError):
+        time_s = math.nan
+    cost = time_s if math.isfinite(time_s) else 0.0
+    if not right:
+        cost += escape_cost_s if verdict == "ok" else failure_cost_s
+    return cost
 
 
 class RunningBound:
-    """The bound of the module docstring, kept as runs finish, priced exactly only when needed.
-
-    Each run first adds a cheap upper estimate of its cost (its time, plus the larger
-    of the failure and escape costs unless it surely succeeded); the exact pricing
-    (:func:`scored_cost_sum_s`, a frame per batch) runs only when the estimate says
-    the bound might exceed the best value, so a trial far from the best pays nothing.
-    """
+    """The bound of the module docstring, kept as runs finish (:func:`row_cost_s`, no frames)."""
 
     def __init__(self, planned_runs: int, failure_cost_s: float, escape_cost_s: float) -> None:
         self.planned_runs = planned_runs
         self._costs = (failure_cost_s, escape_cost_s)
-        self._exact_s = 0.0
-        self._pending: list[dict[str, Any]] = []
-        self._pending_upper_s = 0.0
+        self.cost_sum_s = 0.0
 
     def add(self, rows: list[dict[str, Any]]) -> None:
         """Runs just finished."""
-        extra_s = max(self._costs)
-        self._pending += rows
-        self._pending_upper_s += sum(_upper_cost_s(row, extra_s) for row in rows)
-
-    def cost_sum_s(self, best_s: float) -> float:
-        """The scored runs' summed cost, exact when it could exceed ``best_s`` x planned runs."""
-        upper = self._exact_s + self._pending_upper_s
-        if not math.isfinite(best_s) or upper <= best_s * self.planned_runs:
-            return self._exact_s  # a lower bound too: no prune is possible yet
-        self._exact_s += scored_cost_sum_s(self._pending, *self._costs)
-        self._pending, self._pending_upper_s = [], 0.0
-        return self._exact_s
+        for row in rows:
+            cost = row_cost_s(row, *self._costs)
+            if cost is not None:
+                self.cost_sum_s += cost
 
 
 def best_complete(study: optuna.Study | None) -> tuple[float, int] | None:

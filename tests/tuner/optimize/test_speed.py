@@ -231,21 +231,31 @@ def test_a_capped_trial_records_the_cut(monkeypatch: pytest.MonkeyPatch) -> None
     assert trial.user_attrs["aligner_params"]["max_iterations"] == cut[1]
 
 
-def test_the_running_bound_prices_exactly_when_it_could_prune() -> None:
-    from tuner.optimize.speed import RunningBound, scored_cost_sum_s
+def test_the_row_rule_is_the_frame_rule() -> None:
+    """row_cost_s prices each row as tuner.eval.cost.run_costs_s does (random frames)."""
+    from tuner.optimize.speed import RunningBound, row_cost_s
 
-    ok = {"time_s": 1.0, "success": True, "error": "", "verdict": "ok", "window_class": "lit"}
-    escape = {**ok, "success": False}                 # said ok, failed: 1 + 600 s
-    dark = {**ok, "window_class": "dark", "verdict": "no_light"}  # right on a dark window: 1 s
-    ambiguous = {**ok, "time_s": 50.0, "window_class": "ambiguous"}  # not priced
-    rows = [ok, escape, dark, ambiguous]
-    exact = scored_cost_sum_s(rows, 60.0, 600.0)
-    assert exact == pytest.approx(603.0)
-    far = RunningBound(10, 60.0, 600.0)
-    far.add(rows)
-    assert far.cost_sum_s(best_s=1000.0) == 0.0  # cannot reach 10 x 1000 s: not priced yet
-    assert far.cost_sum_s(best_s=50.0) == pytest.approx(exact)  # could: priced exactly
-    assert far.cost_sum_s(best_s=math.nan) == pytest.approx(exact)  # priced once, kept
+    rng = np.random.default_rng(5)
+    for with_verdict, with_window in ((True, True), (False, True), (True, False)):
+        n = 200
+        frame = pd.DataFrame({
+            "time_s": np.where(rng.random(n) < 0.1, np.nan, rng.exponential(2.0, n)),
+            "success": rng.random(n) < 0.7,
+            "error": np.where(rng.random(n) < 0.1, "boom", ""),
+            "verdict": rng.choice(["ok", "suspect", "no_light"], n),
+            "window_class": rng.choice(["lit", "dark", "ambiguous"], n),
+        })
+        if not with_verdict:
+            frame = frame.drop(columns="verdict")
+        if not with_window:
+            frame = frame.drop(columns="window_class")
+        rows = frame.to_dict("records")
+        costs = [row_cost_s(row, 60.0, 600.0) for row in rows]
+        expected = run_costs_s(frame, 60.0, 600.0)
+        assert [c for c in costs if c is not None] == pytest.approx(list(expected))
+        bound = RunningBound(n, 60.0, 600.0)
+        bound.add(rows)
+        assert bound.cost_sum_s == pytest.approx(float(expected.sum()))
 
 
 def test_bound_pruning_waits_for_the_median_pruners_startup_trials(
