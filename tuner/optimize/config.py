@@ -296,14 +296,15 @@ def tune_defaults(wafer: bool = False) -> dict[str, Any]:
     """``aligntune tune``'s defaults as fields (:mod:`tuner.optimize.defaults`).
 
     Expected seconds per die (a wafer study: its own objective), 1 % + 1 nW meter
-    noise, two seeds, the default tuning suite with two generated families held out.
+    noise, two seeds, the default tuning suite with two generated families held out,
+    and the trial-cost controls on (:meth:`tuner.optimize.speed.SpeedSettings.on`).
     """
     from tuner.optimize import defaults as d
     from tuner.sim.world_files import default_suite_dir
 
     fields: dict[str, Any] = {"noise": d.DEFAULT_TUNE_NOISE, "seeds": d.DEFAULT_TUNE_SEEDS,
                               "holdout_families": d.DEFAULT_HOLDOUT_FAMILIES,
-                              "scans_dir": default_suite_dir()}
+                              "scans_dir": default_suite_dir(), "speed": SpeedSettings.on()}
     if not wafer:
         fields["objectives"] = (d.DEFAULT_TUNE_OBJECTIVE,)
     return fields
