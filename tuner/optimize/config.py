@@ -37,6 +37,7 @@ from tuner.optimize.problems import (
     problem_set,
 )
 from tuner.optimize.samplers import PRUNERS, SAMPLERS, check_choice, check_sampler
+from tuner.optimize.speed import SpeedSettings
 from tuner.optimize.split import Split, split_scenarios, training_order
 from tuner.optimize.storage import default_heartbeat_s
 from tuner.sim.physics import load_physics
@@ -105,6 +106,8 @@ class StudyConfig(BaseModel):
         noise: meter noise ``(relative, absolute_w)`` on every measurement
             (:class:`tuner.sim.probe_card.MeterNoise`); ``(0, 0)`` is noiseless.
             Under noise every aligner runs ``seeds`` seeds (deterministic ones too).
+        speed: bound pruning, run caps and held-out policy
+            (:class:`tuner.optimize.speed.SpeedSettings`; off by default).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -128,6 +131,7 @@ class StudyConfig(BaseModel):
     escape_cost_s: float = DEFAULT_ESCAPE_COST_S
     min_success: float | None = None
     noise: tuple[float, float] = (0.0, 0.0)
+    speed: SpeedSettings = Field(default_factory=SpeedSettings)
 
     def __init__(self, **data: Any) -> None:
         try:
@@ -292,14 +296,15 @@ def tune_defaults(wafer: bool = False) -> dict[str, Any]:
     """``aligntune tune``'s defaults as fields (:mod:`tuner.optimize.defaults`).
 
     Expected seconds per die (a wafer study: its own objective), 1 % + 1 nW meter
-    noise, two seeds, the default tuning suite with two generated families held out.
+    noise, two seeds, the default tuning suite with two generated families held out,
+    and the trial-cost controls on (:meth:`tuner.optimize.speed.SpeedSettings.on`).
     """
     from tuner.optimize import defaults as d
     from tuner.sim.world_files import default_suite_dir
 
     fields: dict[str, Any] = {"noise": d.DEFAULT_TUNE_NOISE, "seeds": d.DEFAULT_TUNE_SEEDS,
                               "holdout_families": d.DEFAULT_HOLDOUT_FAMILIES,
-                              "scans_dir": default_suite_dir()}
+                              "scans_dir": default_suite_dir(), "speed": SpeedSettings.on()}
     if not wafer:
         fields["objectives"] = (d.DEFAULT_TUNE_OBJECTIVE,)
     return fields
