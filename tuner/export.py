@@ -32,7 +32,7 @@ from algorithms.files import atomic_write_text
 from tuner.errors import ExportError
 from tuner.optimize.gate import gate_trial
 from tuner.optimize.study import best_trial
-from tuner.optimize.trial_record import TrialRecord
+from tuner.optimize.trial_record import TrialRecord, aligner_params
 from tuner.tracking import tags as T
 from tuner.tracking.provenance import provenance
 from tuner.tracking.uris import first_line, mask_uri, resolve_tracking_uri
@@ -193,11 +193,8 @@ def _algorithm_and_regime(study: optuna.Study) -> tuple[str, str | None]:
 
 
 def trial_params(algorithm: str, trial: optuna.trial.FrozenTrial) -> dict[str, Any]:
-    """The trial's full aligner params (``aligner_params``, else suggested over defaults)."""
-    params = TrialRecord.from_trial(trial).aligner_params
-    if params is None:
-        params = trial.params
-    return make_aligner(algorithm, params).params.model_dump(mode="json")
+    """The trial's full aligner params (:func:`tuner.optimize.trial_record.aligner_params`)."""
+    return make_aligner(algorithm, aligner_params(algorithm, trial)).params.model_dump(mode="json")
 
 
 def objective_values(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> dict[str, float]:

@@ -19,12 +19,14 @@ from tuner.errors import ExportError
 from tuner.eval.evaluate import EvaluationSettings, run_one
 from tuner.eval.regimes import SECONDS_PER_AU
 from tuner.export import INDEX_FILE, export_all, export_trial
+from tuner.optimize.trial_record import aligner_params
 from tuner.sim.scans import bundled_scans_dir
 from tuner.sim.scenarios import get_scenario
 from tuner.tracking import tags as T
 
 SCENARIOS = ("scan_01_x060_y060", "scan_02_x000_y060", "scan_03_x120_y120")
 STUDY = "fix_grad-HS-H"
+ALGORITHM = "fix_grad"
 SETTINGS = EvaluationSettings(regimes=("HS-H",))
 SCAN_01 = bundled_scans_dir() / "scan_01.csv"
 
@@ -127,7 +129,7 @@ def test_exported_config_replays_the_trials_path(tuned: Tuned, tmp_path: Path) -
     best = tuned.study.best_trial
     assert result.trial_number == best.number
     aligner = load_config(result.path)
-    assert aligner.params.model_dump(mode="json") == best.user_attrs["aligner_params"]
+    assert aligner.params.model_dump(mode="json") == aligner_params(ALGORITHM, best)
     for scenario in tuned.scenarios:
         replay = run_one(aligner, scenario, 0, SETTINGS)
         assert replay.path["moves"] == tuned.moves[best.number][scenario.scenario_id]

@@ -43,6 +43,11 @@ from tuner.sim.physics import load_physics
 from tuner.tracking import tags as T
 from tuner.tracking.names import attr_name, intermediate_metric_name, objective_metric_names
 
+#: User attr and MLflow metric of a pruned trial: the pruner's step (scenarios done).
+PRUNED_AT_STEP = "pruned_at_step"
+#: The trial run's artifact holding the aligner's full params (JSON).
+ALIGNER_PARAMS_ARTIFACT = "aligner_params.json"
+
 #: ``aligntune.failure`` tag of a trial the heartbeat failed (its worker died mid-trial).
 STALE_FAILURE = "its worker stopped beating (killed or lost) mid-trial; failed by the heartbeat"
 
@@ -131,8 +136,7 @@ class Objective:
         params = suggest(self.config.algorithm, trial)
         aligner = make_aligner(self.config.algorithm, params.model_dump())
         enqueued = TrialRecord.from_trial(trial)  # trial 0 is enqueued as the paper default
-        TrialRecord(aligner_params=params.model_dump(mode="json"),
-                    paper_default=enqueued.is_paper_default).write(trial)
+        TrialRecord(paper_default=enqueued.is_paper_default).write(trial)
         state = "FAIL"
         done: list[dict[str, Any]] = []  # filled as scenarios finish: a pruned trial keeps them
         try:
@@ -163,8 +167,29 @@ class Objective:
             if single and index % self.config.report_every == 0 and index < len(self._train):
                 trial.report(self._partial_value(pd.DataFrame(rows)), step=index)
                 if trial.should_prune():
+                    self._record_partial(trial, pd.DataFrame(rows), index)
                     raise optuna.TrialPruned(f"pruned after {index} scenarios")
         return pd.DataFrame(rows)
+
+    def _record_partial(self, trial: optuna.Trial, partial: pd.DataFrame, step: int) -> None:
+        """A pruned trial's figures on the scenarios it ran, named apart (``partial_*``).
+
+        Point estimates only (no bootstrap): the objective the pruner compared,
+        success rate, mean time and steps of the lit windows' runs, and the step.
+        """
+        lit = lit_runs(partial)
+        ok = lit[lit["error"] == ""]
+        figures = {
+            f"partial_{objective_metric_names(self.config.objectives)[0]}":
+                self._partial_value(partial),
+            "partial_expected_s_per_die": float(run_costs_s(
+                partial, self.config.failure_cost_s, self.config.escape_cost_s).mean()),
+            "partial_success_rate": float(solved(lit).mean()) if len(lit) else None,
+            "partial_mean_time_s": float(ok["time_s"].mean()) if len(ok) else None,
+            "partial_mean_steps": float(ok["steps"].mean()) if len(ok) else None,
+            PRUNED_AT_STEP: step,
+        }
+        TrialRecord(metrics={k: plain(v, finite=True) for k, v in figures.items()}).write(trial)
 
     def _partial_value(self, partial: pd.DataFrame) -> float:
         """The objective on the scenarios run so far (what the pruner compares)."""
@@ -232,11 +257,15 @@ class Objective:
         metrics = TrialRecord.from_trial(trial).numeric_metrics()
         reports = _intermediate_values(trial)
         steps = {intermediate_metric_name(self.config.objectives): reports} if reports else None
+        tags = self._tags(trial, state)
+        if PRUNED_AT_STEP in metrics:
+            tags[T.PRUNED_AT_STEP] = str(int(metrics[PRUNED_AT_STEP]))
         run_id = self.tracker.log_trial_run(
             self.parent_run_id, trial.number, _run_params(trial, params), metrics,
-            self._tags(trial, state), state, results=rows if len(rows) else None,
+            tags, state, results=rows if len(rows) else None,
             start_ms=epoch_ms(trial.datetime_start, round_up=True),
             end_ms=epoch_ms(datetime.now()), step_metrics=steps,
+            json_artifacts={ALIGNER_PARAMS_ARTIFACT: params},
         )
         TrialRecord(mlflow_run_id=run_id).write(trial)
 
@@ -275,6 +304,7 @@ class Objective:
             T.STUDY: self.config.name,
             T.SAMPLER: self.config.sampler,
             T.STATE: state,
+            T.PRUNED: str(state == "PRUNED").lower(),
             T.DIRECTION: OBJECTIVES[tuple(self.config.objectives)][0],
             T.OBJECTIVE_METRIC: objective_metric_names(self.config.objectives)[0],
             **self._provenance,

@@ -386,7 +386,10 @@ def _optuna_plots(study: optuna.Study, folder: Path) -> list[Path]:
 
     out = []
     complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
-    plots = {"optimization_history.png": ovm.plot_optimization_history}
+    names = study.metric_names or ["objective"]
+    plots: dict[str, Callable[[optuna.Study], Any]] = {  # the objective named on the y axis
+        "optimization_history.png": lambda s: ovm.plot_optimization_history(
+            s, target_name=names[0])}
     if len(complete) >= 2 and len(study.directions) == 1:
         plots["param_importances.png"] = ovm.plot_param_importances
     for name, plot in plots.items():
@@ -396,6 +399,9 @@ def _optuna_plots(study: optuna.Study, folder: Path) -> list[Path]:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 axes = plot(study)
+            if name == "optimization_history.png":
+                axes.set_title(f"Optimization history: {names[0]} "
+                               f"({study.direction.name.lower()}d)")
             figure = axes.figure if hasattr(axes, "figure") else axes.flat[0].figure
             figure.savefig(folder / name, dpi=110, bbox_inches="tight")
             plt.close(figure)

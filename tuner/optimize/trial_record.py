@@ -6,6 +6,13 @@ paper default), and read back by export, the tune report and tracking, so no
 module spells an attribute name as a string of its own. Metric names are the
 public ones of :mod:`tuner.tracking.names`; :meth:`TrialRecord.metric` also finds a
 metric under an older name (:data:`tuner.tracking.names.RENAMED`).
+
+Every attribute stays short (optuna-dashboard shows them in its trials table):
+the aligner's full parameter set is not one. It is the sampler's
+``trial.params`` run through the aligner's search space again
+(:func:`aligner_params`), and the trial's MLflow run holds it as params and as
+the artifact ``aligner_params.json``. Studies written before still carry an
+``aligner_params`` attribute, which :func:`aligner_params` prefers.
 """
 
 from __future__ import annotations
@@ -15,6 +22,9 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from tuner.tracking.names import read_metric
+
+#: The longest user attribute a trial writes (characters of its JSON text).
+MAX_ATTR_CHARS = 300
 
 ALIGNER_PARAMS = "aligner_params"
 PAPER_DEFAULT = "paper_default"
@@ -37,7 +47,8 @@ class TrialRecord:
     """A trial's user attributes, typed. A field left None is not written.
 
     Attributes:
-        aligner_params: the aligner's full params (JSON-ready), as the trial ran them.
+        aligner_params: the aligner's full params, read from a study written before
+            they left the user attributes (never written: see :func:`aligner_params`).
         paper_default: the trial runs the paper's defaults (trial 0 of every study).
         mlflow_run_id: the trial's MLflow run.
         min_success_violation: ``--min-success`` minus the success lower bound (<= 0 feasible).
@@ -53,8 +64,6 @@ class TrialRecord:
     def to_user_attrs(self) -> dict[str, Any]:
         """The Optuna user attributes of the fields that are set, metrics last."""
         attrs: dict[str, Any] = {}
-        if self.aligner_params is not None:
-            attrs[ALIGNER_PARAMS] = dict(self.aligner_params)
         if self.paper_default is not None:
             attrs[PAPER_DEFAULT] = bool(self.paper_default)
         if self.mlflow_run_id is not None:
@@ -100,3 +109,22 @@ class TrialRecord:
         if self.min_success_violation is not None:
             numbers[MIN_SUCCESS_VIOLATION] = self.min_success_violation
         return numbers
+
+
+def aligner_params(algorithm: str, trial: Any) -> dict[str, Any]:
+    """The full aligner params a trial ran (JSON-ready), from its sampled ``trial.params``.
+
+    The aligner's search space is asked again with the trial's own values
+    (:class:`optuna.trial.FixedTrial`), so derived names map back as they did
+    (``seed_points_per_axis`` to ``seed_grid_v``). A trial of a study written
+    before carries them as the ``aligner_params`` attribute, which wins.
+    """
+    import optuna
+
+    from search_spaces import suggest
+
+    recorded = TrialRecord.from_trial(trial).aligner_params
+    if recorded is not None:
+        return dict(recorded)
+    params = suggest(algorithm, optuna.trial.FixedTrial(dict(trial.params)))
+    return params.model_dump(mode="json")

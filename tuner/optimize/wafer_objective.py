@@ -81,8 +81,7 @@ class WaferObjective(Objective):
         params = suggest(self.config.algorithm, trial)
         aligner_params = make_aligner(self.config.algorithm, params.model_dump()).params
         enqueued = TrialRecord.from_trial(trial)  # trial 0 is enqueued as the paper default
-        TrialRecord(aligner_params=aligner_params.model_dump(mode="json"),
-                    paper_default=enqueued.is_paper_default).write(trial)
+        TrialRecord(paper_default=enqueued.is_paper_default).write(trial)
         state = "FAIL"
         done: list[dict[str, Any]] = []  # die rows as wafers finish: a pruned trial keeps them
         try:

@@ -4,15 +4,20 @@ The run is created before the benchmark starts (RUNNING while it works) and
 ended after it: FINISHED, FAILED (an exception, named in ``aligntune.failure``)
 or KILLED (Ctrl-C). What it holds:
 
-* headline metrics, four per aligner x regime (:data:`HEADLINE`), named
-  ``<statistic>/<algorithm>/<regime>`` (e.g. ``success_pct/fix_grad/HS-H``; MLflow's
-  chart view groups them in one section per statistic): success rate in %, mean
-  alignment time in a.u., expected seconds per die (:func:`tuner.eval.cost.expected_cost`,
-  60 s per failure) and the data-profile score. Nothing constant per run (run
-  counts, error counts) is a metric; NaN values (a regime without score bounds) are left out;
+* one nested run per aligner (run name = the aligner, tag ``aligntune.kind=benchmark_aligner``)
+  holding its headline metrics (:data:`HEADLINE`), named ``<statistic>/<regime>``
+  (e.g. ``success_pct/HS-H``) and rounded (:data:`DECIMALS`): MLflow's chart view
+  then draws one bar chart per statistic and regime with a bar per aligner. The
+  statistics: success rate in %, mean alignment time in a.u., expected seconds per
+  die (:func:`tuner.eval.cost.expected_cost`, 60 s per failure) and the data-profile
+  score. Nothing constant per run (run counts, error counts) is a metric; NaN values
+  (a regime without score bounds) are left out;
 * the full tables as MLflow tables (``tables/headline.json``, ``tables/summary.json``,
-  ``tables/expected_cost.json``: the artifact view shows them as sortable tables),
-  with the interval bounds named ``*_ci95_low``/``*_ci95_high``;
+  ``tables/expected_cost.json``), on the benchmark's own run, with the interval bounds
+  named ``*_ci95_low``/``*_ci95_high``. MLflow's table view sorts a column as text in
+  natural order (digit runs compared as integers), so every number of a column is
+  written with the same count of decimals (:func:`sortable_table`): a sorted column
+  is then in numeric order;
 * every file of the output folder (``results.csv``, ``summary.csv``, ``summary.md``,
   the figures) as artifacts.
 """
@@ -39,6 +44,12 @@ HEADLINE = {
     "expected_s_per_die": "cost",
     "score": "summary",
 }
+
+#: Decimals each headline statistic is logged (and shown) with.
+DECIMALS = {"success_pct": 2, "mean_time_au": 3, "expected_s_per_die": 2, "score": 4}
+
+#: ``aligntune.kind`` of an aligner's nested run under a benchmark run.
+ALIGNER_KIND = "benchmark_aligner"
 
 #: Interval columns as the MLflow tables name them (the CSV files keep their own names).
 _TABLE_NAMES = {
@@ -67,16 +78,49 @@ def headline_table(summary: pd.DataFrame, results: pd.DataFrame) -> pd.DataFrame
     return table.rename(columns=_TABLE_NAMES)
 
 
-def headline_metrics(table: pd.DataFrame) -> dict[str, float]:
-    """``<statistic>/<algorithm>/<regime>`` -> value of each :data:`HEADLINE` statistic (no NaN)."""
+def headline_metrics(table: pd.DataFrame) -> dict[str, dict[str, float]]:
+    """Aligner -> ``<statistic>/<regime>`` -> rounded value of each :data:`HEADLINE` statistic.
+
+    NaN values are left out; an aligner with none has an empty mapping.
+    """
     import math
 
-    out = {}
+    out: dict[str, dict[str, float]] = {}
     for row in table.to_dict("records"):
+        metrics = out.setdefault(str(row["algorithm"]), {})
         for statistic in HEADLINE:
             value = row.get(statistic)
             if value is not None and math.isfinite(float(value)):
-                out[f"{statistic}/{row['algorithm']}/{row['regime']}"] = float(value)
+                metrics[f"{statistic}/{row['regime']}"] = round(float(value),
+                                                                DECIMALS[statistic])
+    return out
+
+
+def sortable_table(table: pd.DataFrame, digits: int = 4) -> pd.DataFrame:
+    """``table`` with every float column as text with one count of decimals per column.
+
+    MLflow's table view sorts cells as text in natural order, which puts ``1.171``
+    before ``1.1291``; with the same count of decimals in a column that order is the
+    numeric one. A column gets the fewest decimals (at most ``digits``) that keep
+    ``digits`` significant digits of its smallest non-zero magnitude, and at least
+    one; NaN stays missing (null in the JSON).
+    """
+    import math
+
+    import numpy as np
+    from pandas.api.types import is_float_dtype
+
+    out = table.copy()
+    for column in out.columns:
+        values = out[column]
+        if not is_float_dtype(values.dtype):
+            continue
+        finite = values[np.isfinite(values.astype(float))]
+        nonzero = finite[finite != 0].abs()
+        smallest = float(nonzero.min()) if len(nonzero) else 1.0
+        decimals = min(digits, max(1, digits - 1 - math.floor(math.log10(smallest))))
+        out[column] = [None if not math.isfinite(v) else f"{v:.{decimals}f}"
+                       for v in values.astype(float)]
     return out
 
 
@@ -112,15 +156,24 @@ class BenchmarkRun:
         if self.run_id is None:
             raise RuntimeError("BenchmarkRun.log_outputs outside its with block")
         headline = headline_table(summary, results)
-        self.tracker._log_batch(self.run_id, {}, headline_metrics(headline), {})
-        tables = {"headline": headline.round(4),  # the metrics keep every digit
+        for algorithm, metrics in headline_metrics(headline).items():
+            self._log_aligner_run(algorithm, metrics)
+        tables = {"headline": headline,
                   "summary": summary.rename(columns=_TABLE_NAMES),
                   "expected_cost": cost_table(results).rename(columns=_TABLE_NAMES)}
         with tracking_errors(self.tracker.tracking_uri):
             for name, table in tables.items():
-                self.tracker.client.log_table(self.run_id, data=table,
+                self.tracker.client.log_table(self.run_id, data=sortable_table(table),
                                               artifact_file=f"tables/{name}.json")
         self.tracker.log_artifact(self.run_id, Path(out_dir))
+
+    def _log_aligner_run(self, algorithm: str, metrics: dict[str, float]) -> None:
+        """One aligner's headline metrics as a finished run nested under the benchmark's."""
+        assert self.run_id is not None
+        tags = {T.KIND: ALIGNER_KIND, T.PARENT: self.run_id, T.ALGORITHM: algorithm}
+        run_id = self.tracker._create_run(algorithm, tags, {}, metrics)
+        with tracking_errors(self.tracker.tracking_uri):
+            self.tracker.client.set_terminated(run_id, "FINISHED")
 
     def log_files(self, out_dir: Path, metrics: dict[str, float]) -> None:
         """Log ``metrics`` (the finite ones) and every file of ``out_dir`` (a wafer campaign)."""

@@ -10,6 +10,11 @@ from __future__ import annotations
 KIND = "aligntune.kind"
 #: Optuna state of a trial run: ``COMPLETE``, ``PRUNED`` or ``FAIL``.
 STATE = "aligntune.state"
+#: ``true`` on a trial run the pruner stopped, ``false`` on every other trial run: a
+#: search ``tags.`aligntune.pruned` = 'false'`` leaves the partial figures out.
+PRUNED = "aligntune.pruned"
+#: The pruner's step a pruned trial was stopped at (training scenarios done).
+PRUNED_AT_STEP = "aligntune.pruned_at_step"
 TRIAL = "aligntune.trial_number"
 ALGORITHM = "aligntune.algorithm"
 REGIME = "aligntune.regime"

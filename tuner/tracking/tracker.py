@@ -200,6 +200,7 @@ class Tracker:
         start_ms: int | None = None,
         end_ms: int | None = None,
         step_metrics: Mapping[str, Mapping[int, float]] | None = None,
+        json_artifacts: Mapping[str, Any] | None = None,
     ) -> str:
         """Log one finished trial as a nested run; return its id.
 
@@ -214,6 +215,7 @@ class Tracker:
             start_ms: when the trial started (ms since the epoch; None: now).
             end_ms: when it ended (ms since the epoch; None: now, after logging).
             step_metrics: metric name -> {step: value}, e.g. the pruner's reports.
+            json_artifacts: artifact file name -> JSON-ready value (``aligner_params.json``).
         """
         state = str(getattr(state, "name", state))
         if state not in TRIAL_STATUS:
@@ -233,6 +235,8 @@ class Tracker:
         with tracking_errors(self.tracking_uri):
             if results is not None:
                 self._log_frame(run_id, results, RESULTS_ARTIFACT)
+            for name, value in (json_artifacts or {}).items():
+                self.client.log_dict(run_id, value, name)
             self.client.set_terminated(run_id, TRIAL_STATUS[state], end_time=end_ms)
         return run_id
 

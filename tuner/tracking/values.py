@@ -9,6 +9,14 @@ from typing import Any
 
 from tuner.errors import TrackingError
 
+#: Significant digits of a logged metric (what MLflow's tables and charts show).
+METRIC_DIGITS = 6
+
+
+def shown(value: float) -> float:
+    """``value`` to :data:`METRIC_DIGITS` significant digits (infinities unchanged)."""
+    return float(f"{value:.{METRIC_DIGITS}g}") if math.isfinite(value) else value
+
 
 def now_ms() -> int:
     return int(time.time() * 1000)
@@ -23,7 +31,11 @@ def number(key: str, value: Any) -> float:
 
 def metrics(values: Mapping[str, Any], steps: Mapping[str, Mapping[int, Any]] | None = None,
             timestamp_ms: int | None = None) -> list[Any]:
-    """MLflow metrics from a mapping (step 0) and step series, skipping None and NaN."""
+    """MLflow metrics from a mapping (step 0) and step series, skipping None and NaN.
+
+    Values are rounded to :data:`METRIC_DIGITS` significant digits, so the runs
+    table shows ``10.0361``, not ``10.0360776...``; Optuna keeps every digit.
+    """
     from mlflow.entities import Metric
 
     out, now = [], now_ms() if timestamp_ms is None else timestamp_ms
@@ -35,7 +47,7 @@ def metrics(values: Mapping[str, Any], steps: Mapping[str, Mapping[int, Any]] | 
                 continue
             figure = number(key, value)
             if not math.isnan(figure):
-                out.append(Metric(str(key), figure, now, int(step)))
+                out.append(Metric(str(key), shown(figure), now, int(step)))
     return out
 
 
@@ -45,7 +57,7 @@ def param_text(name: str, value: Any) -> str:
     ``initial_step_v=5.9861608484564774`` shows as ``5.984`` (0.008 V steps,
     :data:`algorithms.stage.RESOLUTION_V`); a list of volts element-wise; any
     other float with 6 significant digits. The exact values stay in Optuna
-    (``trial.params`` and the ``aligner_params`` user attr), which export reads.
+    (``trial.params``, from which export rebuilds the aligner's params).
     """
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(param_text(name, item) for item in value) + "]"

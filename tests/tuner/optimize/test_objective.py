@@ -20,6 +20,7 @@ from scipy import stats
 from tuner.optimize.config import OBJECTIVES, Split, StudyConfig
 from tuner.optimize.objective import Objective, trial_metrics
 from tuner.optimize.samplers import SAMPLERS, make_sampler
+from tuner.optimize.trial_record import aligner_params
 from tuner.sim.scenarios import build_suite
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -103,7 +104,7 @@ def test_the_value_is_the_score_of_the_trials_own_results_csv(tmp_path: Path, sp
     from tuner.eval.evaluate import EvaluationSettings, run_one
     from tuner.eval.regimes import get_regime
 
-    aligner = make_aligner("fix_grad", trial.user_attrs["aligner_params"])
+    aligner = make_aligner("fix_grad", aligner_params("fix_grad", trial))
     settings = EvaluationSettings(regimes=("HS-H",), compute="fixed")
     rows = [r for s in split.heldout for r in run_one(aligner, s, 0, settings,
                                                         [get_regime("HS-H")]).rows]

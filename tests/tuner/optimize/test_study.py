@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -22,6 +23,7 @@ from tuner.optimize import objective as objective_module
 from tuner.optimize import study as study_module
 from tuner.optimize.config import StudyConfig, split_scenarios
 from tuner.optimize.run import run_study
+from tuner.optimize.trial_record import MAX_ATTR_CHARS, aligner_params
 from tuner.sim.scenarios import build_suite
 
 State = optuna.trial.TrialState
@@ -57,7 +59,10 @@ def test_trial_0_runs_the_paper_defaults(tmp_path: Path, scans: Path) -> None:
     trial0 = outcome.study.trials[0]
     assert trial0.user_attrs["paper_default"] is True
     paper_params = REGISTRY["fix_grad"].Params().model_dump(mode="json")
-    assert trial0.user_attrs["aligner_params"] == paper_params
+    assert aligner_params("fix_grad", trial0) == paper_params  # rebuilt from trial.params
+    for trial in outcome.study.trials:  # every attr is short (optuna-dashboard's table)
+        assert "aligner_params" not in trial.user_attrs
+        assert all(len(json.dumps(v)) <= MAX_ATTR_CHARS for v in trial.user_attrs.values())
     assert trial0.value == trial0.user_attrs["train_score"]
     assert 0.0 <= trial0.user_attrs["heldout_score"] <= 1.0
     assert outcome.study.trials[1].user_attrs["paper_default"] is False
@@ -115,6 +120,25 @@ def test_pruned_trials_are_recorded_as_pruned_and_mlflow_holds_every_run(
         frozen = outcome.study.trials[number]
         assert {m.step: m.value for m in history} == frozen.intermediate_values == {
             3: pytest.approx(frozen.intermediate_values[3])}
+        # Marked apart: tagged, no complete trial's metric, partial figures named so.
+        run = by_number[number].data
+        assert run.tags["aligntune.pruned"] == "true"
+        assert run.tags["aligntune.pruned_at_step"] == "3" and run.metrics["pruned_at_step"] == 3
+        assert not {"train_score", "success_rate", "expected_s_per_die"} & set(run.metrics)
+        assert run.metrics["partial_train_score"] == pytest.approx(
+            frozen.intermediate_values[3], rel=1e-5)
+        assert 0.0 <= run.metrics["partial_success_rate"] <= 1.0
+        assert run.metrics["partial_mean_time_s"] > 0 and run.metrics["partial_mean_steps"] > 0
+        assert run.metrics["partial_expected_s_per_die"] >= run.metrics["partial_mean_time_s"]
+        assert frozen.user_attrs["pruned_at_step"] == 3
+    assert complete.data.tags["aligntune.pruned"] == "false"
+    assert "pruned_at_step" not in complete.data.metrics
+    import tempfile as tempfile_module
+
+    with tempfile_module.TemporaryDirectory() as tmp:  # the full params, as a trial artifact
+        local = client.download_artifacts(complete.info.run_id, "aligner_params.json", tmp)
+        assert json.loads(Path(local).read_text()) == aligner_params(
+            "fix_grad", outcome.study.trials[0])
     # Trial 0 reported every 3 training scenarios (9 windows per training scan), not after
     # the last one (its final value is train_score).
     n_train = 9 * len(outcome.study.user_attrs["train_datasets"])
@@ -144,12 +168,14 @@ def test_pruned_trials_are_recorded_as_pruned_and_mlflow_holds_every_run(
            for t, s in zip(frame["time_au"].astype(float), ok)]
     assert len(frame) == 18  # 3 scans x 9 windows, one scan held out; fix_grad is deterministic
     assert outcome.study.trials[0].value == pytest.approx(sum(per) / len(per), abs=1e-12)
-    assert complete.data.metrics["train_score"] == pytest.approx(sum(per) / len(per), abs=1e-12)
+    # MLflow shows 6 significant digits; Optuna keeps every one.
+    assert complete.data.metrics["train_score"] == pytest.approx(sum(per) / len(per), rel=1e-5)
     for tag in ("aligntune.algorithm", "aligntune.regime", "aligntune.study",
                 "aligntune.sampler", "aligntune.version", "aligntune.git_commit"):
         assert tag in complete.data.tags
     pruned_results = client.list_artifacts(by_number[1].info.run_id)
-    assert [a.path for a in pruned_results] == ["results.csv"]  # the scenarios run before pruning
+    # the scenarios run before pruning, and the aligner's full params
+    assert [a.path for a in pruned_results] == ["aligner_params.json", "results.csv"]
     artifacts = {a.path for a in client.list_artifacts(parents[0].info.run_id)}
     assert {"best_trial_results.csv", "data_profile_best_vs_paper.png",
             "optimization_history.png"} <= artifacts

@@ -12,6 +12,7 @@ from algorithms import REGISTRY
 from tuner.cli.main import main
 from tuner.optimize.config import StudyConfig
 from tuner.optimize.run import run_study
+from tuner.optimize.trial_record import aligner_params
 from tuner.wafer.campaign import WaferRun, run_wafer
 
 FAILURE_COST_S = 60.0
@@ -53,7 +54,7 @@ def test_trial_values_are_expected_seconds_per_wafer_recomputed(study: optuna.St
     trials = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
     assert len(trials) == 2
     for trial in trials:
-        expected, per_wafer = _by_hand(trial.user_attrs["aligner_params"], range(2))
+        expected, per_wafer = _by_hand(aligner_params("fix_grad", trial), range(2))
         assert trial.value == pytest.approx(expected, rel=1e-12)
         assert trial.user_attrs["expected_s_per_wafer"] == pytest.approx(expected, rel=1e-12)
         # the pruner got the first wafer's figure (step 1), the last wafer is the value
@@ -64,10 +65,10 @@ def test_trial_values_are_expected_seconds_per_wafer_recomputed(study: optuna.St
 def test_trial_0_is_the_paper_default_and_heldout_is_recorded(study: optuna.Study) -> None:
     trial0 = study.trials[0]
     assert trial0.user_attrs["paper_default"] is True
-    assert trial0.user_attrs["aligner_params"] == REGISTRY["fix_grad"].Params().model_dump(
+    assert aligner_params("fix_grad", trial0) == REGISTRY["fix_grad"].Params().model_dump(
         mode="json")
     for trial in study.get_trials(states=(optuna.trial.TrialState.COMPLETE,)):
-        heldout, _ = _by_hand(trial.user_attrs["aligner_params"], range(1000, 1001))
+        heldout, _ = _by_hand(aligner_params("fix_grad", trial), range(1000, 1001))
         assert trial.user_attrs["heldout_expected_s_per_wafer"] == pytest.approx(heldout,
                                                                                 rel=1e-12)
         assert math.isfinite(trial.user_attrs["heldout_failures_per_wafer"])

@@ -12,6 +12,7 @@ from tuner.cli.main import main
 from tuner.eval.evaluate import RESULT_COLUMNS
 from tuner.eval.runs import VERDICT_COLUMNS
 from tuner.sim.scans import bundled_scans_dir
+from tuner.tracking.benchmark_run import DECIMALS
 
 
 @pytest.fixture(scope="module")
@@ -34,20 +35,27 @@ def test_the_run_is_logged_to_mlflow_with_its_tables_and_figures(one_scan_run: P
 
     client = MlflowClient(f"sqlite:///{one_scan_run.parent / 'mlflow.db'}")
     experiment = client.get_experiment_by_name("benchmark")
-    (run,) = client.search_runs([experiment.experiment_id])
-    assert run.data.tags["aligntune.kind"] == "benchmark"
+    runs = client.search_runs([experiment.experiment_id])
+    (run,) = [r for r in runs if r.data.tags["aligntune.kind"] == "benchmark"]
     assert run.data.params["algorithms"] == "cross,fix_grad,var_grad"
-    # Four headline statistics per aligner x regime, nothing else (no run or error counts).
+    # One run per aligner under it, four headline statistics per regime, nothing else
+    # (no run or error counts): one chart per statistic and regime, a bar per aligner.
+    children = {r.info.run_name: r for r in runs
+                if r.data.tags.get("mlflow.parentRunId") == run.info.run_id}
+    assert set(children) == {"cross", "fix_grad", "var_grad"}
     summary = pd.read_csv(one_scan_run / "summary.csv")
-    expected = {
-        f"{statistic}/{row.algorithm}/{row.regime}"
-        for row in summary.itertuples()
-        for statistic in ("success_pct", "mean_time_au", "expected_s_per_die", "score")
-        if not (statistic == "score" and pd.isna(row.score))
-    }
-    assert set(run.data.metrics) == expected and len(expected) == 3 * 4 * 4
-    assert run.data.metrics["success_pct/fix_grad/HS-H"] == pytest.approx(
-        summary.set_index(["algorithm", "regime"]).loc[("fix_grad", "HS-H"), "success_pct"])
+    for algorithm, child in children.items():
+        expected = {
+            f"{statistic}/{row.regime}"
+            for row in summary[summary["algorithm"] == algorithm].itertuples()
+            for statistic in ("success_pct", "mean_time_au", "expected_s_per_die", "score")
+            if not (statistic == "score" and pd.isna(row.score))
+        }
+        assert set(child.data.metrics) == expected and len(expected) == 4 * 4
+    assert run.data.metrics == {}
+    assert children["fix_grad"].data.metrics["success_pct/HS-H"] == pytest.approx(
+        summary.set_index(["algorithm", "regime"]).loc[("fix_grad", "HS-H"), "success_pct"],
+        abs=0.005)
     # The run spans the work: started before results.csv was written, ended after.
     written_ms = (one_scan_run / "results.csv").stat().st_mtime * 1000
     assert run.info.start_time <= written_ms <= run.info.end_time
@@ -151,12 +159,15 @@ def test_summary_csv_and_mlflow_metrics_equal_their_source(one_scan_run: Path) -
     hand = _hand_summary(results)
     assert {(a, r) for a, r in zip(summary["algorithm"], summary["regime"])} == set(hand)
     client = MlflowClient(f"sqlite:///{one_scan_run.parent / 'mlflow.db'}")
-    (run,) = client.search_runs([client.get_experiment_by_name("benchmark").experiment_id])
+    runs = client.search_runs([client.get_experiment_by_name("benchmark").experiment_id])
+    by_aligner = {r.info.run_name: r for r in runs
+                  if r.data.tags["aligntune.kind"] == "benchmark_aligner"}
     for row in summary.to_dict("records"):
         expected = hand[(row["algorithm"], row["regime"])]
         for column, value in expected.items():
             assert row[column] == pytest.approx(value, rel=1e-9), (row["algorithm"], column)
-        for column in ("success_pct", "mean_time_au", "score"):  # the headline metrics
-            metric = run.data.metrics[f"{column}/{row['algorithm']}/{row['regime']}"]
-            assert metric == pytest.approx(expected[column], rel=1e-9), (row["algorithm"], column)
+        for column in ("success_pct", "mean_time_au", "score"):  # the headline metrics, rounded
+            metric = by_aligner[row["algorithm"]].data.metrics[f"{column}/{row['regime']}"]
+            assert metric == pytest.approx(expected[column], abs=0.5 * 10.0 ** -DECIMALS[column]
+                                           + 1e-9), (row["algorithm"], column)
         assert row["success_low_pct"] <= row["success_pct"] <= row["success_high_pct"]

@@ -293,14 +293,19 @@ def test_log_benchmark_run(store: str, tmp_path: Path) -> None:
                                {"seeds_per_scenario": 2})
     client = Tracker(store, "benchmark").client
     run = client.get_run(run_id)
-    # Four headline statistics per pair, none of the constant counts, no NaN score:
-    # fix_grad: (1 + 3 + 60) / 2 = 32 s per die; cross: 2 s.
-    assert run.data.metrics == {
-        "success_pct/fix_grad/HS-H": 50.0, "mean_time_au/fix_grad/HS-H": 2.0,
-        "expected_s_per_die/fix_grad/HS-H": 32.0, "score/fix_grad/HS-H": 0.5,
-        "success_pct/cross/HS-H": 100.0, "mean_time_au/cross/HS-H": 3.0,
-        "expected_s_per_die/cross/HS-H": 2.0,
+    assert run.data.metrics == {}  # the aligners' runs hold them
+    # One nested run per aligner, named after it: four headline statistics per regime,
+    # none of the constant counts, no NaN score; fix_grad: (1 + 3 + 60) / 2 = 32 s per die.
+    children = client.search_runs(
+        [run.info.experiment_id], f"tags.`mlflow.parentRunId` = '{run_id}'")
+    assert {c.info.run_name: c.data.metrics for c in children} == {
+        "fix_grad": {"success_pct/HS-H": 50.0, "mean_time_au/HS-H": 2.0,
+                     "expected_s_per_die/HS-H": 32.0, "score/HS-H": 0.5},
+        "cross": {"success_pct/HS-H": 100.0, "mean_time_au/HS-H": 3.0,
+                  "expected_s_per_die/HS-H": 2.0},
     }
+    assert {c.data.tags["aligntune.kind"] for c in children} == {"benchmark_aligner"}
+    assert {c.info.status for c in children} == {"FINISHED"}
     assert run.data.params == {"seeds_per_scenario": "2"} and run.data.tags["note"] == "t"
     assert run.info.status == "FINISHED"
     assert {a.path for a in client.list_artifacts(run_id)} == {"results.csv", "summary.md",
@@ -312,6 +317,29 @@ def test_log_benchmark_run(store: str, tmp_path: Path) -> None:
         "algorithm", "regime", "success_pct", "success_ci95_low_pct", "success_ci95_high_pct",
         "mean_time_au", "score", "expected_s_per_die", "expected_s_ci95_low",
         "expected_s_ci95_high"]
+    assert headline["mean_time_au"].tolist() == ["2.000", "3.000"]  # one count of decimals
+
+
+def _natural_key(text: str) -> list[tuple[int, object]]:
+    """How MLflow's table view orders cells: as text, digit runs compared as integers."""
+    import re
+
+    return [(0, int(part)) if part.isdigit() else (1, part)
+            for part in re.split(r"([0-9]+)", str(text).lower()) if part]
+
+
+def test_sortable_table_columns_sort_as_numbers_in_natural_text_order() -> None:
+    from tuner.tracking.benchmark_run import sortable_table
+
+    values = [0.8781, 1.281, 1.0565, 14.31, 2.4289, 2.431, 100.0, 0.0]
+    table = sortable_table(pd.DataFrame({"x": values, "n": range(8), "name": list("abcdefgh")}))
+    cells = table["x"].tolist()
+    assert sorted(cells, key=_natural_key) == [cells[i] for i in
+                                               sorted(range(8), key=values.__getitem__)]
+    assert sorted([str(v) for v in values], key=_natural_key)[:3] == ["0.0", "0.8781", "1.281"]
+    assert table["n"].tolist() == list(range(8)) and table["name"].tolist() == list("abcdefgh")
+    with_nan = sortable_table(pd.DataFrame({"x": [1.5, math.nan]}))["x"]
+    assert with_nan[0] == "1.500" and pd.isna(with_nan[1])
 
 
 def mlflow_table(store: str, run_id: str, name: str) -> pd.DataFrame:
