@@ -118,8 +118,9 @@ def test_pruned_trials_are_recorded_as_pruned_and_mlflow_holds_every_run(
         history = client.get_metric_history(by_number[number].info.run_id,
                                             "intermediate_train_score")
         frozen = outcome.study.trials[number]
-        assert {m.step: m.value for m in history} == frozen.intermediate_values == {
-            3: pytest.approx(frozen.intermediate_values[3])}
+        assert list(frozen.intermediate_values) == [3]
+        assert {m.step: m.value for m in history} == {  # MLflow: 6 significant digits
+            3: pytest.approx(frozen.intermediate_values[3], rel=1e-5)}
         # Marked apart: tagged, no complete trial's metric, partial figures named so.
         run = by_number[number].data
         assert run.tags["aligntune.pruned"] == "true"
