@@ -45,6 +45,7 @@ from tuner.eval.evaluate import evaluate  # noqa: E402
 from tuner.optimize.gate import study_settings  # noqa: E402
 from tuner.optimize.run import run_study  # noqa: E402
 from tuner.optimize.study import best_trial  # noqa: E402
+from tuner.optimize.trial_record import aligner_params  # noqa: E402
 from tuner.sim.scenarios import build_suite  # noqa: E402
 from tuner.sim.world_files import read_manifest, write_world  # noqa: E402
 
@@ -76,7 +77,7 @@ def run_one(algorithm: str, regime: str, trials: int, seed: int, world: list, fo
         study = optuna.load_study(study_name=config.name, storage=config.storage)
     wall_s = time.perf_counter() - started
     best = best_trial(study)
-    params = best.user_attrs["aligner_params"]
+    params = aligner_params(algorithm, best)
     suite = build_suite(config.scans_dir, truth=truth)
     families = set(study.user_attrs.get("holdout_families") or [])
     family_of = {str(r["dataset"]): str(r["family"]) for r in read_manifest(config.scans_dir)}

@@ -14,8 +14,10 @@
 
 What the study stores (other tools read it: ``aligntune export``, ``compare``):
 ``study.user_attrs`` (:data:`STUDY_ATTRS`) and each trial's ``user_attrs``
-(``aligner_params``, ``paper_default``, ``mlflow_run_id``, the metrics of
-:func:`tuner.optimize.objective.trial_metrics` and their ``heldout_`` counterparts).
+(``paper_default``, ``mlflow_run_id``, the metrics of
+:func:`tuner.optimize.objective.trial_metrics` and their ``heldout_`` counterparts; a
+pruned trial's ``partial_*`` figures and ``pruned_at_step``). The aligner's full params are
+rebuilt from ``trial.params`` (:func:`tuner.optimize.trial_record.aligner_params`).
 """
 
 from __future__ import annotations
