@@ -117,7 +117,9 @@ def aligner_params(algorithm: str, trial: Any) -> dict[str, Any]:
     The aligner's search space is asked again with the trial's own values
     (:class:`optuna.trial.FixedTrial`), so derived names map back as they did
     (``seed_points_per_axis`` to ``seed_grid_v``). A trial of a study written
-    before carries them as the ``aligner_params`` attribute, which wins.
+    before carries them as the ``aligner_params`` attribute, which wins. A trial
+    that did not sample the whole space (a study written by another tool) gives
+    its params as they are, for the aligner's defaults to fill.
     """
     import optuna
 
@@ -126,5 +128,8 @@ def aligner_params(algorithm: str, trial: Any) -> dict[str, Any]:
     recorded = TrialRecord.from_trial(trial).aligner_params
     if recorded is not None:
         return dict(recorded)
-    params = suggest(algorithm, optuna.trial.FixedTrial(dict(trial.params)))
+    try:
+        params = suggest(algorithm, optuna.trial.FixedTrial(dict(trial.params)))
+    except ValueError:  # FixedTrial: a name the space asks for is not among the params
+        return dict(trial.params)
     return params.model_dump(mode="json")

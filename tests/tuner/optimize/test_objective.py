@@ -34,7 +34,7 @@ class _Catcher:
         self.metrics: dict[int, dict] = {}
 
     def log_trial_run(self, parent, number, params, metrics, tags, state, results=None,
-                      start_ms=None, end_ms=None, step_metrics=None) -> str:
+                      start_ms=None, end_ms=None, step_metrics=None, json_artifacts=None) -> str:
         self.csv[number] = results.to_csv(index=False) if results is not None else ""
         self.metrics[number] = dict(metrics)
         return f"run-{number}"
