@@ -228,7 +228,9 @@ def test_a_capped_trial_records_the_cut(monkeypatch: pytest.MonkeyPatch) -> None
     trial = study.trials[0]
     cut = trial.user_attrs[CAPS_ATTR]["max_iterations"]
     assert cut[0] == 500 and 0 < cut[1] < 500
-    assert trial.user_attrs["aligner_params"]["max_iterations"] == cut[1]
+    from tuner.optimize.trial_record import aligner_params
+
+    assert aligner_params("fix_grad", trial)["max_iterations"] == cut[1]
 
 
 def test_the_row_rule_is_the_frame_rule() -> None:
@@ -276,3 +278,24 @@ def test_bound_pruning_waits_for_the_median_pruners_startup_trials(
     states = [t.state for t in study.trials]
     assert states[:5] == [optuna.trial.TrialState.COMPLETE] * 5  # the median's five
     assert states[5] == optuna.trial.TrialState.PRUNED
+
+
+def test_export_rebuilds_a_capped_trial_at_the_capped_budget() -> None:
+    """Trials keep short attributes: the rebuilt params take the run caps' cut back in."""
+    import optuna
+
+    from search_spaces import suggest
+    from tuner.optimize.speed import CAPS_ATTR
+    from tuner.optimize.trial_record import RUN_CAPS_ATTR, aligner_params
+
+    assert CAPS_ATTR == RUN_CAPS_ATTR
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=3))
+    trial = study.ask()
+    suggested = suggest("fix_grad", trial).model_dump(mode="json")
+    trial.set_user_attr(CAPS_ATTR, {"max_iterations": [suggested["max_iterations"], 7]})
+    study.tell(trial, 1.0)
+    frozen = study.trials[0]
+    rebuilt = aligner_params("fix_grad", frozen)
+    assert rebuilt["max_iterations"] == 7
+    assert {k: v for k, v in rebuilt.items() if k != "max_iterations"} == {
+        k: v for k, v in suggested.items() if k != "max_iterations"}
