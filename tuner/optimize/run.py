@@ -33,7 +33,13 @@ from tuner.optimize.objective import Objective
 from tuner.optimize.optuna_rdb import rdb_backend
 from tuner.optimize.samplers import make_pruner, make_sampler, process_seed
 from tuner.optimize.storage import check_storage, open_storage, parse_storage_url
-from tuner.optimize.study import best_trial, create_or_load, paper_default_trial, resumed_split
+from tuner.optimize.study import (
+    best_trial,
+    discard_unstarted,
+    open_study,
+    paper_default_trial,
+    resumed_split,
+)
 from tuner.optimize.wafer_objective import make_objective
 from tuner.tracking import tags as T
 from tuner.tracking.names import objective_metric_names
@@ -92,12 +98,48 @@ def run_study(
         check_tracking_uri(tracking_uri)
     check_storage(config.storage)
     tracker = Tracker(tracking_uri, config.name) if tracking else None
-    study = create_or_load(config, fresh_split, tracking_uri)
+    if tracker is not None:  # open the store before the study: a refusal leaves no study
+        _ = tracker.experiment_id
+        _close_abandoned_parent_runs(tracker)
+    study, created = open_study(config, fresh_split, tracking_uri)
+    try:
+        split, parent_run_id = _start(study, config, scenarios, tracker, n_trials, n_workers)
+    except BaseException:
+        if created:
+            discard_unstarted(study, config)  # no WAITING trial 0 left behind
+        raise
+    started = time.perf_counter()
+    done = [0] * n_workers  # trials finished by this invocation, per worker
+    status = "FINISHED"
+    try:
+        if n_workers == 1:
+            objective = make_objective(config, split, tracker, parent_run_id)
+            record_stale_trials(study, objective)
+            callback = _counting_callback(done, 0, progress, n_trials)
+            study.optimize(objective, n_trials=n_trials, callbacks=[callback], catch=())
+        else:
+            _run_workers(config, n_trials, n_workers, tracking_uri if tracking else None,
+                         parent_run_id, done, progress)
+    except KeyboardInterrupt:
+        status = "KILLED"
+        raise
+    except Exception:
+        status = "FAILED"  # e.g. a worker died: the parent run says so
+        raise
+    finally:
+        wall_s = time.perf_counter() - started
+        if tracker is not None and parent_run_id is not None:
+            _close_parent(tracker, parent_run_id, study, split, config, status)
+    return StudyOutcome(study, parent_run_id, sum(done), wall_s)
+
+
+def _start(study: optuna.Study, config: StudyConfig, scenarios: Any, tracker: Any,
+           n_trials: int, n_workers: int) -> tuple[Split, str | None]:
+    """Name the metrics, read the split and start the parent run: (split, run id or None)."""
     name_metrics(study, config.objectives)
     split = resumed_split(study, scenarios)  # a resumed study keeps its own hold-out
     parent_run_id = None
     if tracker is not None:
-        _close_abandoned_parent_runs(tracker)
         parent_run_id = tracker.start_parent_run(
             run_name=f"tune-{datetime.now(timezone.utc).strftime('%Y%m%d-%H%M%S')}",
             tags={
@@ -124,29 +166,7 @@ def run_study(
                 **_wafer_params(config), **regime_params([config.regime]),
             },
         )
-    started = time.perf_counter()
-    done = [0] * n_workers  # trials finished by this invocation, per worker
-    status = "FINISHED"
-    try:
-        if n_workers == 1:
-            objective = make_objective(config, split, tracker, parent_run_id)
-            record_stale_trials(study, objective)
-            callback = _counting_callback(done, 0, progress, n_trials)
-            study.optimize(objective, n_trials=n_trials, callbacks=[callback], catch=())
-        else:
-            _run_workers(config, n_trials, n_workers, tracking_uri if tracking else None,
-                         parent_run_id, done, progress)
-    except KeyboardInterrupt:
-        status = "KILLED"
-        raise
-    except Exception:
-        status = "FAILED"  # e.g. a worker died: the parent run says so
-        raise
-    finally:
-        wall_s = time.perf_counter() - started
-        if tracker is not None and parent_run_id is not None:
-            _close_parent(tracker, parent_run_id, study, split, config, status)
-    return StudyOutcome(study, parent_run_id, sum(done), wall_s)
+    return split, parent_run_id
 
 
 def _wafer_params(config: StudyConfig) -> dict[str, Any]:

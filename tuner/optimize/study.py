@@ -98,6 +98,16 @@ def create_or_load(
 ) -> optuna.Study:
     """Open the study, creating it (with trial 0 = paper defaults) when new.
 
+    See :func:`open_study`, which also says whether this call created it.
+    """
+    return open_study(config, split, tracking_uri)[0]
+
+
+def open_study(
+    config: StudyConfig, split: Split, tracking_uri: str | None
+) -> tuple[optuna.Study, bool]:
+    """Open the study, creating it (with trial 0 = paper defaults) when new; (study, created).
+
     Race-safe across processes and machines: the storage's unique study name
     lets exactly one ``create_study`` succeed; that process enqueues trial 0
     and writes the attributes (:data:`INIT_MARKER` last). The others load the
@@ -122,14 +132,31 @@ def create_or_load(
         study = optuna.load_study(study_name=config.name, storage=storage,
                                   sampler=sampler, pruner=pruner)
         _check_same_study(config, _wait_initialised(study, config))
-        return study
+        return study, False
     try:
         _initialise(study, config, split, tracking_uri)
     except BaseException:  # e.g. Ctrl-C: leave no half-made study behind
         with contextlib.suppress(Exception):
             optuna.delete_study(study_name=config.name, storage=storage)
         raise
-    return study
+    return study, True
+
+
+def discard_unstarted(study: optuna.Study, config: StudyConfig) -> bool:
+    """Delete a study this invocation created when no trial of it has started; True if so.
+
+    A start that fails after the study was made (the tracking store refused the
+    parent run: a full disk) would otherwise leave a study whose paper-default
+    trial 0 is WAITING. A study any process has begun a trial of is kept.
+    """
+    trials = study.get_trials(deepcopy=False)
+    if any(t.state != optuna.trial.TrialState.WAITING for t in trials) or len(trials) > 1:
+        return False
+    with contextlib.suppress(Exception):  # the storage may refuse this too: keep the error
+        optuna.delete_study(study_name=study.study_name,
+                            storage=open_storage(config.storage, config.heartbeat_s))
+        return True
+    return False
 
 
 def _initialise(study: optuna.Study, config: StudyConfig, split: Split,

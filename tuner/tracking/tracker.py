@@ -40,6 +40,7 @@ from algorithms.errors import AligntuneError
 from tuner.errors import TrackingError
 from tuner.tracking import tags as T
 from tuner.tracking.provenance import process_identity, process_tags, provenance
+from tuner.tracking.schema_lock import is_postgresql, schema_lock
 from tuner.tracking.uris import (
     check_tracking_uri,
     default_uri,
@@ -341,7 +342,8 @@ def _no_progress_bar() -> Iterator[None]:
 def open_client(uri: str) -> MlflowClient:
     """A checked :class:`~mlflow.MlflowClient` for ``uri`` (see :func:`check_tracking_uri`).
 
-    A SQLite store is opened (and migrated) under a file lock.
+    A SQLite store is opened (and migrated) under a file lock, a PostgreSQL one
+    under an advisory lock (:func:`tuner.tracking.schema_lock.schema_lock`).
 
     Raises:
         TrackingError: the store is unreachable or malformed (URI masked).
@@ -352,11 +354,12 @@ def open_client(uri: str) -> MlflowClient:
     path = sqlite_path(uri)
     if path is not None and uri == default_uri():
         path.parent.mkdir(parents=True, exist_ok=True)  # the default runs/ folder, on first use
-    with tracking_errors(uri), _file_lock(path.with_name(path.name + ".lock") if path else None):
+    with tracking_errors(uri), _file_lock(path.with_name(path.name + ".lock") if path else None), \
+            schema_lock(uri):
         if path is not None and not path.exists():
             _create_sqlite_store(uri, path)
         client = MlflowClient(tracking_uri=driver_uri(uri))
-        if path is not None:  # first use creates the tables: two processes must not race
+        if path is not None or is_postgresql(uri):  # first use creates the tables: no race
             client.search_experiments(max_results=1)
         return client
 
