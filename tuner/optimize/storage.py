@@ -6,7 +6,8 @@ The one module that reads a storage URL. :func:`parse_storage_url` parses it
 anything; :func:`open_storage` turns it into a storage, creating a new local
 file or (``must_exist=True``) only opening an existing one. SQLite, PostgreSQL
 and MySQL become a :class:`HeartbeatRDBStorage` (a trial whose worker died is
-marked failed when the study is next run), ``journal:PATH`` a journal file.
+marked failed when the study is next run), ``journal:PATH`` a journal file
+that keeps only whole records (:mod:`tuner.optimize.journal`).
 A missing folder is created only for the default ``runs/`` folder of the
 working folder, as for the tracking store. Errors are one line with the URL
 masked. Optuna's private RDB pieces are reached only through
@@ -198,16 +199,19 @@ def open_storage(url: str, heartbeat_s: int | None = None,
         _check_new_file(parsed)
         parsed.path.parent.mkdir(parents=True, exist_ok=True)  # only runs/ can be missing
     if parsed.backend == "journal":
-        from optuna.storages.journal import JournalFileBackend
+        from tuner.optimize.journal import WholeRecordJournalBackend
 
         try:
-            return optuna.storages.JournalStorage(JournalFileBackend(str(parsed.path)))
+            return optuna.storages.JournalStorage(WholeRecordJournalBackend(str(parsed.path)))
         except OSError as exc:
             raise StudyError(f"cannot open storage {parsed.masked!r}: {first_line(exc)}") from None
     heartbeat_s = default_heartbeat_s() if heartbeat_s is None else heartbeat_s
+    new_file = parsed.path is not None and not parsed.path.exists()
     try:
         return _rdb_storage(driver_uri(url), heartbeat_s, pre_ping=parsed.backend != "sqlite")
     except Exception as exc:  # sqlalchemy raises many kinds; one line for the user
+        if new_file and parsed.path.is_file() and parsed.path.stat().st_size == 0:
+            parsed.path.unlink()  # e.g. a full disk: no empty database left behind
         raise StudyError(f"cannot open storage {parsed.masked!r}: {first_line(exc)}") from None
 
 
