@@ -10,6 +10,12 @@ escapes or stderr holds one; *data lost* when a prepared file changed or vanishe
 a *secret leaked* when any form of a password is in stdout, stderr or a file.
 
     python bench/hostile_sweep.py            # prints the counts and any bad case
+    python bench/hostile_sweep.py --no-faults --only regime-   # a subset, no kills
+
+The cases of ``tests/tuner/cli/test_hostile_files.py`` (regime, physics, robust_fit
+config, bench, trace and scan files, calibrate/emulate/export options) and the
+SIGKILL/SIGINT faults of ``bench/hostile_faults.py`` (each a *clean* case when
+what the killed process left is whole) are counted too.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import io
 import os
 import sys
 import tempfile
+import time
 import traceback
 from pathlib import Path
 
@@ -104,19 +111,41 @@ def _run_case(argv: list[str], prepare: object, secret: str | None) -> dict[str,
             "lost": lost, "leaked": leaked, "err": (escaped or err.getvalue())[-300:]}
 
 
-def main() -> int:
-    os.environ.setdefault("ALIGNTUNE_CACHE_DIR", str(Path(tempfile.gettempdir()) / "sweep-cache"))
-    os.environ.pop("MLFLOW_TRACKING_URI", None)
-    sys.path.insert(0, str(ROOT))
+def _cases() -> list[tuple[str, object, str | None, list[object]]]:
+    """(id, argv or a fault's run(root), secret, prepare steps) of every case."""
     hostile = _module("hostile_cases", ROOT / "tests/tuner/cli/test_hostile_input.py")
     bad = _module("bad_cases", ROOT / "tests/tuner/cli/test_bad_input.py")
+    files = _module("hostile_files", ROOT / "tests/tuner/cli/test_hostile_files.py")
     cases = [(i, a, None, [hostile._prepare]) for i, a, _ in hostile.CASES]
     cases += [(p.id, p.values[0], bad.SECRET, [bad._prepare]) for p in bad.CASES]
     cases += [(i, a, s, [hostile._prepare]) for i, a, s in _password_cases()]
+    cases += [(i, a, None, [files._prepare]) for i, a, _ in files.CASES]
+    return cases
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--no-faults", action="store_true", help="skip the SIGKILL/SIGINT faults")
+    parser.add_argument("--only", default="", help="run the cases whose id contains this")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("ALIGNTUNE_CACHE_DIR", str(Path(tempfile.gettempdir()) / "sweep-cache"))
+    os.environ.pop("MLFLOW_TRACKING_URI", None)
+    sys.path.insert(0, str(ROOT))
+    cases = _cases()
+    if not args.no_faults:
+        faults = _module("hostile_faults", ROOT / "bench/hostile_faults.py")
+        cases += [(i, run, None, []) for i, run in faults.fault_cases()]
+    cases = [case for case in cases if args.only in case[0]]
     counts = {"cases": 0, "clean errors": 0, "tracebacks": 0, "data lost": 0,
               "secrets leaked": 0}
-    for case_id, argv, secret, prepare in cases:
-        result = _run_case(list(argv), prepare, secret)
+    started = time.monotonic()
+    for case_id, argv_or_run, secret, prepare in cases:
+        if callable(argv_or_run):
+            result = faults.run_fault(argv_or_run)
+        else:
+            result = _run_case(list(argv_or_run), prepare, secret)
         counts["cases"] += 1
         counts["clean errors"] += bool(result["clean"])
         counts["tracebacks"] += bool(result["traceback"])
@@ -126,6 +155,7 @@ def main() -> int:
             print(f"{case_id}: exit {result['code']}, lost {result['lost']}, "
                   f"leaked {result['leaked']}: {result['err']!r}")
     print(", ".join(f"{k}: {v}" for k, v in counts.items()))
+    print(f"wall {time.monotonic() - started:.0f} s, load average {os.getloadavg()[0]:.1f}")
     return 0
 
 

@@ -13,7 +13,8 @@ measured on one bench, and where they came from::
     source: "aligntune calibrate --bench docs/benches/emulator.yaml"
     calibration: {...}            # optional: the fit that produced the constants
 
-It is read with ``yaml.safe_load`` and validated strictly with pydantic: an
+It is read with :func:`algorithms.yaml_files.read_text` and ``parse_yaml`` (a size
+cap, no binary file, no alias bomb) and validated strictly with pydantic: an
 unknown key, a wrong type or a value out of range raises
 :class:`~tuner.errors.RegimeFileError` naming the field and the value. Anywhere a
 regime name is taken (``--regime``, ``--regimes``), a path ending in ``.yaml`` or
@@ -119,18 +120,14 @@ def read_regime_file(path: str | os.PathLike[str]) -> RegimeFile:
 
 @lru_cache(maxsize=64)
 def _read_cached(resolved: str, mtime_ns: int, size: int, shown: str) -> RegimeFile:
+    from algorithms.yaml_files import parse_yaml, read_text
+
+    # The guarded reader: a size cap, no binary file, no alias bomb, no deep nesting.
     try:
-        text = Path(resolved).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RegimeFileError(f"cannot read regime file {shown!r}: {exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise RegimeFileError(f"{shown}: not valid YAML{where}: {problem}") from None
-    return parse_regime_file(data, shown)
+        text = read_text(resolved, "regime file", RegimeFileError)
+    except RegimeFileError as exc:  # name the file as the user gave it
+        raise RegimeFileError(str(exc).replace(repr(resolved), repr(shown))) from None
+    return parse_regime_file(parse_yaml(text, shown, RegimeFileError), shown)
 
 
 def regime_file_text(regime: RegimeFile) -> str:

@@ -142,3 +142,21 @@ def test_a_torn_last_record_is_cut_when_the_journal_is_opened(tmp_path: Path) ->
     study.optimize(lambda trial: trial.suggest_float("x", 0, 1), n_trials=1)
     again = optuna.load_study(study_name="s", storage=open_storage(storage))
     assert [t.state for t in again.trials] == [State.COMPLETE] * 3
+
+
+def test_a_full_surface_cache_is_one_line_and_leaves_no_partial_file(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    import algorithms.files as files
+
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("ALIGNTUNE_CACHE_DIR", str(cache))
+
+    def full(fd: int) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(files.os, "fsync", full)
+    code = main(["scenarios", "--scans", "one"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.splitlines()) == 1 and "No space left" in err, err
+    assert not [p for p in cache.rglob("*") if p.is_file()]
