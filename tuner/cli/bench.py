@@ -87,12 +87,23 @@ def _emulate_physics(args: argparse.Namespace) -> tuple[Any, Any]:
     return physics, get_regime(args.regime).motion
 
 
+def _positive_volts(text: str) -> float:
+    """An argparse type: a finite voltage > 0 (an output limit)."""
+    value = non_negative_float(text)
+    if not (0.0 < value < math.inf):
+        raise argparse.ArgumentTypeError(f"got {value:g}; expected a finite number of volts > 0")
+    return value
+
+
 def _gcs_faults(args: argparse.Namespace) -> Any:
     """``--gcs-fault`` (with ``--piezo gcs`` only)."""
     from tuner.sim.gcs_dialogue import GcsFaults
 
     if args.gcs_fault and args.piezo != "gcs":
         raise CliError(f"--gcs-fault {args.gcs_fault[0]}: expected it with --piezo gcs")
+    if args.gcs_servo_on and args.piezo != "gcs":
+        raise CliError("--gcs-servo-on: expected it with --piezo gcs (the ascii dialogue has "
+                       "no servo)")
     try:
         return GcsFaults.parse(tuple(args.gcs_fault or ()))
     except ValueError as exc:
@@ -238,7 +249,7 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
                    help="TCP port (default 5025; 0 picks a free one)")
     p.add_argument("--fault", action="append", metavar="KIND:VALUE[:PREFIX]",
                    help="inject delay:S, drop:N, garble:N or close:N (repeatable)")
-    p.add_argument("--controller-max-v", type=non_negative_float, default=150.0,
+    p.add_argument("--controller-max-v", type=_positive_volts, default=150.0,
                    help="the emulated controller's output limit (default 150 V)")
     p.add_argument("--noise-relative", type=non_negative_float, default=0.0,
                    help="relative meter noise (default 0: exact readings)")

@@ -67,6 +67,11 @@ def _check_args(args: argparse.Namespace) -> None:
         raise CliError(f"--plot {str(args.plot)!r}: expected a .png file name")
     if args.out.suffix.lower() not in (".yaml", ".yml"):
         raise CliError(f"--out {str(args.out)!r}: expected a .yaml file name (a regime file)")
+    if args.out.is_dir():
+        raise CliError(f"--out {str(args.out)!r} is a folder; expected the regime file to write")
+    if not args.out.absolute().parent.is_dir():
+        raise CliError(f"--out {str(args.out)!r} points into missing folder "
+                       f"{str(args.out.absolute().parent)!r}; expected an existing folder")
     if args.margin_v is not None and args.hysteresis != "approach":
         raise CliError(f"--margin-v {args.margin_v:g} is for --hysteresis approach; "
                        f"got --hysteresis {args.hysteresis}")
@@ -157,7 +162,7 @@ def read_trace_samples(path: Path) -> list[Any]:
             record = json.loads(line)
             sample = MoveSample(_pair(record["from_v"]), _pair(record["to_v"]),
                                 float(record["latency_s"]))
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, RecursionError):  # deep nesting: not a move
             raise CliError(
                 f"--from-trace {str(path)!r} line {number}: {line[:80]!r}; expected "
                 '{"from_v": [x, y], "to_v": [x, y], "latency_s": s} (align --bench --trace-out)'

@@ -194,7 +194,7 @@ def fit_motion(
         )
     if not np.all(np.isfinite(latency_s)) or np.any(latency_s < 0):
         bad = latency_s[~(np.isfinite(latency_s) & (latency_s >= 0))][0]
-        raise CalibrationError(f"move latency {bad!r} s; expected finite seconds >= 0")
+        raise CalibrationError(f"move latency {float(bad):g} s; expected finite seconds >= 0")
     if hysteresis:
         return _fit_one(from_v, to_v, latency_s, hysteresis, margin_v)
     fits, failures = [], []

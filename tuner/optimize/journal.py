@@ -31,11 +31,15 @@ class WholeRecordJournalBackend(JournalFileBackend):
 
     Args:
         file_path: the journal file (created empty when missing, as Optuna does).
+        repair: cut a torn last record on opening (False for a read-only use such as
+            export: reading skips a torn last record anyway).
     """
 
-    def __init__(self, file_path: str) -> None:
+    def __init__(self, file_path: str, repair: bool = True) -> None:
         self._whole_lock = JournalFileSymlinkLock(file_path)
         super().__init__(file_path, self._whole_lock)
+        if not repair:
+            return
         self._whole_lock.acquire()
         try:
             _cut_torn_tail(file_path)
@@ -69,8 +73,17 @@ def _append_whole(path: str, data: bytes) -> None:
         os.close(fd)
 
 
+#: How every journal record starts (Optuna writes compact JSON, ``op_code`` first).
+RECORD_START = b'{"op_code":'
+
+
 def _cut_torn_tail(path: str) -> int:
-    """Truncate ``path`` after its last newline; the number of bytes cut (0: it was whole)."""
+    """Truncate ``path`` after its last newline; the number of bytes cut (0: it was whole).
+
+    Only a journal's torn record is cut: the kept part must be whole lines and the
+    tail must start like a record, so a file that is not a journal (a binary file
+    given by mistake) is never changed.
+    """
     with open(path, "rb+") as handle:
         end = handle.seek(0, os.SEEK_END)
         position = end
@@ -85,8 +98,11 @@ def _cut_torn_tail(path: str) -> int:
             position = start
         else:
             keep = 0
-        if keep < end:
-            handle.truncate(keep)
-            logger.warning("journal %s: cut a torn last record of %d bytes (a write cut short, "
-                           "e.g. by a full disk); every whole record is kept", path, end - keep)
-        return end - keep
+        handle.seek(keep)
+        tail = handle.read(len(RECORD_START))
+        if keep == end or tail != RECORD_START[: len(tail)]:
+            return 0  # whole, or not a journal record: leave the file alone
+        handle.truncate(keep)
+    logger.warning("journal %s: cut a torn last record of %d bytes (a write cut short, e.g. by "
+                   "a full disk); every whole record is kept", path, end - keep)
+    return end - keep

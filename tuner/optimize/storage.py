@@ -202,7 +202,8 @@ def open_storage(url: str, heartbeat_s: int | None = None,
         from tuner.optimize.journal import WholeRecordJournalBackend
 
         try:
-            return optuna.storages.JournalStorage(WholeRecordJournalBackend(str(parsed.path)))
+            return optuna.storages.JournalStorage(
+                WholeRecordJournalBackend(str(parsed.path), repair=not must_exist))
         except OSError as exc:
             raise StudyError(f"cannot open storage {parsed.masked!r}: {first_line(exc)}") from None
     heartbeat_s = default_heartbeat_s() if heartbeat_s is None else heartbeat_s

@@ -84,6 +84,10 @@ TRACE_FILES: dict[str, str | bytes] = {
     '"latency_s": 0.02}\n' * 20, "huge": '{"from_v": [0, 0], "to_v": [1, 1], "latency_s": 0.1}\n'
     * 40_000,
 }
+#: A trace that calibrates (60 moves of several lengths under 800 V/s and 20 ms).
+GOOD_TRACE = "".join(
+    f'{{"from_v": [60, 60], "to_v": [{60 + d}, 60], "latency_s": {d / 800 + 0.02}}}\n'
+    for d in (2, 4, 8, 16, 32, 48) * 10)
 SCAN_FILES: dict[str, str] = {
     "dbm_inf": "x,y,power_dbm\n0,0,inf\n4,0,-20\n",
     "dbm_nan": "x,y,power_dbm\n0,0,nan\n4,0,-20\n",
@@ -130,6 +134,7 @@ def _prepare(root: Path, argv: list[str]) -> None:
     (root / "good.yaml").write_text(dump_config("fix_grad", params, "HS-H", {}))
     (root / "taken.txt").write_text("keep\n")
     (root / "adir.yaml").mkdir()
+    (root / "t_good.jsonl").write_text(GOOD_TRACE)
     named = " ".join(argv)
     for relative, content in FILES.items():
         folder = relative.split("/")[0]
@@ -179,10 +184,12 @@ def _config_cases() -> list[tuple[str, list[str], str]]:
     cases = []
     for name in ROBUST_CONFIGS:
         path = f"c_{name}.yaml"
+        needle = path if name in YAML_FILES else "robust_fit"  # a bad value names the aligner
         cases.append((f"robust-{name}-benchmark",
-                      [*BENCHMARK[:2], "robust_fit", *BENCHMARK[3:], "--config", path], path))
+                      [*BENCHMARK[:2], "robust_fit", *BENCHMARK[3:], "--config", path], needle))
         cases.append((f"robust-{name}-wafer",
-                      ["wafer", "--algorithm", "robust_fit", *WAFER[3:], "--config", path], path))
+                      ["wafer", "--algorithm", "robust_fit", *WAFER[3:], "--config", path],
+                      needle))
         if name in YAML_FILES:
             cases.append((f"robust-{name}-align", ["align", "--config", path, *ALIGN[3:]], path))
     return cases
@@ -192,18 +199,24 @@ def _bench_cases() -> list[tuple[str, list[str], str]]:
     cases = []
     for name in BENCH_FILES:
         path = f"b_{name}.yaml"
+        live = name in ("unreachable", "lib")  # a sound file: the instrument is what fails
+        needle = "" if live else path
         cases.append((f"bench-{name}-align", ["align", "--config", "good.yaml", "--bench", path],
-                      path))
-        cases.append((f"bench-{name}-align-dry-run",
-                      ["align", "--config", "good.yaml", "--bench", path, "--dry-run"], path))
+                      needle))
+        if not live:  # --dry-run opens no instrument: those two rightly work
+            cases.append((f"bench-{name}-align-dry-run",
+                          ["align", "--config", "good.yaml", "--bench", path, "--dry-run"], path))
         cases.append((f"bench-{name}-calibrate",
-                      ["calibrate", "--bench", path, "--out", "cal.yaml"], path))
+                      ["calibrate", "--bench", path, "--out", "cal.yaml"], needle))
     return cases
 
 
 def _trace_cases() -> list[tuple[str, list[str], str]]:
+    unreadable = ("bin", "notjson", "deep", "list", "keys", "infpos")  # named by file and line
     cases = [(f"trace-{name}", ["calibrate", "--from-trace", f"t_{name}.jsonl", "--out",
-                                "cal.yaml"], f"t_{name}.jsonl") for name in TRACE_FILES]
+                                "cal.yaml"], f"t_{name}.jsonl" if name in unreadable else "moves"
+              if name in ("empty", "one", "same", "huge") else "latency")
+             for name in TRACE_FILES]
     cases.append(("trace-missing", ["calibrate", "--from-trace", "nowhere.jsonl", "--out",
                                     "cal.yaml"], "nowhere.jsonl"))
     return cases
@@ -222,7 +235,7 @@ def _scan_cases() -> list[tuple[str, list[str], str]]:
     return cases
 
 
-CALIBRATE = ["calibrate", "--from-trace", "t_one.jsonl", "--out", "cal.yaml"]
+CALIBRATE = ["calibrate", "--from-trace", "t_good.jsonl", "--out", "cal.yaml"]
 OPTION_CASES: list[tuple[str, list[str], str]] = [
     ("calibrate-out-txt", [*CALIBRATE[:4], "cal.txt"], "cal.txt"),
     ("calibrate-out-dir", [*CALIBRATE[:4], "adir.yaml"], "adir.yaml"),

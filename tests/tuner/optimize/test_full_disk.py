@@ -160,3 +160,15 @@ def test_a_full_surface_cache_is_one_line_and_leaves_no_partial_file(
     err = capsys.readouterr().err
     assert code == 2 and len(err.splitlines()) == 1 and "No space left" in err, err
     assert not [p for p in cache.rglob("*") if p.is_file()]
+
+
+def test_a_file_that_is_not_a_journal_is_never_cut(tmp_path: Path) -> None:
+    binary = bytes(range(128, 256)) * 4 + b"\nno newline at the end"
+    (tmp_path / "x.bin").write_bytes(binary)
+    journal.WholeRecordJournalBackend(str(tmp_path / "x.bin"))
+    assert (tmp_path / "x.bin").read_bytes() == binary
+    (tmp_path / "torn.log").write_bytes(b'{"op_code":0,"stu')  # a first record cut short
+    journal.WholeRecordJournalBackend(str(tmp_path / "torn.log"), repair=False)
+    assert (tmp_path / "torn.log").read_bytes() == b'{"op_code":0,"stu'  # export only reads
+    journal.WholeRecordJournalBackend(str(tmp_path / "torn.log"))
+    assert (tmp_path / "torn.log").read_bytes() == b""
