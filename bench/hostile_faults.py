@@ -150,16 +150,18 @@ def kill_tune(root: Path, storage: str, delay_s: float, sig: int) -> dict[str, o
 
     from tuner.optimize.storage import open_storage
 
+    here = storage.replace("sqlite:///", f"sqlite:///{root}/").replace("journal:",
+                                                                      f"journal:{root}/")
     first = _run(root, [*TUNE, "--trials", "2", "--storage", storage])
-    before = _complete_numbers(storage)
+    before = _complete_numbers(here)
     proc = _start(root, [*TUNE, "--trials", "30", "--storage", storage])
     err = _kill_after(proc, delay_s, sig)
-    after_kill = _complete_numbers(storage)
+    after_kill = _complete_numbers(here)
     resumed = _run(root, [*TUNE, "--trials", "1", "--storage", storage])
-    study = optuna.load_study(study_name="fix_grad-HS-H", storage=open_storage(storage))
+    study = optuna.load_study(study_name="fix_grad-HS-H", storage=open_storage(here))
     numbers = [t.number for t in study.trials]
     unique = numbers == list(range(len(numbers)))
-    kept = set(before) <= set(after_kill) <= set(_complete_numbers(storage))
+    kept = set(before) <= set(after_kill) <= set(_complete_numbers(here))
     ok = first.returncode == 0 and resumed.returncode == 0 and unique and kept
     if sig == signal.SIGINT:
         lines = err.strip().splitlines()
@@ -240,4 +242,7 @@ def run_fault(run: Callable[[Path], dict[str, object]]) -> dict[str, object]:
     with tempfile.TemporaryDirectory() as folder:
         root = Path(folder)
         _one(root)
-        return run(root)
+        try:
+            return run(root)
+        except Exception as exc:  # noqa: BLE001 - a harness failure is reported, not fatal
+            return _result(False, repr(exc), [], "the fault's own check failed")

@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
         counts["secrets leaked"] += bool(result["leaked"])
         if not result["clean"] or result["traceback"] or result["lost"] or result["leaked"]:
             print(f"{case_id}: exit {result['code']}, lost {result['lost']}, "
-                  f"leaked {result['leaked']}: {result['err']!r}")
+                  f"leaked {result['leaked']}: {result['err']!r}", flush=True)
     print(", ".join(f"{k}: {v}" for k, v in counts.items()))
     print(f"wall {time.monotonic() - started:.0f} s, load average {os.getloadavg()[0]:.1f}")
     return 0

@@ -184,7 +184,7 @@ def _config_cases() -> list[tuple[str, list[str], str]]:
     cases = []
     for name in ROBUST_CONFIGS:
         path = f"c_{name}.yaml"
-        needle = path if name in YAML_FILES else "robust_fit"  # a bad value names the aligner
+        needle = path if name in (*YAML_FILES, "notmap") else "robust_fit"  # a value: the aligner
         cases.append((f"robust-{name}-benchmark",
                       [*BENCHMARK[:2], "robust_fit", *BENCHMARK[3:], "--config", path], needle))
         cases.append((f"robust-{name}-wafer",
