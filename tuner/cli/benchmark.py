@@ -124,9 +124,11 @@ def read_config_file(path: Path | None, algorithms: list[str]) -> dict[str, dict
     if isinstance(data, dict) and "algorithm" in data and "params" in data:
         data = {data["algorithm"]: data["params"]}
     if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+        bad = next((f"{k}: {type(v).__name__}" for k, v in data.items()
+                    if not isinstance(v, dict)), "") if isinstance(data, dict) else ""
         raise CliError(
             f"--config {str(path)!r} must map aligner names to parameter mappings, "
-            f"got {type(data).__name__}"
+            f"got {bad or type(data).__name__}"
         )
     from algorithms import make_aligner
 

@@ -186,7 +186,8 @@ def _config_cases() -> list[tuple[str, list[str], str]]:
         path = f"c_{name}.yaml"
         needle = path if name in (*YAML_FILES, "notmap") else "robust_fit"  # a value: the aligner
         cases.append((f"robust-{name}-benchmark",
-                      [*BENCHMARK[:2], "robust_fit", *BENCHMARK[3:], "--config", path], needle))
+                      [*BENCHMARK[:2], "robust_fit", *BENCHMARK[3:], "--config", path],
+                      "got robust_fit: int" if name == "notmap" else needle))
         cases.append((f"robust-{name}-wafer",
                       ["wafer", "--algorithm", "robust_fit", *WAFER[3:], "--config", path],
                       needle))
