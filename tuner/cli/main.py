@@ -13,16 +13,17 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from algorithms.errors import AligntuneError
-from tuner.cli import bench, benchmark, calibrate, catalog, compare, export, scans, tune, wafer
-from tuner.cli.args import EXIT_USAGE, Parser, disk_problem, one_line
-
 #: The values of ``--log-level``, quietest last.
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+#: Exit status of a run stopped by Ctrl-C.
+EXIT_INTERRUPTED = 130
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``aligntune`` parser with every subcommand."""
+    from tuner.cli import bench, benchmark, calibrate, catalog, compare, export, scans, tune, wafer
+    from tuner.cli.args import Parser
+
     parser = Parser(prog="aligntune", description=__doc__.splitlines()[0])
     parser.add_argument(
         "--log-level", type=str.upper, choices=LOG_LEVELS, default="WARNING",
@@ -63,7 +64,22 @@ def _quiet_libraries() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``aligntune`` console script."""
+    """Entry point of the ``aligntune`` console script.
+
+    The libraries are imported here, not at the top of the module, so a Ctrl-C
+    during the seconds of start-up is one line and exit 130 too, not a traceback.
+    """
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # while starting up, before a command runs
+        print("aligntune: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    from algorithms.errors import AligntuneError
+    from tuner.cli.args import EXIT_USAGE, disk_problem, one_line
+
     args = build_parser().parse_args(argv)
     configure_logging(args.log_level)
     _quiet_libraries()
@@ -74,7 +90,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     except KeyboardInterrupt as exc:  # a command may say what was kept
         print(f"aligntune: {one_line(str(exc)) or 'interrupted'}", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as exc:  # noqa: BLE001 - only a full disk or a refused write is caught
         problem = disk_problem(exc)
         if problem is None:

@@ -340,3 +340,24 @@ def test_hostile_file_is_one_line_exit_2_and_writes_nothing(
     assert len(err.splitlines()) == 1 and err.startswith("aligntune: error: "), err
     assert "Traceback" not in err and needle in err, err
     assert _files(tmp_path) == before
+
+
+def test_ctrl_c_while_starting_up_is_one_line_and_exit_130(
+        tmp_path: Path, interruptible: object) -> None:
+    """The sweep's SIGINT came during the imports once: a KeyboardInterrupt traceback."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    root = Path(__file__).resolve().parents[3]
+    proc = subprocess.Popen([sys.executable, "-m", "tuner.cli", "regimes"], cwd=tmp_path,
+                            env={**os.environ, "PYTHONPATH": str(root)}, text=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            preexec_fn=interruptible)  # type: ignore[arg-type]
+    time.sleep(0.3)  # inside the seconds of imports
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 130, err
+    assert err.splitlines() == ["aligntune: interrupted"], err
