@@ -343,21 +343,24 @@ def test_hostile_file_is_one_line_exit_2_and_writes_nothing(
 
 
 def test_ctrl_c_while_starting_up_is_one_line_and_exit_130(
-        tmp_path: Path, interruptible: object) -> None:
-    """The sweep's SIGINT came during the imports once: a KeyboardInterrupt traceback."""
-    import os
-    import signal
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """The sweep's SIGINT came during the imports once: a KeyboardInterrupt traceback.
+
+    The libraries now load inside ``main()`` (only the standard library at the top
+    of ``tuner.cli.main``), where a Ctrl-C is caught; here the import is interrupted.
+    """
     import subprocess
     import sys
-    import time
 
-    root = Path(__file__).resolve().parents[3]
-    proc = subprocess.Popen([sys.executable, "-m", "tuner.cli", "regimes"], cwd=tmp_path,
-                            env={**os.environ, "PYTHONPATH": str(root)}, text=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            preexec_fn=interruptible)  # type: ignore[arg-type]
-    time.sleep(0.3)  # inside the seconds of imports
-    proc.send_signal(signal.SIGINT)
-    err = proc.communicate(timeout=120)[1]
-    assert proc.returncode == 130, err
-    assert err.splitlines() == ["aligntune: interrupted"], err
+    import tuner.cli.main as cli
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["regimes"]) == 130
+    assert capsys.readouterr().err.splitlines() == ["aligntune: interrupted"]
+    light = subprocess.run([sys.executable, "-c", "import sys, tuner.cli.main; "
+                            "print('algorithms' in sys.modules, 'optuna' in sys.modules)"],
+                           capture_output=True, text=True, check=True)
+    assert light.stdout.split() == ["False", "False"]  # nothing heavy before main()
