@@ -143,7 +143,7 @@ RUN_CAPS_ATTR = "run_caps_cut"
 def _with_run_caps(params: dict[str, Any], trial: Any) -> dict[str, Any]:
     """``params`` with the fields the run caps lowered at the value the trial ran."""
     cuts = (getattr(trial, "user_attrs", None) or {}).get(RUN_CAPS_ATTR) or {}
-    for field, (_, capped) in cuts.items():
-        if field in params and capped >= 0:
-            params[field] = capped
+    for name, (_, capped) in cuts.items():
+        if name in params and capped >= 0:
+            params[name] = capped
     return params
