@@ -217,11 +217,11 @@ def summarise(entry: StudyEntry, study: Any, gate: bool = True) -> None:
     entry.best_s_per_die = _float(record.metric("expected_s_per_die"))
     entry.heldout_best_s_per_die = _float(record.metric("heldout_expected_s_per_die"))
     attrs = study.user_attrs
-    if gate and attrs.get("holdout_datasets") and not attrs.get("wafer") and (
-            record.aligner_params is not None):
+    if gate and attrs.get("holdout_datasets") and not attrs.get("wafer"):
         from tuner.optimize.gate import run_gate
+        from tuner.optimize.trial_record import aligner_params
 
-        result = run_gate(study, attrs["algorithm"], dict(record.aligner_params))
+        result = run_gate(study, attrs["algorithm"], aligner_params(attrs["algorithm"], best))
         entry.gate = result.verdict
         entry.gate_difference_s = float(result.difference.difference_s_per_die)
 

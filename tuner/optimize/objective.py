@@ -54,7 +54,7 @@ from tuner.optimize.speed import (
     bound_verdict,
     needs_heldout,
 )
-from tuner.optimize.trial_record import TrialRecord
+from tuner.optimize.trial_record import TrialRecord, aligner_params
 from tuner.sim.physics import load_physics
 from tuner.tracking import tags as T
 from tuner.tracking.names import attr_name, intermediate_metric_name, objective_metric_names
@@ -378,7 +378,7 @@ class Objective:
         from tuner.tracking.tracker import epoch_ms
 
         tags = {**self._tags(trial, "FAIL"), T.FAILURE: STALE_FAILURE}
-        params = _run_params(trial, TrialRecord.from_trial(trial).aligner_params or trial.params)
+        params = _run_params(trial, aligner_params(self.config.algorithm, trial))
         reports = dict(trial.intermediate_values)
         steps = {intermediate_metric_name(self.config.objectives): reports} if reports else None
         try:  # it ran from its start until the heartbeat failed it
