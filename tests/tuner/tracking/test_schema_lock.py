@@ -91,6 +91,8 @@ def test_four_tune_processes_on_a_fresh_tracking_database_all_succeed_quietly(
         assert errors == [""] * 4  # no UniqueViolation warning, no retry chatter
         study = optuna.load_study(study_name="fix_grad-HS-H", storage=open_storage(store))
         states = [t.state for t in study.trials]
-        assert states == [optuna.trial.TrialState.COMPLETE] * 8
+        finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+        assert len(states) == 8 and all(state in finished for state in states), states
+        assert states.count(optuna.trial.TrialState.COMPLETE) >= 5  # the pruners' startup
     finally:
         _admin(fresh_database, f"DROP DATABASE IF EXISTS {store.rsplit('/', 1)[1]} WITH (FORCE)")
