@@ -42,6 +42,25 @@ def postgres() -> str:
     return POSTGRES_URL
 
 
+def _execute_autocommit(url: str, statement: str) -> None:
+    """Run one SQL statement outside a transaction (CREATE/DROP DATABASE or SCHEMA)."""
+    import psycopg2
+
+    connection = psycopg2.connect(url)
+    try:
+        connection.autocommit = True
+        with connection.cursor() as cursor:
+            cursor.execute(statement)
+    finally:
+        connection.close()
+
+
+@pytest.fixture
+def pg_execute(postgres: str) -> Callable[[str, str], None]:
+    """``pg_execute(url, statement)``: one autocommit statement on a database of the server."""
+    return _execute_autocommit
+
+
 def _take_ctrl_c() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 

@@ -16,7 +16,7 @@ import threading
 import time
 import uuid
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -347,11 +347,12 @@ def test_a_dead_worker_is_reported_and_completed_trials_are_kept(
 
 
 @pytest.mark.slow
-def test_processes_opening_an_empty_database_at_once_all_succeed(postgres: str) -> None:
+def test_processes_opening_an_empty_database_at_once_all_succeed(
+        postgres: str, pg_execute: Callable[[str, str], None]) -> None:
     """Each RDBStorage creates the tables; on an empty schema the losers of that race retry."""
     schema = f"race_{uuid.uuid4().hex[:12]}"
     url = f"{postgres}?options=-csearch_path%3D{schema}"
-    _sql(postgres, f"CREATE SCHEMA {schema}")
+    pg_execute(postgres, f"CREATE SCHEMA {schema}")
     code = f"from tuner.optimize.storage import open_storage; open_storage({url!r})"
     try:
         procs = [subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
@@ -359,16 +360,4 @@ def test_processes_opening_an_empty_database_at_once_all_succeed(postgres: str) 
         errors = [proc.communicate(timeout=WAIT_S)[1] for proc in procs]
         assert [proc.returncode for proc in procs] == [0] * 4, errors
     finally:
-        _sql(postgres, f"DROP SCHEMA {schema} CASCADE")
-
-
-def _sql(url: str, statement: str) -> None:
-    import psycopg2
-
-    connection = psycopg2.connect(url)
-    try:
-        connection.autocommit = True
-        with connection.cursor() as cursor:
-            cursor.execute(statement)
-    finally:
-        connection.close()
+        pg_execute(postgres, f"DROP SCHEMA {schema} CASCADE")

@@ -13,7 +13,7 @@ import subprocess
 import sys
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import optuna
@@ -28,27 +28,15 @@ pytestmark = pytest.mark.xdist_group("postgres")
 ROOT = Path(__file__).resolve().parents[3]
 
 
-def _admin(url: str, statement: str) -> None:
-    import psycopg2
-
-    connection = psycopg2.connect(url)
-    try:
-        connection.autocommit = True
-        with connection.cursor() as cursor:
-            cursor.execute(statement)
-    finally:
-        connection.close()
-
-
 @pytest.fixture
-def fresh_database(postgres: str) -> Iterator[str]:
+def fresh_database(postgres: str, pg_execute: Callable[[str, str], None]) -> Iterator[str]:
     """The URL of a new, empty database (dropped at the end)."""
     name = f"aligntune_t_{uuid.uuid4().hex[:12]}"
-    _admin(postgres, f"CREATE DATABASE {name}")
+    pg_execute(postgres, f"CREATE DATABASE {name}")
     try:
         yield postgres.rsplit("/", 1)[0] + f"/{name}"
     finally:
-        _admin(postgres, f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
+        pg_execute(postgres, f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
 
 
 def test_a_held_schema_lock_makes_the_next_process_wait_then_fail_in_one_line(
@@ -71,10 +59,10 @@ def test_schema_lock_is_a_no_op_for_sqlite(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_four_tune_processes_on_a_fresh_tracking_database_all_succeed_quietly(
-        fresh_database: str, tmp_path: Path) -> None:
+        fresh_database: str, tmp_path: Path, pg_execute: Callable[[str, str], None]) -> None:
     """The four of them used to race on MLflow's CREATE TABLE: UniqueViolation, exit 2."""
     store = fresh_database.rsplit("/", 1)[0] + f"/{fresh_database.rsplit('/', 1)[1]}_st"
-    _admin(fresh_database, f"CREATE DATABASE {store.rsplit('/', 1)[1]}")
+    pg_execute(fresh_database, f"CREATE DATABASE {store.rsplit('/', 1)[1]}")
     scans = tmp_path / "one"
     scans.mkdir()
     (scans / "scan_01.csv").write_bytes((bundled_scans_dir() / "scan_01.csv").read_bytes())
@@ -95,4 +83,5 @@ def test_four_tune_processes_on_a_fresh_tracking_database_all_succeed_quietly(
         assert len(states) == 8 and all(state in finished for state in states), states
         assert states.count(optuna.trial.TrialState.COMPLETE) >= 5  # the pruners' startup
     finally:
-        _admin(fresh_database, f"DROP DATABASE IF EXISTS {store.rsplit('/', 1)[1]} WITH (FORCE)")
+        pg_execute(fresh_database,
+                   f"DROP DATABASE IF EXISTS {store.rsplit('/', 1)[1]} WITH (FORCE)")
